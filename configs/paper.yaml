@@ -1,0 +1,53 @@
+# The paper's simulation (Hu & Qiu 2016), as faithful as a sampled loop gets:
+# Ts = 0.1 ms, no transport delay, no valve limit, ideal sensors, the paper's
+# gains with Γ1 decoded as in spec §4.  Not a rig configuration: see §5.
+name: paper
+loop:
+  period_s: 1.0e-4
+  command_delay_cycles: 0
+plant:
+  valve_input_limit_v: 0.0
+  spool_order: none
+  substeps: 1
+sensors:
+  position_resolution_m: 0.0
+  velocity_resolution_m_s: 0.0
+  pressure_bits: 0
+controllers:
+  arc_from_arcnn: false
+  arcnn:
+    k1: 250.0
+    k2: 100.0
+    k3: 50.0
+    theta_min: [60.0, -20.0, -50.0, 4.0e-12]
+    theta_max: [100.0, 20.0, 50.0, 10.0e-12]
+    theta_init: [60.0, 0.0, 0.0, 4.0e-12]
+    gamma: [50.0, 20.0, 1.0e-15, 1.0e-10]
+    network:
+      channel: force
+      centres: [[-0.8, -0.8], [-0.4, -0.4], [0.0, 0.0], [0.4, 0.4], [0.8, 0.8]]
+      width: 5.0
+      gain: 10.0
+      initial_weight: 10.0
+      # Not given by the paper; ±100 N is wide against W(0) = 10 N.
+      weight_min: -100.0
+      weight_max: 100.0
+  arc:
+    k1: 100.0
+    k2: 80.0
+    k3: 50.0
+    theta_min: [60.0, -20.0, -50.0, 4.0e-12]
+    theta_max: [100.0, 20.0, 50.0, 10.0e-12]
+    theta_init: [60.0, 0.0, 0.0, 4.0e-12]
+    gamma: [100.0, 30.0, 50.0, 1.0e-30]
+    network:
+      channel: none
+  pid:
+    kp: 200.0
+    ki: 0.0
+    kd: 50.0
+trajectory:
+  kind: paper
+sim:
+  duration_s: 20.0
+  steady_start_s: 10.0

@@ -1,0 +1,277 @@
+"""Valve-controlled double-acting cylinder with an inertia load (spec §1).
+
+Pure math: no I/O, no clock, no logging.  :class:`HydraulicAxis` holds the
+state ``y, ẏ, P1, P2`` (plus the spool state when spool dynamics are on) and
+advances it by one sample with fixed-step RK4 split into internal substeps.
+
+The valve receives ``u_valve = disturbance_case(u, y, ẏ)`` (spec §3: the
+disturbance is applied on the plant side, after the command crossed the bus),
+then the valve input saturates (when configured), then the spool follows with
+optional first- or second-order dynamics (normalised so the spool state is in
+volts: ``xv = ki * spool_v``).
+
+Modelling choices the spec leaves open:
+
+- Pressures are clamped to ``[Pr, Ps]`` after every substep and the square-root
+  arguments of eq. 6 are clamped at zero (Assumption 1).
+- End-stops are inelastic: at a stop the position is clamped and the velocity
+  component into the stop removed.  A rig's cushions are stiffer than anything
+  a controller sees at 1 kHz; the point is that the emulator never runs past
+  its stroke.
+- ``d(y, ẏ, t)`` is a user load force (N) opposing motion like eq. 1's ``d``;
+  the default adds nothing.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+TWO_OVER_PI = 2.0 / math.pi
+
+
+def friction_shape(v: float) -> float:
+    """Smooth Coulomb shape ``Sf(v) = (2/π) atan(1000 v)`` (spec §1)."""
+    return TWO_OVER_PI * math.atan(1000.0 * v)
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """True plant parameters; defaults are the paper's (spec §1 table)."""
+
+    supply_pressure_pa: float = field(default=7e6, metadata={"range_open": (0.0, 1e8)})
+    return_pressure_pa: float = field(default=0.0, metadata={"range": (0.0, 1e7)})
+    chamber1_dead_volume_m3: float = field(default=1e-3, metadata={"range_open": (0.0, 1.0)})
+    chamber2_dead_volume_m3: float = field(default=1e-3, metadata={"range_open": (0.0, 1.0)})
+    area1_m2: float = field(default=2e-4, metadata={"range_open": (0.0, 1.0)})
+    area2_m2: float = field(default=2e-4, metadata={"range_open": (0.0, 1.0)})
+    mass_kg: float = field(default=40.0, metadata={"range_open": (0.0, 1e5)})
+    viscous_damping_n_s_m: float = field(default=80.0, metadata={"range": (0.0, 1e6)})
+    coulomb_friction_n: float = field(default=10.0, metadata={"range": (0.0, 1e6)})
+    nominal_disturbance_n: float = field(default=0.0, metadata={"range": (-1e6, 1e6)})
+    leakage_m5_n_s: float = field(default=7e-12, metadata={"range": (0.0, 1e-8)})
+    flow_gain: float = field(default=4e-8, metadata={"range_open": (0.0, 1e-3)})
+    bulk_modulus_pa: float = field(default=2e8, metadata={"range_open": (0.0, 1e11)})
+    # Stroke: position at the end-stops (m).  The paper's trajectory spans ±1 m.
+    stroke_min_m: float = field(default=-1.5, metadata={"range": (-100.0, 0.0)})
+    stroke_max_m: float = field(default=1.5, metadata={"range": (0.0, 100.0)})
+    # Valve input saturation (V); 0 disables it (the paper's configuration).
+    valve_input_limit_v: float = field(default=0.0, metadata={"range": (0.0, 1000.0)})
+    # Spool dynamics: "none", "first" or "second" order, bandwidth in Hz.
+    spool_order: str = field(default="none", metadata={"choices": ("none", "first", "second")})
+    spool_bandwidth_hz: float = field(default=200.0, metadata={"range_open": (0.0, 1e5)})
+    spool_damping: float = field(default=0.7, metadata={"range_open": (0.0, 10.0)})
+    # Initial state; pressures default to Ps/2 (balanced) when left at -1.
+    initial_position_m: float = 0.0
+    initial_velocity_m_s: float = 0.0
+    initial_p1_pa: float = -1.0
+    initial_p2_pa: float = -1.0
+    # RK4 substeps per sample.
+    substeps: int = field(default=2, metadata={"range": (1, 1000)})
+
+    def __post_init__(self) -> None:
+        if self.return_pressure_pa >= self.supply_pressure_pa:
+            raise _config_error("return_pressure_pa", "must be below supply_pressure_pa")
+        half = 0.5 * (self.supply_pressure_pa + self.return_pressure_pa)
+        for name in ("initial_p1_pa", "initial_p2_pa"):
+            p = getattr(self, name)
+            if p != -1.0 and not (self.return_pressure_pa <= p <= self.supply_pressure_pa):
+                raise _config_error(name, f"{p} outside [return_pressure_pa, supply_pressure_pa]")
+        if not (self.stroke_min_m <= self.initial_position_m <= self.stroke_max_m):
+            raise _config_error("initial_position_m", "outside [stroke_min_m, stroke_max_m]")
+        for name in ("chamber1_dead_volume_m3", "chamber2_dead_volume_m3"):
+            v0 = getattr(self, name)
+            a = self.area1_m2 if name.startswith("chamber1") else self.area2_m2
+            stroke = self.stroke_max_m if name.startswith("chamber2") else -self.stroke_min_m
+            if v0 - a * stroke <= 0.0:
+                raise _config_error(name, "chamber volume reaches zero inside the stroke")
+        object.__setattr__(self, "_half_pressure", half)
+
+    @property
+    def p1_initial(self) -> float:
+        return self._half_pressure if self.initial_p1_pa == -1.0 else self.initial_p1_pa
+
+    @property
+    def p2_initial(self) -> float:
+        return self._half_pressure if self.initial_p2_pa == -1.0 else self.initial_p2_pa
+
+
+def _config_error(key: str, message: str) -> ValueError:
+    # plant_emulator does not depend on runtime/; the loader maps this error's
+    # key to a full key path (see runtime.configschema).
+    try:
+        from runtime.configschema import ConfigError
+    except ImportError:  # pragma: no cover - plant used stand-alone
+        return ValueError(f"{key}: {message}")
+    return ConfigError(key, message)
+
+
+# Disturbance cases (spec §3): what the valve actually receives.
+def case_normal(u: float, y: float, v: float) -> float:
+    return u
+
+
+def case_input(u: float, y: float, v: float) -> float:
+    return 0.5 * u
+
+
+def case_position_velocity(u: float, y: float, v: float) -> float:
+    return u - 0.5 * y * v
+
+
+def case_position_velocity_input(u: float, y: float, v: float) -> float:
+    return 0.5 * u - 0.5 * y * v
+
+
+DISTURBANCE_CASES: dict[int, Callable[[float, float, float], float]] = {
+    1: case_normal,
+    2: case_input,
+    3: case_position_velocity,
+    4: case_position_velocity_input,
+}
+
+CASE_NAMES = {1: "normal", 2: "input", 3: "position-velocity", 4: "position-velocity-input"}
+
+LoadForce = Callable[[float, float, float], float]
+
+
+def no_load(y: float, v: float, t: float) -> float:
+    return 0.0
+
+
+class HydraulicAxis:
+    """The cylinder, valve and load; call :meth:`step` once per sample.
+
+    ``step(u, dt)`` applies the valve command ``u`` (V, as sent by the
+    controller) as a zero-order hold over ``dt`` seconds.
+    """
+
+    __slots__ = (
+        "p", "case", "load_force", "t", "y", "v", "p1", "p2", "spool", "spool_rate",
+        "last_valve_input", "_ps", "_pr", "_a1", "_a2", "_v01", "_v02", "_m", "_b", "_af",
+        "_dn", "_ct", "_g", "_be", "_ymin", "_ymax", "_ulim", "_order", "_wn", "_zeta",
+        "_substeps",
+    )
+
+    def __init__(self, params: PlantParams, case: int = 1, load_force: LoadForce | None = None):
+        if case not in DISTURBANCE_CASES:
+            raise ValueError(f"case must be one of {sorted(DISTURBANCE_CASES)}, got {case}")
+        self.p = params
+        self.case = DISTURBANCE_CASES[case]
+        self.load_force = load_force or no_load
+        self._ps = params.supply_pressure_pa
+        self._pr = params.return_pressure_pa
+        self._a1 = params.area1_m2
+        self._a2 = params.area2_m2
+        self._v01 = params.chamber1_dead_volume_m3
+        self._v02 = params.chamber2_dead_volume_m3
+        self._m = params.mass_kg
+        self._b = params.viscous_damping_n_s_m
+        self._af = params.coulomb_friction_n
+        self._dn = params.nominal_disturbance_n
+        self._ct = params.leakage_m5_n_s
+        self._g = params.flow_gain
+        self._be = params.bulk_modulus_pa
+        self._ymin = params.stroke_min_m
+        self._ymax = params.stroke_max_m
+        self._ulim = params.valve_input_limit_v
+        self._order = {"none": 0, "first": 1, "second": 2}[params.spool_order]
+        self._wn = 2.0 * math.pi * params.spool_bandwidth_hz
+        self._zeta = params.spool_damping
+        self._substeps = params.substeps
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.p
+        self.t = 0.0
+        self.y = p.initial_position_m
+        self.v = p.initial_velocity_m_s
+        self.p1 = p.p1_initial
+        self.p2 = p.p2_initial
+        self.spool = 0.0
+        self.spool_rate = 0.0
+        self.last_valve_input = 0.0
+
+    @property
+    def load_pressure(self) -> float:
+        return self.p1 - self.p2
+
+    @property
+    def load_force_n(self) -> float:
+        """``x3 = A1 P1 - A2 P2`` (N)."""
+        return self._a1 * self.p1 - self._a2 * self.p2
+
+    def _deriv(self, y, v, p1, p2, s, r, u, t):
+        """Time derivatives of (y, v, P1, P2, spool, spool rate) under command ``u``."""
+        uv = self.valve_input_at(u, y, v)
+        order = self._order
+        if order == 0:
+            xs, ds, dr = uv, 0.0, 0.0
+        elif order == 1:
+            xs, ds, dr = s, self._wn * (uv - s), 0.0
+        else:
+            wn = self._wn
+            xs, ds, dr = s, r, wn * wn * (uv - s) - 2.0 * self._zeta * wn * r
+        ps, pr = self._ps, self._pr
+        if xs >= 0.0:
+            r1 = math.sqrt(ps - p1) if p1 < ps else 0.0
+            r2 = math.sqrt(p2 - pr) if p2 > pr else 0.0
+        else:
+            r1 = math.sqrt(p1 - pr) if p1 > pr else 0.0
+            r2 = math.sqrt(ps - p2) if p2 < ps else 0.0
+        gx = self._g * xs
+        pl = p1 - p2
+        a1, a2 = self._a1, self._a2
+        acc = (a1 * p1 - a2 * p2 - self._b * v - self._af * TWO_OVER_PI * math.atan(1000.0 * v)
+               - self._dn - self.load_force(y, v, t)) / self._m
+        ct_pl = self._ct * pl
+        dp1 = self._be / (self._v01 + a1 * y) * (-a1 * v - ct_pl + gx * r1)
+        dp2 = self._be / (self._v02 - a2 * y) * (a2 * v + ct_pl - gx * r2)
+        return v, acc, dp1, dp2, ds, dr
+
+    def valve_input_at(self, u: float, y: float, v: float) -> float:
+        uv = self.case(u, y, v)
+        lim = self._ulim
+        if lim > 0.0:
+            if uv > lim:
+                return lim
+            if uv < -lim:
+                return -lim
+        return uv
+
+    def step(self, u: float, dt: float) -> None:
+        """Advance by ``dt`` with valve command ``u`` held constant (ZOH), RK4 in substeps."""
+        n = self._substeps
+        h = dt / n
+        hh = 0.5 * h
+        sixth = h / 6.0
+        d = self._deriv
+        ps, pr, ymin, ymax = self._ps, self._pr, self._ymin, self._ymax
+        y, v, p1, p2, s, r, t = self.y, self.v, self.p1, self.p2, self.spool, self.spool_rate, self.t
+        for _ in range(n):
+            k1 = d(y, v, p1, p2, s, r, u, t)
+            k2 = d(y + hh * k1[0], v + hh * k1[1], p1 + hh * k1[2], p2 + hh * k1[3],
+                   s + hh * k1[4], r + hh * k1[5], u, t + hh)
+            k3 = d(y + hh * k2[0], v + hh * k2[1], p1 + hh * k2[2], p2 + hh * k2[3],
+                   s + hh * k2[4], r + hh * k2[5], u, t + hh)
+            k4 = d(y + h * k3[0], v + h * k3[1], p1 + h * k3[2], p2 + h * k3[3],
+                   s + h * k3[4], r + h * k3[5], u, t + h)
+            y += sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+            v += sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+            p1 += sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+            p2 += sixth * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+            s += sixth * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+            r += sixth * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+            t += h
+            p1 = ps if p1 > ps else (pr if p1 < pr else p1)
+            p2 = ps if p2 > ps else (pr if p2 < pr else p2)
+            if y > ymax:
+                y = ymax
+                if v > 0.0:
+                    v = 0.0
+            elif y < ymin:
+                y = ymin
+                if v < 0.0:
+                    v = 0.0
+        self.y, self.v, self.p1, self.p2, self.spool, self.spool_rate, self.t = y, v, p1, p2, s, r, t
+        self.last_valve_input = self.valve_input_at(u, y, v)

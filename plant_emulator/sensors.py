@@ -1,0 +1,73 @@
+"""Sensor models of the emulated rig: quantisation, noise, range and latency.
+
+Pure math with an injected random generator: the emulator node and the
+lockstep simulation sample the same objects.  ``latency_samples`` delays every
+channel by whole samples, as a sensor with a fixed conversion pipeline does.
+"""
+from __future__ import annotations
+
+import random
+from collections import deque
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Resolution (one LSB), noise standard deviation and range of each channel."""
+
+    position_resolution_m: float = field(default=1e-6, metadata={"range": (0.0, 1.0)})
+    velocity_resolution_m_s: float = field(default=1e-6, metadata={"range": (0.0, 1.0)})
+    # 16 bits over 0-10 MPa by default.
+    pressure_full_scale_pa: float = field(default=10e6, metadata={"range_open": (0.0, 1e9)})
+    pressure_bits: int = field(default=16, metadata={"range": (0, 32)})
+    position_noise_m: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
+    velocity_noise_m_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
+    pressure_noise_pa: float = field(default=0.0, metadata={"range": (0.0, 1e7)})
+    latency_samples: int = field(default=0, metadata={"range": (0, 1000)})
+    seed: int = 1
+
+    @property
+    def pressure_resolution_pa(self) -> float:
+        return self.pressure_full_scale_pa / ((1 << self.pressure_bits) - 1) if self.pressure_bits else 0.0
+
+
+def quantise(x: float, q: float) -> float:
+    return round(x / q) * q if q > 0.0 else x
+
+
+class SensorModel:
+    """Turns the plant's true ``(y, ẏ, P1, P2)`` into what the rig's sensors report."""
+
+    def __init__(self, cfg: SensorConfig):
+        self.cfg = cfg
+        self.rng = random.Random(cfg.seed)
+        self.qp = cfg.position_resolution_m
+        self.qv = cfg.velocity_resolution_m_s
+        self.qpr = cfg.pressure_resolution_pa
+        self.pmax = cfg.pressure_full_scale_pa
+        self.pipe: deque = deque()
+
+    def reset(self) -> None:
+        self.rng.seed(self.cfg.seed)
+        self.pipe.clear()
+
+    def sample(self, y: float, v: float, p1: float, p2: float) -> tuple[float, float, float, float]:
+        cfg = self.cfg
+        if cfg.position_noise_m:
+            y += self.rng.gauss(0.0, cfg.position_noise_m)
+        if cfg.velocity_noise_m_s:
+            v += self.rng.gauss(0.0, cfg.velocity_noise_m_s)
+        if cfg.pressure_noise_pa:
+            p1 += self.rng.gauss(0.0, cfg.pressure_noise_pa)
+            p2 += self.rng.gauss(0.0, cfg.pressure_noise_pa)
+        pmax = self.pmax
+        p1 = 0.0 if p1 < 0.0 else (pmax if p1 > pmax else p1)
+        p2 = 0.0 if p2 < 0.0 else (pmax if p2 > pmax else p2)
+        out = (quantise(y, self.qp), quantise(v, self.qv), quantise(p1, self.qpr), quantise(p2, self.qpr))
+        n = cfg.latency_samples
+        if n == 0:
+            return out
+        self.pipe.append(out)
+        if len(self.pipe) <= n:
+            return self.pipe[0]
+        return self.pipe.popleft()

@@ -1,0 +1,96 @@
+"""The whole configuration tree and its only YAML reader, :func:`load_config`.
+
+Validated once at start-up (runtime.configschema): a bad value is reported
+with its key path and allowed range, and every command exits non-zero before
+it touches a bus.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from plant_emulator.model import PlantParams
+from plant_emulator.sensors import SensorConfig
+from runtime.configschema import ConfigError, build, fail
+from runtime.controllers import ArcnnConfig, NetworkConfig, NominalModel, PidConfig
+from runtime.estimators import VelocityConfig
+from runtime.trajectories import TrajectoryConfig
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_CONFIG = PACKAGE_ROOT / "configs" / "emulated-rig.yaml"
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """The control period and the transport delay of the loop being closed."""
+
+    period_s: float = field(default=1e-3, metadata={"range": (1e-5, 0.1)})
+    # Whole periods between the sample a command is computed from and the
+    # moment it reaches the valve: 1 on a CAN rig (command of cycle k acts in k+1).
+    command_delay_cycles: int = field(default=1, metadata={"range": (0, 100)})
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    duration_s: float = field(default=20.0, metadata={"range_open": (0.0, 1e6)})
+    # Start of the steady window over which errors are reported (paper: 10 s of 20 s).
+    steady_start_s: float = field(default=10.0, metadata={"range": (0.0, 1e6)})
+    # A run counts as diverged above this |error| or |command|.
+    divergence_error_m: float = field(default=0.5, metadata={"range_open": (0.0, 1e3)})
+    divergence_command_v: float = field(default=1000.0, metadata={"range_open": (0.0, 1e9)})
+
+    def __post_init__(self) -> None:
+        if self.steady_start_s >= self.duration_s:
+            fail("steady_start_s", f"must be below duration_s = {self.duration_s}")
+
+
+@dataclass(frozen=True)
+class ControllersConfig:
+    """All three controllers; ``arc_from_arcnn`` makes ARC = ARCNN minus its network."""
+
+    arcnn: ArcnnConfig = ArcnnConfig()
+    arc: ArcnnConfig = ArcnnConfig()
+    arc_from_arcnn: bool = True
+    pid: PidConfig = PidConfig()
+    velocity: VelocityConfig = VelocityConfig()
+
+    def arc_effective(self) -> ArcnnConfig:
+        if self.arc_from_arcnn:
+            return dataclasses.replace(self.arcnn, network=NetworkConfig(channel="none"))
+        return self.arc
+
+
+@dataclass(frozen=True)
+class Config:
+    name: str = "unnamed"
+    loop: LoopTiming = LoopTiming()
+    plant: PlantParams = PlantParams()
+    sensors: SensorConfig = SensorConfig()
+    model: NominalModel = NominalModel()
+    controllers: ControllersConfig = ControllersConfig()
+    trajectory: TrajectoryConfig = TrajectoryConfig()
+    sim: SimConfig = SimConfig()
+    source_path: str = ""
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError("", f"cannot read config {path}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError("", f"{path}: not valid YAML: {exc}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError("", f"{path}: top level must be a mapping")
+    data = dict(data)
+    data["source_path"] = str(path)
+    return build(Config, data)

@@ -1,0 +1,161 @@
+"""Reference trajectories with analytic derivatives up to third order.
+
+Each trajectory is a small object with ``eval(t) -> (x, ẋ, ẍ, x⃛)`` on its
+own time axis starting at 0; :class:`Reference` places it in the loop's time
+and position (``origin_s``, ``offset_m``) so that arming can start the motion
+from the measured position without a step.  Pure math: no I/O, no clock.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+def _window(t: float, a: float) -> tuple[float, float, float, float]:
+    """``f = 1 - exp(-a t³)`` and its first three derivatives (the paper's soft start)."""
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if a <= 0.0:
+        return 1.0, 0.0, 0.0, 0.0
+    t2 = t * t
+    t3 = t2 * t
+    e = math.exp(-a * t3)
+    f = 1.0 - e
+    f1 = 3.0 * a * t2 * e
+    f2 = (6.0 * a * t - 9.0 * a * a * t2 * t2) * e
+    f3 = (6.0 * a - 54.0 * a * a * t3 + 27.0 * a * a * a * t3 * t3) * e
+    return f, f1, f2, f3
+
+
+def _product(g, f):
+    """Derivatives of ``g·f`` from those of ``g`` and ``f`` (Leibniz)."""
+    g0, g1, g2, g3 = g
+    f0, f1, f2, f3 = f
+    return (
+        g0 * f0,
+        g1 * f0 + g0 * f1,
+        g2 * f0 + 2.0 * g1 * f1 + g0 * f2,
+        g3 * f0 + 3.0 * g2 * f1 + 3.0 * g1 * f2 + g0 * f3,
+    )
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Which reference to track; ``kind`` chooses the parameters that apply.
+
+    - ``paper``: ``amplitude_m * sin(ω t) * (1 - exp(-ramp_coefficient t³))``
+      with ω = 2π·frequency_hz; the defaults give the paper's
+      ``sin(t)(1 - exp(-0.01 t³))``.
+    - ``sines``: ``Σ aᵢ sin(2π fᵢ t + φᵢ)`` under the same soft start.
+    - ``point_to_point``: C³ moves (7th-order polynomial, zero velocity,
+      acceleration and jerk at both ends) between 0 and ``distance_m``,
+      each taking ``move_time_s``, with ``dwell_s`` at either end.
+    """
+
+    kind: str = field(default="paper", metadata={"choices": ("paper", "sines", "point_to_point")})
+    amplitude_m: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
+    frequency_hz: float = field(default=1.0 / (2.0 * math.pi), metadata={"range": (0.0, 1000.0)})
+    ramp_coefficient: float = field(default=0.01, metadata={"range": (0.0, 1e6)})
+    sine_amplitudes_m: tuple[float, ...] = (0.5, 0.2)
+    sine_frequencies_hz: tuple[float, ...] = (0.2, 0.7)
+    sine_phases_rad: tuple[float, ...] = (0.0, 0.0)
+    distance_m: float = field(default=0.5, metadata={"range": (-100.0, 100.0)})
+    move_time_s: float = field(default=2.0, metadata={"range_open": (0.0, 1e6)})
+    dwell_s: float = field(default=1.0, metadata={"range": (0.0, 1e6)})
+
+    def __post_init__(self) -> None:
+        n = len(self.sine_amplitudes_m)
+        if len(self.sine_frequencies_hz) != n or len(self.sine_phases_rad) != n:
+            from runtime.configschema import fail
+
+            fail("sine_frequencies_hz", "sine_amplitudes_m, sine_frequencies_hz and "
+                 "sine_phases_rad must have the same length")
+
+
+class PaperSine:
+    """``A sin(ωt)(1 - exp(-a t³))``, the paper's ``x1d`` by default."""
+
+    def __init__(self, amplitude: float = 1.0, omega: float = 1.0, ramp: float = 0.01):
+        self.amplitude, self.omega, self.ramp = amplitude, omega, ramp
+
+    def eval(self, t: float) -> tuple[float, float, float, float]:
+        a, w = self.amplitude, self.omega
+        s, c = math.sin(w * t), math.cos(w * t)
+        g = (a * s, a * w * c, -a * w * w * s, -a * w * w * w * c)
+        return _product(g, _window(t, self.ramp))
+
+
+class SumOfSines:
+    """``Σ aᵢ sin(ωᵢ t + φᵢ)`` under the soft start window."""
+
+    def __init__(self, amplitudes, omegas, phases, ramp: float = 0.01):
+        self.terms = tuple(zip(amplitudes, omegas, phases))
+        self.ramp = ramp
+
+    def eval(self, t: float) -> tuple[float, float, float, float]:
+        g0 = g1 = g2 = g3 = 0.0
+        for a, w, p in self.terms:
+            s, c = math.sin(w * t + p), math.cos(w * t + p)
+            g0 += a * s
+            g1 += a * w * c
+            g2 -= a * w * w * s
+            g3 -= a * w * w * w * c
+        return _product((g0, g1, g2, g3), _window(t, self.ramp))
+
+
+class PointToPoint:
+    """Back-and-forth C³ moves of ``distance`` with dwells, starting with a dwell."""
+
+    def __init__(self, distance: float, move_time: float, dwell: float):
+        self.distance, self.move_time, self.dwell = distance, move_time, dwell
+
+    def eval(self, t: float) -> tuple[float, float, float, float]:
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0, 0.0
+        T, D, L = self.move_time, self.dwell, self.distance
+        cycle = 2.0 * (T + D)
+        tc = t % cycle
+        if tc < D:
+            return 0.0, 0.0, 0.0, 0.0
+        if tc < D + T:
+            start, sign, tau = 0.0, 1.0, (tc - D) / T
+        elif tc < 2.0 * D + T:
+            return L, 0.0, 0.0, 0.0
+        else:
+            start, sign, tau = L, -1.0, (tc - 2.0 * D - T) / T
+        # s(τ) = 35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷: the lowest-order polynomial with
+        # zero first to third derivatives at both ends.
+        t2 = tau * tau
+        t3 = t2 * tau
+        t4 = t3 * tau
+        s0 = t4 * (35.0 - 84.0 * tau + 70.0 * t2 - 20.0 * t3)
+        s1 = t3 * (140.0 - 420.0 * tau + 420.0 * t2 - 140.0 * t3)
+        s2 = t2 * (420.0 - 1680.0 * tau + 2100.0 * t2 - 840.0 * t3)
+        s3 = tau * (840.0 - 5040.0 * tau + 8400.0 * t2 - 4200.0 * t3)
+        k = sign * L
+        return start + k * s0, k * s1 / T, k * s2 / (T * T), k * s3 / (T * T * T)
+
+
+def make_trajectory(cfg: TrajectoryConfig):
+    if cfg.kind == "paper":
+        return PaperSine(cfg.amplitude_m, 2.0 * math.pi * cfg.frequency_hz, cfg.ramp_coefficient)
+    if cfg.kind == "sines":
+        return SumOfSines(cfg.sine_amplitudes_m,
+                          [2.0 * math.pi * f for f in cfg.sine_frequencies_hz],
+                          cfg.sine_phases_rad, cfg.ramp_coefficient)
+    return PointToPoint(cfg.distance_m, cfg.move_time_s, cfg.dwell_s)
+
+
+class Reference:
+    """A trajectory placed at ``origin_s`` in loop time and ``offset_m`` in position."""
+
+    __slots__ = ("trajectory", "origin_s", "offset_m")
+
+    def __init__(self, trajectory, origin_s: float = 0.0, offset_m: float = 0.0):
+        self.trajectory = trajectory
+        self.origin_s = origin_s
+        self.offset_m = offset_m
+
+    def eval(self, t: float) -> tuple[float, float, float, float]:
+        x, v, a, j = self.trajectory.eval(t - self.origin_s)
+        return x + self.offset_m, v, a, j
