@@ -20,7 +20,10 @@ from runtime.estimators import VelocityConfig
 from runtime.trajectories import TrajectoryConfig
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_CONFIG = PACKAGE_ROOT / "configs" / "emulated-rig.yaml"
+CONFIG_DIR = PACKAGE_ROOT / "configs"
+if not CONFIG_DIR.is_dir():  # a non-editable install ships them as a package
+    from arcnn_hil_configs import CONFIG_DIR
+DEFAULT_CONFIG = CONFIG_DIR / "emulated-rig.yaml"
 
 
 @dataclass(frozen=True)

@@ -463,6 +463,7 @@ class ArcnnController:
         self.valve_gain_hat = self.cfg.valve_gain_init
         self.z1 = self.z2 = self.z3 = 0.0
         self.alpha2 = 0.0
+        self.da_dt = self.da_dx1 = self.da_dx2 = 0.0
         self.disturbance_estimate = 0.0
         self.reference_position = position_m
         self.raw_command = 0.0
@@ -584,6 +585,7 @@ class ArcnnController:
 
         self.z1, self.z2, self.z3 = z1, z2, z3
         self.alpha2 = alpha2
+        self.da_dt, self.da_dx1, self.da_dx2 = da_dt, da_dx1, da_dx2
         self.raw_command = u_raw
         self.saturated = saturated
         self.reference_position = yd

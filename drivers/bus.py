@@ -1,0 +1,377 @@
+"""The CAN link: python-can behind ``send(can_id, data)`` / ``recv() -> (can_id, data, t_rx_ns)``.
+
+:func:`open_link` builds a ``can.Bus`` from a :class:`BusConfig` (always with
+``ignore_config=True``, so ``~/.canrc`` or ``CAN_*`` variables cannot retarget
+a rig) and wraps it in a :class:`CanLink`.  Nothing above ``drivers/`` sees a
+``can.Message``.
+
+Per-interface arguments (python-can 4.6; checked in its source):
+
+* ``virtual``: one process only; ``bitrate``, ``fd`` and ``data_bitrate`` are
+  swallowed by ``**kwargs`` and ignored, so they are not passed; FD is
+  requested with ``protocol=CanProtocol.CAN_FD``.  ``VirtualBus.send`` puts
+  a deep copy into each receiver's queue and, with a bounded queue
+  (``kwargs: {rx_queue_size: N}``), blocks up to the timeout and then raises
+  — hence the mandatory send timeout.
+* ``udp_multicast``: no bitrate; ``fd`` defaults to **True** there, so it is
+  always passed explicitly; ``receive_own_messages=True`` raises
+  ``NotImplementedError`` (refused in :class:`BusConfig`); a bus receives its
+  own frames anyway (IP multicast loopback), which the software ID filter of
+  :meth:`CanLink.recv` drops.  Needs ``msgpack`` (python-can's ``multicast``
+  extra).  IPv4 groups work on ``lo`` in a private network namespace with a
+  ``224.0.0.0/4 dev lo`` route; the IPv6 default group does not.
+* ``socketcan``: bitrate is a property of the kernel interface (``ip link set
+  can0 type can bitrate ...``), so it is not passed; ``fd`` is.
+* any other interface gets ``bitrate`` (and ``data_bitrate`` with FD).
+
+``kwargs`` in the config adds interface-specific arguments verbatim.
+
+Bus load (:func:`bus_load_pct`) uses the worst-case frame length of classic
+CAN with an 11-bit ID (Davis et al., "CAN schedulability analysis: refuted,
+revisited and revised", 2007)::
+
+    bits(DLC) = 47 + 8*DLC + floor((34 + 8*DLC - 1) / 4)
+
+47 bits of frame overhead (SOF, ID, RTR, IDE, r0, DLC, CRC, delimiters, ACK,
+EOF and the 3-bit interframe space) plus the data, plus the worst-case stuff
+bits over the 34 + 8*DLC bits that are subject to stuffing.  An 8-byte frame
+is 135 bits, a 1-byte frame 65 bits.  CAN FD is not modelled (refused).
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from drivers import BusLoadError, BusOpenError, DriverConfigError, LayoutError
+
+__all__ = [
+    "BusConfig",
+    "CanLink",
+    "open_link",
+    "frame_bits",
+    "bus_load_pct",
+    "check_bus_load",
+    "live_links",
+    "INTERFACES",
+]
+
+#: Interface names python-can knows (``can.interfaces.VALID_INTERFACES``).
+INTERFACES: tuple[str, ...] = tuple(sorted(can.interfaces.VALID_INTERFACES))
+
+# Interfaces whose constructor ignores (or has no) bitrate argument.
+_NO_BITRATE = frozenset({"virtual", "udp_multicast", "socketcan"})
+# Frames recv() skips after its deadline before giving up (bounds a flood of foreign IDs).
+_MAX_SKIP = 256
+_RESERVED_KWARGS = frozenset({
+    "interface", "bustype", "channel", "bitrate", "fd", "data_bitrate",
+    "receive_own_messages", "can_filters", "ignore_config", "config_context",
+})
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """Config section ``bus``: which CAN interface and how to use it.
+
+    ``send_timeout_s`` bounds every send (``CanLink.send``'s default).
+    ``bus_load_limit_pct`` is the start-up budget :func:`check_bus_load`
+    enforces.  ``kwargs`` are extra python-can keyword arguments for the
+    interface (e.g. ``{rx_queue_size: 64}`` for ``virtual``).
+    """
+
+    interface: str = field(default="virtual", metadata={"choices": INTERFACES})
+    channel: str = "arcnn0"
+    bitrate: int = field(default=1_000_000, metadata={"range": (10_000, 1_000_000)})
+    fd: bool = False
+    data_bitrate: int | None = field(default=None, metadata={"range": (100_000, 12_000_000)})
+    send_timeout_s: float = field(default=1e-3, metadata={"range": (1e-6, 1.0)})
+    bus_load_limit_pct: float = field(default=60.0, metadata={"range": (1.0, 100.0)})
+    receive_own_messages: bool = False
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.data_bitrate is not None and not self.fd:
+            raise DriverConfigError("data_bitrate", "only meaningful with fd: true")
+        if self.data_bitrate is not None and self.data_bitrate < self.bitrate:
+            raise DriverConfigError("data_bitrate", f"{self.data_bitrate} is below the nominal bitrate {self.bitrate}")
+        if self.interface == "udp_multicast" and self.receive_own_messages:
+            raise DriverConfigError("receive_own_messages", "udp_multicast does not implement it (python-can)")
+        if not self.channel:
+            raise DriverConfigError("channel", "must not be empty")
+        for key in self.kwargs:
+            if not isinstance(key, str) or not key.isidentifier():
+                raise DriverConfigError(f"kwargs.{key}", "not a keyword argument name")
+            if key in _RESERVED_KWARGS:
+                raise DriverConfigError(f"kwargs.{key}", "set by the bus section itself; "
+                                        "use the field of that name (or it is not configurable)")
+
+
+# Strong references on purpose: a link that is dropped without close() stays
+# listed (and open) instead of being shut down silently by garbage collection,
+# so tests can see the leak.
+_live: dict[int, CanLink] = {}
+
+
+def live_links() -> list[CanLink]:
+    """Links opened and not yet closed, oldest first (tests assert this is empty)."""
+    return list(_live.values())
+
+
+def _bus_kwargs(cfg: BusConfig, can_filters: list | None) -> dict[str, Any]:
+    kw: dict[str, Any] = {
+        "interface": cfg.interface,
+        "channel": cfg.channel,
+        "ignore_config": True,
+        "receive_own_messages": cfg.receive_own_messages,
+    }
+    if can_filters is not None:
+        kw["can_filters"] = can_filters
+    if cfg.interface == "virtual":
+        if cfg.fd:
+            kw["protocol"] = can.CanProtocol.CAN_FD
+    else:
+        kw["fd"] = cfg.fd
+    if cfg.interface not in _NO_BITRATE:
+        kw["bitrate"] = cfg.bitrate
+        if cfg.fd and cfg.data_bitrate is not None:
+            kw["data_bitrate"] = cfg.data_bitrate
+    kw.update(cfg.kwargs)
+    return kw
+
+
+def open_link(
+    cfg: BusConfig,
+    *,
+    rx_ids: Iterable[int] | None = None,
+    can_filters: list[dict[str, Any]] | None = None,
+) -> CanLink:
+    """Open the bus described by ``cfg`` (set-up only; raises :class:`BusOpenError`).
+
+    ``rx_ids``: the only CAN IDs :meth:`CanLink.recv` returns (11-bit data
+    frames); they also become python-can ``can_filters`` (kernel filters on
+    socketcan) unless ``can_filters`` is given explicitly.  None accepts
+    every ID.
+    """
+    ids = None if rx_ids is None else frozenset(int(i) for i in rx_ids)
+    if ids is not None:
+        bad = [i for i in ids if not 0 <= i <= 0x7FF]
+        if bad:
+            raise BusOpenError(f"rx_ids {[hex(i) for i in bad]} are not 11-bit IDs")
+        if can_filters is None:
+            can_filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(ids)]
+    kw = _bus_kwargs(cfg, can_filters)
+    try:
+        bus = can.Bus(**kw)
+    except Exception as exc:  # noqa: BLE001 - set-up: every failure becomes BusOpenError
+        raise BusOpenError(
+            f"cannot open CAN interface={cfg.interface!r} channel={cfg.channel!r}: "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+    return CanLink(bus, cfg, ids)
+
+
+class CanLink:
+    """An open CAN bus speaking ``(can_id, bytes)``; one reader and one writer thread at most.
+
+    Counters, updated in place (the housekeeping thread reads them):
+    ``tx_frames``, ``tx_errors`` (failed or timed-out sends), ``rx_frames``
+    (returned by ``recv``), ``rx_error_frames`` (CAN error frames skipped),
+    ``rx_ignored`` (remote, extended or FD frames skipped), ``rx_foreign``
+    (IDs outside ``rx_ids``), ``rx_errors`` (exceptions from the backend's
+    receive).  ``last_tx_error`` / ``last_rx_error`` keep the latest exception
+    for the housekeeping thread to log.
+    """
+
+    def __init__(self, bus: can.BusABC, cfg: BusConfig, rx_ids: frozenset[int] | None):
+        self.bus = bus
+        self.cfg = cfg
+        self.interface = cfg.interface
+        self.channel = cfg.channel
+        self.rx_ids = rx_ids
+        self.send_timeout_s = cfg.send_timeout_s
+        self._fd = cfg.fd
+        self.closed = False
+        self.tx_frames = 0
+        self.tx_errors = 0
+        self.rx_frames = 0
+        self.rx_error_frames = 0
+        self.rx_ignored = 0
+        self.rx_foreign = 0
+        self.rx_errors = 0
+        self.last_tx_error: BaseException | None = None
+        self.last_rx_error: BaseException | None = None
+        _live[id(self)] = self
+
+    # -- loop path ----------------------------------------------------------------------
+
+    def send(self, can_id: int, data: bytes, timeout_s: float | None = None) -> bool:
+        """Send one 11-bit data frame; False (and ``tx_errors += 1``) if it failed or timed out.
+
+        Never blocks longer than ``timeout_s`` (default ``cfg.send_timeout_s``)
+        and never raises for bus errors.  Real-time safe: no logging, no
+        blocking without a timeout.
+        """
+        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=self._fd, check=False)
+        try:
+            self.bus.send(msg, self.send_timeout_s if timeout_s is None else timeout_s)
+        except (can.CanError, OSError) as exc:
+            self.tx_errors += 1
+            self.last_tx_error = exc
+            return False
+        self.tx_frames += 1
+        return True
+
+    def recv(self, timeout_s: float) -> tuple[int, bytes, int] | None:
+        """Wait at most ``timeout_s`` for an accepted frame: ``(can_id, data, t_rx_ns)`` or None.
+
+        ``t_rx_ns`` is ``time.monotonic_ns()`` when the frame reached this
+        process (``Message.timestamp`` is wall-clock and is not used).  Error
+        frames, remote/extended/FD frames and IDs outside ``rx_ids`` are
+        skipped and counted; the timeout covers the whole call (frames already
+        queued are still looked at after it, at most 256 skipped ones).
+        ``timeout_s`` 0 polls; it is required (no "wait forever").  Never raises (backend errors count ``rx_errors`` and return
+        None).  Real-time safe: no logging, no blocking beyond the timeout.
+        """
+        bus_recv = self.bus.recv
+        ids = self.rx_ids
+        mono = time.monotonic_ns
+        deadline = mono() + int(timeout_s * 1e9) if timeout_s > 0 else 0
+        remaining = timeout_s if timeout_s > 0 else 0.0
+        skipped = 0
+        while True:
+            try:
+                msg = bus_recv(remaining)
+            except (can.CanError, OSError, ValueError) as exc:
+                self.rx_errors += 1
+                self.last_rx_error = exc
+                return None
+            if msg is None:
+                return None
+            t_rx = mono()
+            if msg.is_error_frame:
+                self.rx_error_frames += 1
+            elif msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd):
+                self.rx_ignored += 1
+            elif ids is not None and msg.arbitration_id not in ids:
+                self.rx_foreign += 1
+            else:
+                self.rx_frames += 1
+                return msg.arbitration_id, bytes(msg.data), t_rx
+            skipped += 1
+            left = deadline - t_rx
+            if left > 0:
+                remaining = left * 1e-9
+            elif skipped < _MAX_SKIP:
+                remaining = 0.0  # past the deadline: only take what is already queued
+            else:
+                return None
+
+    def drain(self, handler: Callable[[int, bytes, int], Any], max_frames: int) -> int:
+        """Hand every frame already waiting (up to ``max_frames``) to ``handler``; never waits.
+
+        Returns the number handled.  Real-time safe if ``handler`` is.
+        """
+        n = 0
+        recv = self.recv
+        while n < max_frames:
+            frame = recv(0.0)
+            if frame is None:
+                break
+            handler(*frame)
+            n += 1
+        return n
+
+    # -- housekeeping -------------------------------------------------------------------
+
+    @property
+    def state(self) -> str:
+        """``"active"``, ``"passive"`` or ``"error"`` (bus off) where the backend reports it.
+
+        Not for the loop path (some backends make a driver call).
+        """
+        try:
+            st = self.bus.state
+        except (NotImplementedError, can.CanError, OSError):
+            return "active"
+        return {can.BusState.ACTIVE: "active", can.BusState.PASSIVE: "passive",
+                can.BusState.ERROR: "error"}.get(st, "active")
+
+    @property
+    def bus_off(self) -> bool:
+        return self.state == "error"
+
+    def stats(self) -> dict[str, int]:
+        """A snapshot of the counters (allocates; housekeeping only)."""
+        return {k: getattr(self, k) for k in (
+            "tx_frames", "tx_errors", "rx_frames", "rx_error_frames", "rx_ignored", "rx_foreign", "rx_errors")}
+
+    def close(self) -> None:
+        """Shut the bus down (idempotent)."""
+        if not self.closed:
+            self.closed = True
+            _live.pop(id(self), None)
+            self.bus.shutdown()
+
+    def __enter__(self) -> CanLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"CanLink(interface={self.interface!r}, channel={self.channel!r}, closed={self.closed})"
+
+
+# --------------------------------------------------------------------------------------
+# Bus load
+
+
+def frame_bits(dlc: int) -> int:
+    """Worst-case length in bits of a classic CAN 11-bit data frame, interframe space included."""
+    if not 0 <= dlc <= 8:
+        raise LayoutError(f"classic CAN DLC {dlc} is not in 0..8")
+    return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
+
+
+def bus_load_pct(layout, bitrate: int, frames_per_s: Mapping[str, float] | None = None) -> float:
+    """Worst-case bus load in percent of ``bitrate`` for the given frame rates.
+
+    ``frames_per_s`` maps logical frame names to rates (default: every frame
+    of ``layout`` at its nominal period).  See the module docstring for the
+    formula.
+    """
+    if bitrate <= 0:
+        raise ValueError("bitrate must be > 0")
+    rates = layout.nominal_rates() if frames_per_s is None else frames_per_s
+    bits = 0.0
+    for name, rate in rates.items():
+        if name not in layout:
+            raise LayoutError(f"bus load: unknown frame {name!r}; known: {list(layout.frames)}")
+        if rate < 0:
+            raise ValueError(f"bus load: negative rate for {name!r}")
+        bits += frame_bits(layout[name].dlc) * rate
+    return 100.0 * bits / bitrate
+
+
+def check_bus_load(layout, cfg: BusConfig, frames_per_s: Mapping[str, float] | None = None) -> float:
+    """:func:`bus_load_pct` at ``cfg.bitrate``; raise :class:`BusLoadError` above ``cfg.bus_load_limit_pct``.
+
+    Returns the figure for the start-up report.
+    """
+    if cfg.fd:
+        raise BusLoadError("bus load of CAN FD is not modelled; use classic CAN", float("nan"), cfg.bus_load_limit_pct)
+    rates = layout.nominal_rates() if frames_per_s is None else frames_per_s
+    load = bus_load_pct(layout, cfg.bitrate, rates)
+    if load > cfg.bus_load_limit_pct:
+        parts = ", ".join(
+            f"{n} {frame_bits(layout[n].dlc)} bit x {r:g}/s" for n, r in rates.items() if r
+        )
+        raise BusLoadError(
+            f"worst-case bus load {load:.1f}% at {cfg.bitrate} bit/s exceeds "
+            f"bus_load_limit_pct {cfg.bus_load_limit_pct:g}% ({parts})",
+            load, cfg.bus_load_limit_pct,
+        )
+    return load

@@ -1,0 +1,413 @@
+"""End-to-end protection of CAN payloads: CRC-8 SAE J1850 and an alive counter.
+
+The profile (AUTOSAR E2E Profile 1-like, "variant 1A": data ID in the CRC,
+CRC in byte 0, counter in the low nibble of byte 1 in our DBC, although any
+byte-aligned 8-bit CRC signal and any counter inside one byte work):
+
+* **CRC**: CRC-8 SAE J1850 — polynomial 0x1D, initial value 0xFF, final XOR
+  0xFF, no reflection (check value of ``b"123456789"`` is ``0x4B``) — over the
+  16-bit data ID, *low byte first then high byte*, followed by every payload
+  byte except the CRC byte, in byte order.  The data ID is per message and
+  configured in ``configs/frames.yaml``; it is never sent, so a frame that is
+  decoded with another message's layout (a wrong ID, a stale DBC) fails the
+  CRC.
+* **Alive counter**: for an ``n``-bit counter signal the sender counts
+  ``0 .. 2**n - 2`` and wraps (modulo ``2**n - 1``); the all-ones value is
+  never sent and is rejected as ``COUNTER_INVALID``.  With the 4-bit counter
+  of our DBC that is profile 1's 0..14, 15 invalid.
+  :meth:`drivers.layout.FrameCodec.encode` takes any non-negative integer and
+  writes it modulo that range, so a sender can pass its free-running cycle
+  count.
+
+Checker semantics (:class:`E2EChecker.check`, one checker per received frame):
+
+====================  ========  ================================================
+status                accepted  when
+====================  ========  ================================================
+``OK``                yes       counter advanced by exactly 1
+``OK_SOME_LOST``      yes       advanced by 2..``max_delta``; ``delta - 1``
+                                added to ``lost``
+``OK_SYNC``           yes       first good frame after construction or
+                                :meth:`E2EChecker.reset`, or the frame that
+                                completes a resynchronisation (below); the
+                                counter is adopted, losses are unknown
+``WRONG_LENGTH``      no        ``len(data)`` is not the message's DLC
+``CRC_ERROR``         no        CRC mismatch (counter not even looked at)
+``COUNTER_INVALID``   no        the reserved all-ones counter value
+``REPEATED``          no        same counter as the last accepted frame
+                                (duplicate or replay)
+``COUNTER_JUMP``      no        advanced by more than ``max_delta`` (or went
+                                backwards, which modulo arithmetic cannot tell
+                                apart)
+====================  ========  ================================================
+
+A rejected frame never changes the acceptance state — the last accepted
+counter and the receipt time of the last accepted frame — so one corrupt,
+replayed or misrouted frame cannot make the next genuine frame look wrong:
+after a single ``COUNTER_JUMP`` the next frame carrying the expected counter is
+accepted as ``OK``.
+
+**Resynchronisation.**  If the sender really restarted, or more than
+``max_delta`` frames were lost, every later frame would be a jump relative to
+the frozen state.  Unlike AUTOSAR P1 (which adopts the jumped counter at once)
+the checker keeps a separate *candidate* sequence: ``resync_frames``
+consecutive CRC-valid frames whose counters each advance by exactly 1 from the
+previous rejected frame are needed; the last of them is accepted as
+``OK_SYNC`` and becomes the new state (``resyncs`` is counted).  Any accepted
+frame clears the candidate.  ``resync_frames = 0`` disables this; then only
+:meth:`E2EChecker.reset` (the supervisor's explicit re-arm) re-locks.
+
+**Freshness.**  ``age_ns(now)`` is ``now - t_rx_ns`` of the last *accepted*
+frame, where ``t_rx_ns`` is the ``time.monotonic_ns()`` stamp
+:meth:`drivers.bus.CanLink.recv` put on it at receipt (not the sender's time
+and not ``Message.timestamp``).  Rejected frames do not refresh it.  Before
+the first accepted frame the age is :data:`NEVER` and the frame is not fresh.
+``is_fresh(now, timeout)`` is ``age <= timeout``; the usual timeout is a
+multiple of the frame period (:attr:`E2EConfig.stale_periods`).  ``healthy``
+adds the "invalid after a few bad frames in a row" rule
+(``consecutive_errors < max_consecutive_errors``).
+"""
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from drivers import DriverConfigError, LayoutError
+
+__all__ = [
+    "CRC8_TABLE",
+    "crc8_j1850",
+    "crc8_j1850_update",
+    "compile_crc",
+    "E2ESpec",
+    "E2EConfig",
+    "E2EStatus",
+    "E2EChecker",
+    "is_accepted",
+    "NEVER",
+    "OK",
+    "OK_SOME_LOST",
+    "OK_SYNC",
+    "WRONG_LENGTH",
+    "CRC_ERROR",
+    "COUNTER_INVALID",
+    "REPEATED",
+    "COUNTER_JUMP",
+]
+
+_POLY = 0x1D
+
+
+def _make_table() -> bytes:
+    table = bytearray(256)
+    for i in range(256):
+        crc = i
+        for _ in range(8):
+            crc = ((crc << 1) ^ _POLY) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table[i] = crc
+    return bytes(table)
+
+
+#: 256-entry lookup table of CRC-8 poly 0x1D (MSB first).
+CRC8_TABLE: bytes = _make_table()
+
+
+def crc8_j1850_update(register: int, data: bytes) -> int:
+    """Feed ``data`` into a raw CRC-8/J1850 register (no final XOR): for chaining."""
+    t = CRC8_TABLE
+    for b in data:
+        register = t[register ^ b]
+    return register
+
+
+def crc8_j1850(data: bytes, init: int = 0xFF) -> int:
+    """CRC-8 SAE J1850 of ``data``: poly 0x1D, ``init`` (0xFF), final XOR 0xFF.
+
+    ``crc8_j1850(b"123456789") == 0x4B``.
+    """
+    return crc8_j1850_update(init & 0xFF, data) ^ 0xFF
+
+
+def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], int]:
+    """Build ``f(payload) -> crc`` for one message (done once, at layout load).
+
+    ``f`` computes the E2E CRC described in the module docstring over a
+    ``length``-byte payload, skipping byte ``crc_index`` (whatever it holds).
+    The data-ID bytes are folded into a constant start register and the byte
+    loop is unrolled, so a call costs a few hundred nanoseconds.
+    Real-time safe: no logging, no blocking, no allocation beyond ints.
+    """
+    if not 0 <= data_id <= 0xFFFF:
+        raise LayoutError(f"E2E data ID {data_id!r} is not a 16-bit value")
+    if not 0 <= crc_index < length <= 64:
+        raise LayoutError(f"CRC byte {crc_index} is outside a {length}-byte payload")
+    start = crc8_j1850_update(0xFF, bytes((data_id & 0xFF, data_id >> 8)))
+    body = [i for i in range(length) if i != crc_index]
+    lines = ["def crc(d, T=T):"]
+    if not body:
+        lines.append(f"    return {start ^ 0xFF}")
+    else:
+        lines.append(f"    c = T[{start} ^ d[{body[0]}]]")
+        for i in body[1:]:
+            lines.append(f"    c = T[c ^ d[{i}]]")
+        lines.append("    return c ^ 0xFF")
+    namespace: dict = {"T": CRC8_TABLE}
+    exec(compile("\n".join(lines), f"<e2e crc id=0x{data_id:04x}>", "exec"), namespace)  # noqa: S102
+    fn = namespace["crc"]
+    fn.__doc__ = f"E2E CRC-8/J1850 of a {length}-byte payload, data ID 0x{data_id:04x}, CRC byte {crc_index}."
+    return fn
+
+
+@dataclass(frozen=True)
+class E2ESpec:
+    """Where the E2E fields of one message live (built by :mod:`drivers.layout`)."""
+
+    name: str
+    data_id: int
+    length: int          # DLC in bytes
+    crc_index: int       # byte index of the 8-bit CRC
+    counter_index: int   # byte holding the counter
+    counter_shift: int   # bit offset of the counter's LSB inside that byte
+    counter_bits: int    # counter width; values 0 .. 2**bits - 2 are sent
+
+    @property
+    def counter_modulo(self) -> int:
+        return (1 << self.counter_bits) - 1
+
+
+@dataclass(frozen=True)
+class E2EConfig:
+    """Receiver-side E2E tuning (one section for every checked frame).
+
+    ``max_delta``: largest accepted counter advance (``delta - 1`` frames are
+    counted as lost).  ``resync_frames``: consecutive in-order frames needed to
+    re-lock after a jump (0: only an explicit reset re-locks).
+    ``stale_periods``: a frame is stale once its age exceeds this many
+    nominal periods.  ``max_consecutive_errors``: rejected frames in a row
+    after which :meth:`E2EChecker.healthy` is False even if still fresh.
+    """
+
+    max_delta: int = field(default=3, metadata={"range": (1, 7)})
+    resync_frames: int = field(default=3, metadata={"range": (0, 14)})
+    stale_periods: float = field(default=5.0, metadata={"range": (1.0, 1000.0)})
+    max_consecutive_errors: int = field(default=3, metadata={"range": (1, 1000)})
+
+
+class E2EStatus(enum.IntEnum):
+    """Result of :meth:`E2EChecker.check`; values ``<= OK_SYNC`` are accepted."""
+
+    OK = 0
+    OK_SOME_LOST = 1
+    OK_SYNC = 2
+    WRONG_LENGTH = 3
+    CRC_ERROR = 4
+    COUNTER_INVALID = 5
+    REPEATED = 6
+    COUNTER_JUMP = 7
+
+
+# Plain-int aliases: what check() returns (cheaper to compare than enum members).
+OK = 0
+OK_SOME_LOST = 1
+OK_SYNC = 2
+WRONG_LENGTH = 3
+CRC_ERROR = 4
+COUNTER_INVALID = 5
+REPEATED = 6
+COUNTER_JUMP = 7
+
+#: ``age_ns`` before any frame was accepted.
+NEVER = (1 << 63) - 1
+
+
+def is_accepted(status: int) -> bool:
+    """True for ``OK``, ``OK_SOME_LOST`` and ``OK_SYNC``."""
+    return status <= OK_SYNC
+
+
+class E2EChecker:
+    """Receiver state of one protected frame; see the module docstring.
+
+    Counters (updated in place, read by the housekeeping thread):
+    ``accepted``, ``lost``, ``crc_errors``, ``counter_errors`` (invalid,
+    repeated or jumped), ``length_errors``, ``resyncs`` and
+    ``consecutive_errors`` (the current streak of rejected frames; reset by
+    any accepted frame).  ``last_status`` is the latest result.
+    """
+
+    __slots__ = (
+        "spec", "max_delta", "resync_frames", "max_consecutive_errors", "timeout_ns",
+        "_crc", "_length", "_crc_index", "_cnt_index", "_cnt_shift", "_cnt_mask",
+        "_cnt_modulo", "_synced", "_last_counter", "_t_last_ns", "_cand_counter",
+        "_cand_run", "accepted", "lost", "crc_errors", "counter_errors",
+        "length_errors", "resyncs", "consecutive_errors", "last_status",
+    )
+
+    def __init__(
+        self,
+        spec: E2ESpec,
+        max_delta: int = 3,
+        resync_frames: int = 3,
+        *,
+        timeout_ns: int | None = None,
+        max_consecutive_errors: int = 3,
+    ):
+        modulo = spec.counter_modulo
+        if not 1 <= max_delta < modulo:
+            raise DriverConfigError("max_delta", f"{max_delta} must be in 1..{modulo - 1} for a "
+                                    f"{spec.counter_bits}-bit counter ({spec.name})")
+        if resync_frames < 0:
+            raise DriverConfigError("resync_frames", f"{resync_frames} must be >= 0")
+        self.spec = spec
+        self.max_delta = max_delta
+        self.resync_frames = resync_frames
+        self.max_consecutive_errors = max_consecutive_errors
+        self.timeout_ns = timeout_ns
+        self._crc = compile_crc(spec.data_id, spec.length, spec.crc_index)
+        self._length = spec.length
+        self._crc_index = spec.crc_index
+        self._cnt_index = spec.counter_index
+        self._cnt_shift = spec.counter_shift
+        self._cnt_mask = (1 << spec.counter_bits) - 1
+        self._cnt_modulo = modulo
+        self.accepted = 0
+        self.lost = 0
+        self.crc_errors = 0
+        self.counter_errors = 0
+        self.length_errors = 0
+        self.resyncs = 0
+        self.consecutive_errors = 0
+        self.last_status = -1
+        self.reset()
+
+    @classmethod
+    def for_codec(cls, codec, cfg: E2EConfig | None = None) -> E2EChecker:
+        """Checker for a :class:`drivers.layout.FrameCodec` with E2E fields.
+
+        The default ``timeout_ns`` is ``cfg.stale_periods * codec.period_s``.
+        """
+        cfg = E2EConfig() if cfg is None else cfg
+        if codec.e2e is None:
+            raise LayoutError(f"frame {codec.name!r} has no counter/CRC to check")
+        timeout_ns = int(round(cfg.stale_periods * codec.period_s * 1e9)) if codec.period_s else None
+        return cls(codec.e2e, cfg.max_delta, cfg.resync_frames, timeout_ns=timeout_ns,
+                   max_consecutive_errors=cfg.max_consecutive_errors)
+
+    def reset(self) -> None:
+        """Forget the sequence: the next good frame is accepted as ``OK_SYNC``.
+
+        Statistics are kept; freshness restarts from :data:`NEVER`.
+        """
+        self._synced = False
+        self._last_counter = -1
+        self._t_last_ns = None
+        self._cand_counter = -1
+        self._cand_run = 0
+
+    def _reject(self, status: int) -> int:
+        self.consecutive_errors += 1
+        self.last_status = status
+        return status
+
+    def check(self, data: bytes, t_rx_ns: int) -> int:
+        """Check one received payload; return a status (module constants).
+
+        Real-time safe: no logging, no blocking, no allocation beyond ints.
+        A rejected frame leaves the acceptance state untouched.
+        """
+        if len(data) != self._length:
+            self.length_errors += 1
+            return self._reject(WRONG_LENGTH)
+        if self._crc(data) != data[self._crc_index]:
+            self.crc_errors += 1
+            return self._reject(CRC_ERROR)
+        counter = (data[self._cnt_index] >> self._cnt_shift) & self._cnt_mask
+        if counter == self._cnt_mask:
+            self.counter_errors += 1
+            return self._reject(COUNTER_INVALID)
+        if not self._synced:
+            status = OK_SYNC
+        else:
+            delta = (counter - self._last_counter) % self._cnt_modulo
+            if delta == 1:
+                status = OK
+            elif delta == 0:
+                self.counter_errors += 1
+                return self._reject(REPEATED)
+            elif delta <= self.max_delta:
+                self.lost += delta - 1
+                status = OK_SOME_LOST
+            else:
+                self.counter_errors += 1
+                # Candidate sequence for resynchronisation (not acceptance state).
+                if self._cand_run and (counter - self._cand_counter) % self._cnt_modulo == 1:
+                    self._cand_run += 1
+                else:
+                    self._cand_run = 1
+                self._cand_counter = counter
+                if self.resync_frames and self._cand_run >= self.resync_frames:
+                    self.resyncs += 1
+                    status = OK_SYNC
+                else:
+                    return self._reject(COUNTER_JUMP)
+        self._synced = True
+        self._last_counter = counter
+        self._t_last_ns = t_rx_ns
+        self._cand_run = 0
+        self.accepted += 1
+        self.consecutive_errors = 0
+        self.last_status = status
+        return status
+
+    @property
+    def last_counter(self) -> int:
+        """Counter of the last accepted frame (-1 before the first)."""
+        return self._last_counter
+
+    @property
+    def t_last_ns(self) -> int | None:
+        """Receipt stamp of the last accepted frame (None before the first)."""
+        return self._t_last_ns
+
+    def age_ns(self, now_ns: int) -> int:
+        """``now_ns`` minus the receipt stamp of the last accepted frame, or :data:`NEVER`.
+
+        Real-time safe: no logging, no blocking.
+        """
+        t = self._t_last_ns
+        return NEVER if t is None else now_ns - t
+
+    def is_fresh(self, now_ns: int, timeout_ns: int | None = None) -> bool:
+        """True if a frame was accepted no more than ``timeout_ns`` before ``now_ns``.
+
+        ``timeout_ns`` defaults to the checker's ``timeout_ns``.
+        Real-time safe: no logging, no blocking.
+        """
+        t = self._t_last_ns
+        if t is None:
+            return False
+        if timeout_ns is None:
+            timeout_ns = self.timeout_ns
+            if timeout_ns is None:
+                raise ValueError("no timeout_ns given and none configured")
+        return now_ns - t <= timeout_ns
+
+    def healthy(self, now_ns: int, timeout_ns: int | None = None) -> bool:
+        """Fresh, and fewer than ``max_consecutive_errors`` rejections in a row.
+
+        Real-time safe: no logging, no blocking.
+        """
+        return self.consecutive_errors < self.max_consecutive_errors and self.is_fresh(now_ns, timeout_ns)
+
+    def stats(self) -> dict[str, int]:
+        """A snapshot of the counters (for the housekeeping thread; allocates)."""
+        return {
+            "accepted": self.accepted,
+            "lost": self.lost,
+            "crc_errors": self.crc_errors,
+            "counter_errors": self.counter_errors,
+            "length_errors": self.length_errors,
+            "resyncs": self.resyncs,
+            "consecutive_errors": self.consecutive_errors,
+        }
