@@ -147,13 +147,15 @@ def open_link(
     *,
     rx_ids: Iterable[int] | None = None,
     can_filters: list[dict[str, Any]] | None = None,
+    clock_ns: Callable[[], int] = time.monotonic_ns,
 ) -> CanLink:
     """Open the bus described by ``cfg`` (set-up only; raises :class:`BusOpenError`).
 
     ``rx_ids``: the only CAN IDs :meth:`CanLink.recv` returns (11-bit data
     frames); they also become python-can ``can_filters`` (kernel filters on
     socketcan) unless ``can_filters`` is given explicitly.  None accepts
-    every ID.
+    every ID.  ``clock_ns`` stamps receipt (``time.monotonic_ns`` on a real
+    loop; lockstep simulation injects its simulated clock).
     """
     ids = None if rx_ids is None else frozenset(int(i) for i in rx_ids)
     if ids is not None:
@@ -170,7 +172,7 @@ def open_link(
             f"cannot open CAN interface={cfg.interface!r} channel={cfg.channel!r}: "
             f"{type(exc).__name__}: {exc}"
         ) from exc
-    return CanLink(bus, cfg, ids)
+    return CanLink(bus, cfg, ids, clock_ns)
 
 
 class CanLink:
@@ -185,8 +187,10 @@ class CanLink:
     for the housekeeping thread to log.
     """
 
-    def __init__(self, bus: can.BusABC, cfg: BusConfig, rx_ids: frozenset[int] | None):
+    def __init__(self, bus: can.BusABC, cfg: BusConfig, rx_ids: frozenset[int] | None,
+                 clock_ns: Callable[[], int] = time.monotonic_ns):
         self.bus = bus
+        self.clock_ns = clock_ns
         self.cfg = cfg
         self.interface = cfg.interface
         self.channel = cfg.channel
@@ -237,7 +241,7 @@ class CanLink:
         """
         bus_recv = self.bus.recv
         ids = self.rx_ids
-        mono = time.monotonic_ns
+        mono = self.clock_ns
         deadline = mono() + int(timeout_s * 1e9) if timeout_s > 0 else 0
         remaining = timeout_s if timeout_s > 0 else 0.0
         skipped = 0

@@ -1,0 +1,152 @@
+"""latency-test: logic on a FakeClock, one very short real run (structure only)."""
+from __future__ import annotations
+
+import argparse
+import copy
+import gc
+import json
+import os
+import sys
+
+import pytest
+
+from runtime.configschema import ConfigError
+from runtime.latency_test import REPORT_SCHEMA, format_report, register, run_latency_test, verdict
+from runtime.timing import FakeClock, LoopConfig
+
+P = 1_000_000
+
+
+def test_fake_clock_run_is_exact():
+    r = run_latency_test(1000, 0.5, clock=FakeClock())
+    assert r["schema"] == REPORT_SCHEMA and set(r) == {"schema", "test", "realtime", "loop", "verdict"}
+    loop = r["loop"]
+    assert loop["cycles"] == 500 and loop["missed_total"] == 0 and loop["elapsed_s"] == 0.5
+    assert r["realtime"] == [] and r["test"]["clock"] == "injected"
+    assert r["verdict"]["band"] == "good"
+    json.dumps(r)
+
+
+def test_work_stalls_and_overruns_are_attributed():
+    clock = FakeClock()
+
+    def work(cycle):
+        clock.advance(100_000)
+        if cycle == 100:
+            clock.advance(2_500_000)  # own overrun: arrives 1.6 ms late, 1 skipped
+        if cycle == 200:
+            clock.stall(3_500_000)  # off-CPU: the machine; arrives 2.6 ms late, 2 skipped
+
+    r = run_latency_test(1000, 1.0, clock=clock, work=work)
+    loop = r["loop"]
+    assert (loop["missed_own"], loop["missed_stall"], loop["stall_events"]) == (1, 2, 1)
+    assert loop["overruns_own"] == 1 and loop["overruns_stall"] == 1
+    assert loop["cycles"] + loop["missed_total"] == 1000
+    assert loop["compute_us"]["max"] == pytest.approx(3600.0, rel=0.02)
+    text = format_report(r)
+    assert "own overrun 1" in text and "machine stall 2 in 1 stall(s)" in text
+    assert "compute (work)" in text and "verdict: GOOD" in text
+
+
+def test_long_stall_is_unfit():
+    clock = FakeClock()
+    r = run_latency_test(1000, 1.0, cfg=LoopConfig(stall_fault_s=0.1), clock=clock,
+                         work=lambda c: clock.stall(150 * P) if c == 10 else None)
+    assert r["verdict"]["band"] == "unfit" and r["loop"]["faults"] == ["stall"]
+
+
+def test_sleep_overshoot_beyond_margin_shows_in_scheduling_latency():
+    r = run_latency_test(1000, 0.2, cfg=LoopConfig(spin_margin_s=0.0), clock=FakeClock(sleep_overshoot_ns=30_000))
+    s = r["loop"]["sched_latency_us"]
+    assert s["p50"] == pytest.approx(30.0, rel=0.02) and r["verdict"]["band"] == "usable"
+
+
+def _report(p99, mx, count=1000, stall_us=0.0):
+    base = run_latency_test(1000, 0.01, clock=FakeClock())
+    r = copy.deepcopy(base)
+    r["loop"]["sched_latency_us"].update(p99=p99, max=mx, count=count)
+    r["loop"]["longest_stall_us"] = stall_us
+    return r
+
+
+@pytest.mark.parametrize(
+    "p99, mx, count, stall_us, band",
+    [
+        (5.0, 50.0, 1000, 0.0, "good"),
+        (10.0, 100.0, 1000, 0.0, "good"),
+        (10.0, 101.0, 1000, 0.0, "usable"),
+        (40.0, 450.0, 1000, 0.0, "usable"),
+        (40.0, 600.0, 1000, 0.0, "poor"),
+        (80.0, 100.0, 1000, 0.0, "poor"),
+        (5.0, 50.0, 1000, 600_000.0, "unfit"),
+        (None, None, 0, 0.0, "no-data"),
+    ],
+)
+def test_verdict_bands(p99, mx, count, stall_us, band):
+    assert verdict(_report(p99, mx, count, stall_us))["band"] == band
+
+
+def test_bad_arguments():
+    with pytest.raises(ConfigError):
+        run_latency_test(0, 1.0, clock=FakeClock())
+    with pytest.raises(ConfigError):
+        run_latency_test(1e6, 1.0, clock=FakeClock())  # period below the 50 µs floor
+    with pytest.raises(ConfigError):
+        run_latency_test(1000, 0, clock=FakeClock())
+
+
+def test_progress_callback_runs_on_housekeeping_thread():
+    seen = []
+    clock = FakeClock()
+    clock.on_sleep = lambda c, t: None
+    r = run_latency_test(1000, 0.05, clock=clock, progress=seen.append, progress_interval_s=0.001)
+    assert r["loop"]["cycles"] == 50  # progress may or may not have ticked: no timing assumption
+    assert all("cycles" in s for s in seen)
+
+
+def test_short_real_run_structure_and_restore():
+    before = (os.sched_getscheduler(0), sorted(os.sched_getaffinity(0)), sys.getswitchinterval(), gc.isenabled())
+    r = run_latency_test(1000, 0.2, cfg=LoopConfig(lock_memory=False))
+    after = (os.sched_getscheduler(0), sorted(os.sched_getaffinity(0)), sys.getswitchinterval(), gc.isenabled())
+    assert after == before  # the process is put back as it was
+    assert r["test"]["clock"] == "monotonic"
+    names = [it["name"] for it in r["realtime"]]
+    assert names == ["rt_kernel", "sched_fifo", "cpu_affinity", "mlockall", "gc_freeze", "gil_switch_interval"]
+    assert all(isinstance(it["granted"], bool) for it in r["realtime"])
+    loop = r["loop"]
+    assert loop["cycles"] >= 1 and loop["cycles"] + loop["missed_total"] >= 200
+    assert loop["wake_latency_us"]["count"] == loop["cycles"]
+    assert r["verdict"]["band"] in {"good", "usable", "poor", "unfit", "no-data"}
+    assert "verdict:" in format_report(r)
+    json.dumps(r)
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog="arcnn-hil")
+    sub = ap.add_subparsers(dest="command")
+    register(sub)
+    return ap
+
+
+def test_cli_arguments():
+    a = _parser().parse_args(["latency-test"])
+    assert (a.rate_hz, a.duration_s, a.json, a.priority, a.cpu, a.spin_margin_us) == (1000.0, 60.0, False, None, None, None)
+    a = _parser().parse_args(["latency-test", "--rate-hz", "2000", "--duration-s", "5", "--json",
+                              "--priority", "0", "--cpu", "1,3", "--spin-margin-us", "150"])
+    assert (a.rate_hz, a.duration_s, a.json, a.priority, a.cpu, a.spin_margin_us) == (2000.0, 5.0, True, 0, (1, 3), 150.0)
+    assert callable(a.func)
+
+
+def test_cli_json_run(capsys):
+    a = _parser().parse_args(["latency-test", "--json", "--duration-s", "0.05", "--priority", "0"])
+    rc = a.func(a)
+    out = capsys.readouterr().out
+    r = json.loads(out)
+    assert r["schema"] == REPORT_SCHEMA and rc == (0 if r["verdict"]["band"] in ("good", "usable") else 1)
+    assert r["test"]["rt_priority"] == 0
+
+
+def test_cli_bad_config(capsys):
+    a = _parser().parse_args(["latency-test", "--rate-hz", "100", "--spin-margin-us", "20000"])
+    assert a.func(a) == 2
+    assert "spin_margin_s" in capsys.readouterr().err
