@@ -5,6 +5,7 @@ name: paper
 loop:
   period_s: 1.0e-4
   command_delay_cycles: 0
+  spin_margin_s: 2.0e-5
 plant:
   valve_input_limit_v: 0.0
   spool_order: none
@@ -49,5 +50,8 @@ controllers:
 trajectory:
   kind: paper
 sim:
+  # The paper's loop has no transport delay, which no bus can give: simulate
+  # it directly (`--bus` is refused with this config for the same reason).
+  transport: direct
   duration_s: 20.0
   steady_start_s: 10.0

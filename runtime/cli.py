@@ -57,15 +57,13 @@ def cmd_sim(args) -> int:
         sim = dataclasses.replace(cfg.sim, duration_s=args.duration_s,
                                   steady_start_s=min(cfg.sim.steady_start_s, args.duration_s / 2))
         cfg = dataclasses.replace(cfg, sim=sim)
-    transport = "direct" if args.direct else "bus"
-    results, metrics = [], []
-    for case in cases:
-        for name in controllers:
-            r = simulate(cfg, name, case, transport=transport)
-            results.append(r)
-            metrics.append(r.metrics)
-            if not args.json:
-                print(f"  ran {name} case {case} over {transport} in {r.wall_time_s:.2f} s", file=sys.stderr)
+    transport = "direct" if args.direct else ("bus" if args.bus else cfg.sim.transport)
+    if transport == "bus" and cfg.loop.command_delay_cycles < 1:
+        raise ConfigError("loop.command_delay_cycles", "is 0: no bus can close a loop without delay; "
+                          "run this configuration with --direct")
+    runs = [(name, case) for case in cases for name in controllers]
+    results = run_many(cfg, runs, transport, args.jobs)
+    metrics = [r.metrics for r in results]
     if args.json:
         json.dump(json_records(metrics), sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -77,6 +75,33 @@ def cmd_sim(args) -> int:
         files = write_outputs(results, metrics, Path(args.out))
         print(f"wrote {len(files)} files to {args.out}", file=sys.stderr)
     return EXIT_OK
+
+
+def _run_one(job):
+    from runtime.sim import simulate
+
+    cfg, name, case, transport = job
+    return simulate(cfg, name, case, transport=transport)
+
+
+def run_many(cfg, runs, transport: str, jobs: int | None):
+    """Independent runs, in worker processes when there is more than one core to use."""
+    import os
+    import time
+
+    jobs = jobs or min(len(runs), os.cpu_count() or 1)
+    wall0 = time.perf_counter()
+    work = [(cfg, name, case, transport) for name, case in runs]
+    if jobs <= 1 or len(runs) == 1:
+        results = [_run_one(w) for w in work]
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            results = list(pool.map(_run_one, work))
+    print(f"  {len(runs)} run(s) over {transport} in {time.perf_counter() - wall0:.2f} s wall "
+          f"({jobs} process(es))", file=sys.stderr)
+    return results
 
 
 def cmd_check_config(args) -> int:
@@ -107,7 +132,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--case", default="all", help="1, 2, 3, 4, all, or a comma list")
     s.add_argument("--json", action="store_true", help="print a JSON list, one object per run")
     s.add_argument("--out", default=None, help="write signals (CSV), summary.json and PNG figures here")
-    s.add_argument("--direct", action="store_true", help="join plant and controller directly, bypassing the bus")
+    t = s.add_mutually_exclusive_group()
+    t.add_argument("--direct", action="store_true", help="join plant and controller directly, bypassing the bus")
+    t.add_argument("--bus", action="store_true", help="over the in-process CAN bus (the default unless "
+                   "the config's sim.transport says direct)")
+    s.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     s.add_argument("--duration-s", type=float, default=None, help="override sim.duration_s")
     s.set_defaults(func=cmd_sim)
 

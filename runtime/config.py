@@ -12,11 +12,18 @@ from pathlib import Path
 
 import yaml
 
+from drivers.bus import BusConfig
+from drivers.e2e import E2EConfig
+from drivers.layout import LayoutConfig
 from plant_emulator.model import PlantParams
+from plant_emulator.node import EmulatorConfig
 from plant_emulator.sensors import SensorConfig
 from runtime.configschema import ConfigError, build, fail
 from runtime.controllers import ArcnnConfig, NetworkConfig, NominalModel, PidConfig
 from runtime.estimators import VelocityConfig
+from runtime.node import ControllerNodeConfig
+from runtime.supervisor import SupervisorConfig
+from runtime.timing import LoopConfig
 from runtime.trajectories import TrajectoryConfig
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
@@ -27,17 +34,10 @@ DEFAULT_CONFIG = CONFIG_DIR / "emulated-rig.yaml"
 
 
 @dataclass(frozen=True)
-class LoopTiming:
-    """The control period and the transport delay of the loop being closed."""
-
-    period_s: float = field(default=1e-3, metadata={"range": (1e-5, 0.1)})
-    # Whole periods between the sample a command is computed from and the
-    # moment it reaches the valve: 1 on a CAN rig (command of cycle k acts in k+1).
-    command_delay_cycles: int = field(default=1, metadata={"range": (0, 100)})
-
-
-@dataclass(frozen=True)
 class SimConfig:
+    # How `arcnn-hil sim` joins plant and controller by default: over the
+    # in-process CAN bus (lockstep) or directly (the paper's idealised loop).
+    transport: str = field(default="bus", metadata={"choices": ("bus", "direct")})
     duration_s: float = field(default=20.0, metadata={"range_open": (0.0, 1e6)})
     # Start of the steady window over which errors are reported (paper: 10 s of 20 s).
     steady_start_s: float = field(default=10.0, metadata={"range": (0.0, 1e6)})
@@ -69,14 +69,25 @@ class ControllersConfig:
 @dataclass(frozen=True)
 class Config:
     name: str = "unnamed"
-    loop: LoopTiming = LoopTiming()
+    loop: LoopConfig = LoopConfig()
     plant: PlantParams = PlantParams()
     sensors: SensorConfig = SensorConfig()
     model: NominalModel = NominalModel()
     controllers: ControllersConfig = ControllersConfig()
     trajectory: TrajectoryConfig = TrajectoryConfig()
     sim: SimConfig = SimConfig()
+    bus: BusConfig = BusConfig()
+    layout: LayoutConfig = LayoutConfig()
+    e2e: E2EConfig = E2EConfig()
+    emulator: EmulatorConfig = EmulatorConfig()
+    node: ControllerNodeConfig = ControllerNodeConfig()
+    supervisor: SupervisorConfig = SupervisorConfig()
     source_path: str = ""
+
+    def __post_init__(self) -> None:
+        if self.sim.transport == "bus" and self.loop.command_delay_cycles < 1:
+            fail("loop.command_delay_cycles", "a CAN loop has at least one cycle of delay; "
+                 "set sim.transport: direct for a delay-free idealised loop")
 
 
 def load_config(path: str | Path | None = None) -> Config:

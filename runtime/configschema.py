@@ -180,6 +180,12 @@ def build(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -> T:
     except ConfigError as exc:
         # __post_init__ names its field relative to its own section.
         raise ConfigError(_join(path, exc.key_path), exc.message) from None
+    except ValueError as exc:
+        # Sections of drivers/ and plant_emulator/ raise their own ValueError
+        # subclasses carrying ``key_path`` (they must not import runtime/).
+        if hasattr(exc, "key_path"):
+            raise ConfigError(_join(path, exc.key_path), getattr(exc, "message", str(exc))) from None
+        raise ConfigError(path, str(exc)) from None
 
 
 def validate_defaults(cls: type) -> None:

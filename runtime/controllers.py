@@ -154,11 +154,20 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else (hi if x > hi else x)
 
 
+# Module-level aliases: one LOAD_GLOBAL instead of a global plus an attribute per call.
+_exp = math.exp
+_sqrt = math.sqrt
+_atan = math.atan
+SF_SLOPE0 = TWO_OVER_PI * 1000.0  # Sf'(0); Sf'(v) = SF_SLOPE0 / (1 + (1000 v)²)
+
+
 class RbfNetwork:
     """Gaussian RBF nodes over ``(position, velocity)`` (spec eq. 18).
 
     :meth:`evaluate` fills ``h`` and, with ``gradient=True``, ``dh1``/``dh2``
-    (∂h/∂x in physical units) in place.
+    (∂h/∂x in physical units) in place.  A grid is separable,
+    ``h_ab = exp(-k(ξ1 − c1_a)²)·exp(-k(ξ2 − c2_b)²)``: ``n1 + n2`` exponentials
+    instead of ``n1·n2``, row-major (``j = a·n2 + b``).
     """
 
     def __init__(self, cfg: NetworkConfig):
@@ -167,6 +176,10 @@ class RbfNetwork:
         self.s2 = 1.0 / cfg.input_scale[1]
         self.inv2b2 = 1.0 / (2.0 * cfg.width * cfg.width)
         self.invb2 = 1.0 / (cfg.width * cfg.width)
+        self._nk = -self.inv2b2  # exponent factor -1/(2b²), negated once here
+        # ∂h_j/∂x_i = -h_j·(ξ_i − c_ji)/b² · ∂ξ_i/∂x_i: the constant factor per input.
+        self._g1 = -self.invb2 * self.s1
+        self._g2 = -self.invb2 * self.s2
         self.grid = bool(cfg.grid)
         if self.grid:
             self.g1 = tuple(cfg.grid[0])
@@ -178,6 +191,8 @@ class RbfNetwork:
         else:
             self.c1 = tuple(c[0] for c in cfg.centres)
             self.c2 = tuple(c[1] for c in cfg.centres)
+        self._centres = tuple(zip(self.c1, self.c2))
+        self._index = range(self.n)
         self.h = [0.0] * self.n
         self.dh1 = [0.0] * self.n
         self.dh2 = [0.0] * self.n
@@ -186,35 +201,40 @@ class RbfNetwork:
         xi1 = x1 * self.s1
         xi2 = x2 * self.s2
         h = self.h
-        k = self.inv2b2
-        exp = math.exp
+        nk = self._nk
         if self.grid:
             e1, e2 = self.e1, self.e2
-            for i, c in enumerate(self.g1):
+            i = 0
+            for c in self.g1:
                 d = xi1 - c
-                e1[i] = exp(-k * d * d)
-            for i, c in enumerate(self.g2):
+                e1[i] = _exp(nk * d * d)
+                i += 1
+            i = 0
+            for c in self.g2:
                 d = xi2 - c
-                e2[i] = exp(-k * d * d)
+                e2[i] = _exp(nk * d * d)
+                i += 1
             j = 0
             for a in e1:
                 for b in e2:
                     h[j] = a * b
                     j += 1
         else:
-            c1, c2 = self.c1, self.c2
-            for j in range(self.n):
-                d1 = xi1 - c1[j]
-                d2 = xi2 - c2[j]
-                h[j] = exp(-k * (d1 * d1 + d2 * d2))
+            j = 0
+            for c1, c2 in self._centres:
+                d1 = xi1 - c1
+                d2 = xi2 - c2
+                h[j] = _exp(nk * (d1 * d1 + d2 * d2))
+                j += 1
         if gradient:
-            c1, c2, dh1, dh2 = self.c1, self.c2, self.dh1, self.dh2
-            g1 = -self.invb2 * self.s1
-            g2 = -self.invb2 * self.s2
-            for j in range(self.n):
+            dh1, dh2, g1, g2 = self.dh1, self.dh2, self._g1, self._g2
+            j = 0
+            for c1, c2 in self._centres:
                 hj = h[j]
-                dh1[j] = g1 * hj * (xi1 - c1[j])
-                dh2[j] = g2 * hj * (xi2 - c2[j])
+                dh1[j] = g1 * hj * (xi1 - c1)
+                dh2[j] = g2 * hj * (xi2 - c2)
+                j += 1
+
 
 LEAKAGE_UNIT = 1e-12  # θ4 is estimated in units of 1e-12 m⁵/(N·s) to keep regressors of order one
 
@@ -237,6 +257,11 @@ class IndirectEstimator:
     backward difference over one sample measures.  The command paired with a
     sample's pressure change is the one that was acting on the valve then.
     Real-time safe: all state preallocated.
+
+    Both per-sample methods keep their filter states in locals and write each
+    back once; constants (``m·c``, ``1/μ``, bounds in the scaled θ4 unit, …)
+    are formed here, each exactly as the update used to form it, so the
+    results are the same to the last bit.
     """
 
     def __init__(self, cfg: ArcnnConfig, model: NominalModel, n_weights: int, period_s: float,
@@ -269,6 +294,18 @@ class IndirectEstimator:
         # ``command_delay_cycles`` samples before the previous one.
         self.pending = [0.0] * (command_delay_cycles + 1)
         self.head = 0
+        # Per-sample constants.
+        self._mcd = self.m * self.cd
+        self._inv_mu = 1.0 / self.forget
+        self._inv_ts = 1.0 / self.ts
+        self._inv_g3n = 1.0 / self.g3n
+        self._kw_gain = self.flow_gain * self.ts
+        self._index = range(n_weights)
+        # Projection bounds of the pressure equation: θ4 (in LEAKAGE_UNIT), θ5 and Ŵ.
+        kv_lo, kv_hi = ((cfg.valve_gain_min, cfg.valve_gain_max) if cfg.valve_gain_adaptation
+                        else (cfg.valve_gain_init, cfg.valve_gain_init))
+        self._flow_bounds = (cfg.theta_min[3] / LEAKAGE_UNIT, cfg.theta_max[3] / LEAKAGE_UNIT, kv_lo, kv_hi,
+                             cfg.network.weight_min, cfg.network.weight_max)
         self.reset()
 
     def reset(self) -> None:
@@ -296,84 +333,104 @@ class IndirectEstimator:
         self.pending[self.head] = u
         self.head = (self.head + 1) % len(self.pending)
 
-    def force_rates(self, x2: float, x3: float, sf: float, th, out) -> None:
-        """Rates of θ̂1..θ̂3 into ``out[0:3]`` (before projection)."""
+    def force_rates(self, x2: float, x3: float, sf: float, th0: float, th1: float,
+                    th2: float) -> tuple[float, float, float]:
+        """Rates of θ̂1..θ̂3 (before projection) from the force equation."""
         if not self.force_started:
             self.force_started = True
             self.x2d = x2
             self.prev_x2, self.prev_x3, self.prev_sf = x2, x3, sf
-            out[0] = out[1] = out[2] = 0.0
-            return
+            return 0.0, 0.0, 0.0
         a = self.a
-        self.x2d += a * (x2 - self.x2d)
-        self.x2f += a * (0.5 * (x2 + self.prev_x2) - self.x2f)
-        self.x3f += a * (0.5 * (x3 + self.prev_x3) - self.x3f)
-        self.sff += a * (0.5 * (sf + self.prev_sf) - self.sff)
-        self.onef += a * (1.0 - self.onef)
+        x2d = self.x2d
+        x2d += a * (x2 - x2d)
+        x2f = self.x2f
+        x2f += a * (0.5 * (x2 + self.prev_x2) - x2f)
+        x3f = self.x3f
+        x3f += a * (0.5 * (x3 + self.prev_x3) - x3f)
+        sff = self.sff
+        sff += a * (0.5 * (sf + self.prev_sf) - sff)
+        onef = self.onef
+        onef += a * (1.0 - onef)
+        self.x2d, self.x2f, self.x3f, self.sff, self.onef = x2d, x2f, x3f, sff, onef
         self.prev_x2, self.prev_x3, self.prev_sf = x2, x3, sf
-        p0, p1, p2 = -self.x2f, -self.sff, -self.onef
-        y = self.m * self.cd * (x2 - self.x2d) - self.x3f
-        eps = y - (p0 * th[0] + p1 * th[1] + p2 * th[2])
+        p0, p1, p2 = -x2f, -sff, -onef
+        y = self._mcd * (x2 - x2d) - x3f
+        eps = y - (p0 * th0 + p1 * th1 + p2 * th2)
         self.force_error = eps
         # Recursive least squares with forgetting: B, Af and dn are nearly
         # collinear while |ẋ| stays away from zero, and a gradient law
         # converges along that direction in minutes; RLS does not care.
+        # P is symmetric (row-major 3×3): read the upper triangle only.
         P = self.P
-        q0 = P[0] * p0 + P[1] * p1 + P[2] * p2
-        q1 = P[1] * p0 + P[4] * p1 + P[5] * p2
-        q2 = P[2] * p0 + P[5] * p1 + P[8] * p2
-        mu = self.forget
-        den = mu + p0 * q0 + p1 * q1 + p2 * q2
+        P00, P01, P02, _, P11, P12, _, _, P22 = P
+        q0 = P00 * p0 + P01 * p1 + P02 * p2
+        q1 = P01 * p0 + P11 * p1 + P12 * p2
+        q2 = P02 * p0 + P12 * p1 + P22 * p2
+        den = self.forget + p0 * q0 + p1 * q1 + p2 * q2
         k0, k1, k2 = q0 / den, q1 / den, q2 / den
-        inv_mu = 1.0 / mu
-        P00 = (P[0] - k0 * q0) * inv_mu
-        P01 = (P[1] - k0 * q1) * inv_mu
-        P02 = (P[2] - k0 * q2) * inv_mu
-        P11 = (P[4] - k1 * q1) * inv_mu
-        P12 = (P[5] - k1 * q2) * inv_mu
-        P22 = (P[8] - k2 * q2) * inv_mu
-        # Bounded covariance: forgetting must not blow P up while unexcited.
-        if P00 + P11 + P22 > self.p_trace_max:
-            P00, P01, P02, P11, P12, P22 = P[0], P[1], P[2], P[4], P[5], P[8]
-        P[0], P[1], P[2], P[4], P[5], P[8] = P00, P01, P02, P11, P12, P22
-        P[3], P[6], P[7] = P01, P02, P12
-        inv_ts = 1.0 / self.ts
-        out[0] = k0 * eps * inv_ts
-        out[1] = k1 * eps * inv_ts
-        out[2] = k2 * eps * inv_ts
+        inv_mu = self._inv_mu
+        P00 = (P00 - k0 * q0) * inv_mu
+        P01 = (P01 - k0 * q1) * inv_mu
+        P02 = (P02 - k0 * q2) * inv_mu
+        P11 = (P11 - k1 * q1) * inv_mu
+        P12 = (P12 - k1 * q2) * inv_mu
+        P22 = (P22 - k2 * q2) * inv_mu
+        # Bounded covariance: forgetting must not blow P up while unexcited
+        # (over the bound P keeps its previous value; `not >` keeps NaN semantics).
+        if not P00 + P11 + P22 > self.p_trace_max:
+            P[0] = P00
+            P[1] = P[3] = P01
+            P[2] = P[6] = P02
+            P[4] = P11
+            P[5] = P[7] = P12
+            P[8] = P22
+        inv_ts = self._inv_ts
+        return k0 * eps * inv_ts, k1 * eps * inv_ts, k2 * eps * inv_ts
 
     def flow_update(self, x3: float, fc: float, fu: float, g3_acting: float, h, th4: float,
-                    kv: float, w, bounds) -> tuple[float, float]:
-        """New (θ̂4, θ̂5); updates ``w`` in place. ``bounds`` = (θ4 lo, hi, θ5 lo, hi, W lo, hi)."""
-        n = self.n
+                    kv: float, w) -> tuple[float, float, float]:
+        """New ``(θ̂4, θ̂5, Wᵀh)``; updates ``w`` in place (``Wᵀh`` with the new ``w``)."""
+        index = self._index
         g3hf, prev_g3h = self.g3hf, self.prev_g3h
         if not self.flow_started:
             self.flow_started = True
             self.x3d = x3
             self.prev_fc, self.prev_fu, self.prev_g3 = fc, fu, g3_acting
-            for j in range(n):
-                prev_g3h[j] = g3_acting * h[j]
-            return th4, kv
+            wh = 0.0
+            for j in index:
+                hj = h[j]
+                prev_g3h[j] = g3_acting * hj
+                wh += w[j] * hj
+            return th4, kv, wh
         a = self.a
-        inv = 1.0 / self.g3n
-        u = self.acting_command()
-        self.x3d += a * (x3 - self.x3d)
-        self.fcf += a * (0.5 * (fc + self.prev_fc) - self.fcf)
-        self.fuf += a * (0.5 * (fu + self.prev_fu) - self.fuf)
-        self.g3uf += a * (0.5 * (g3_acting + self.prev_g3) * u - self.g3uf)
+        inv = self._inv_g3n
+        u = self.pending[self.head]  # acting_command()
+        x3d = self.x3d
+        x3d += a * (x3 - x3d)
+        fcf = self.fcf
+        fcf += a * (0.5 * (fc + self.prev_fc) - fcf)
+        fuf = self.fuf
+        fuf += a * (0.5 * (fu + self.prev_fu) - fuf)
+        g3uf = self.g3uf
+        g3uf += a * (0.5 * (g3_acting + self.prev_g3) * u - g3uf)
+        self.x3d, self.fcf, self.fuf, self.g3uf = x3d, fcf, fuf, g3uf
         self.prev_fc, self.prev_fu, self.prev_g3 = fc, fu, g3_acting
-        for j in range(n):
-            gh = g3_acting * h[j]
-            g3hf[j] += a * (0.5 * (gh + prev_g3h[j]) - g3hf[j])
-            prev_g3h[j] = gh
-        y = (self.cd * (x3 - self.x3d) + self.fcf) * inv
-        phi_u = self.g3uf * inv
-        phi_l = -self.fuf * LEAKAGE_UNIT * inv
+        y = (self.cd * (x3 - x3d) + fcf) * inv
+        phi_u = g3uf * inv
+        phi_l = -fuf * LEAKAGE_UNIT * inv
         th4s = th4 / LEAKAGE_UNIT
         pred = phi_u * kv + phi_l * th4s
         sq = phi_u * phi_u + phi_l * phi_l
-        for j in range(n):
-            pj = g3hf[j] * inv
+        # One pass per node: filter the regressor g3·h_j (trapezoid), then add
+        # its term to the prediction and to the normalisation.
+        for j in index:
+            gh = g3_acting * h[j]
+            f = g3hf[j]
+            f += a * (0.5 * (gh + prev_g3h[j]) - f)
+            g3hf[j] = f
+            prev_g3h[j] = gh
+            pj = f * inv
             pred += pj * w[j]
             sq += pj * pj
         eps = y - pred
@@ -383,28 +440,36 @@ class IndirectEstimator:
         # the state, so one gradient law for all three lets Ŵ absorb a valve
         # gain error it cannot extrapolate; the split keeps the gain in θ̂5.
         Q = self.Q
-        q0 = Q[0] * phi_u + Q[1] * phi_l
-        q1 = Q[1] * phi_u + Q[2] * phi_l
-        mu = self.forget
-        den = mu + phi_u * q0 + phi_l * q1
+        Q00, Q01, Q11 = Q
+        q0 = Q00 * phi_u + Q01 * phi_l
+        q1 = Q01 * phi_u + Q11 * phi_l
+        den = self.forget + phi_u * q0 + phi_l * q1
         k0, k1 = q0 / den, q1 / den
-        inv_mu = 1.0 / mu
-        Q00 = (Q[0] - k0 * q0) * inv_mu
-        Q01 = (Q[1] - k0 * q1) * inv_mu
-        Q11 = (Q[2] - k1 * q1) * inv_mu
+        inv_mu = self._inv_mu
+        Q00 = (Q00 - k0 * q0) * inv_mu
+        Q01 = (Q01 - k0 * q1) * inv_mu
+        Q11 = (Q11 - k1 * q1) * inv_mu
         if Q00 + Q11 <= self.q_trace_max:
-            Q[0], Q[1], Q[2] = Q00, Q01, Q11
-        lo4, hi4, lo5, hi5, wlo, whi = bounds
-        kv = _clip(kv + k0 * eps, lo5, hi5)
-        th4 = _clip(th4s + k1 * eps, lo4 / LEAKAGE_UNIT, hi4 / LEAKAGE_UNIT) * LEAKAGE_UNIT
-        if n:
-            kw = self.flow_gain * self.ts * eps / (1.0 + self.nu * (sq - phi_u * phi_u - phi_l * phi_l)) * inv
+            Q[0] = Q00
+            Q[1] = Q01
+            Q[2] = Q11
+        lo4, hi4, lo5, hi5, wlo, whi = self._flow_bounds
+        kv += k0 * eps
+        kv = lo5 if kv < lo5 else (hi5 if kv > hi5 else kv)
+        th4s += k1 * eps
+        th4 = (lo4 if th4s < lo4 else (hi4 if th4s > hi4 else th4s)) * LEAKAGE_UNIT
+        wh = 0.0
+        if self.n:
+            kw = self._kw_gain * eps / (1.0 + self.nu * (sq - phi_u * phi_u - phi_l * phi_l)) * inv
             # σ-modification: along an orbit where θ5·u and Wᵀh are nearly
             # collinear it hands back to θ̂5 what a constant gain explains.
             keep = self.w_keep
-            for j in range(n):
-                w[j] = _clip(keep * w[j] + kw * g3hf[j], wlo, whi)
-        return th4, kv
+            for j in index:
+                wj = keep * w[j] + kw * g3hf[j]
+                wj = wlo if wj < wlo else (whi if wj > whi else wj)
+                w[j] = wj
+                wh += wj * h[j]
+        return th4, kv, wh
 
 
 class ArcnnController:
@@ -417,6 +482,14 @@ class ArcnnController:
     docs/controller.md.  Discrete time: each estimate is integrated with the
     sample period and clipped to its bounds (spec eq. 11); the rate used in
     ``α̇2c`` is the one actually applied after clipping.
+
+    Speed (``step`` runs every sample in CPython): the configuration is read
+    once, here, into plain attributes and a few constant tuples that ``step``
+    unpacks into locals; products of constants that the maths forms first
+    (``m·k1``, ``k1·k2``, ``a1²``, …) are formed once.  Every floating-point
+    operation is otherwise the one of the straightforward form, in the same
+    order, so results do not change by a single bit.  ``cfg`` is therefore
+    not re-read after construction.
     """
 
     name = "arcnn"
@@ -444,14 +517,27 @@ class ArcnnController:
             self.name = "arc"
         self.theta_hat = [0.0] * 4
         self.w_hat = [0.0] * (self.net.n if self.net else 0)
-        self._theta_rate = [0.0] * 4
-        self._raw_rate = [0.0] * 3
+        self._w_next = [0.0] * len(self.w_hat)  # force channel: Ŵ after this sample's update
         self.indirect = cfg.adaptation == "indirect"
         self.estimator = (IndirectEstimator(cfg, model, len(self.w_hat), period_s, command_delay_cycles)
                           if self.indirect else None)
         kv_lo, kv_hi = ((cfg.valve_gain_min, cfg.valve_gain_max) if cfg.valve_gain_adaptation
                         else (cfg.valve_gain_init, cfg.valve_gain_init))
         self._bounds = (cfg.theta_min[3], cfg.theta_max[3], kv_lo, kv_hi, net.weight_min, net.weight_max)
+        # Constants of step(), grouped as step() uses them.
+        m, k1, k2, k3 = self.m, cfg.k1, cfg.k2, cfg.k3
+        self._gains = (k1, k2, k3, m, -m * k1, k1 * k2)
+        self._geometry = (self.a1, self.a2, self.a1 * self.a1, self.a2 * self.a2, self.be, self.v01, self.v02)
+        self._theta_bounds = tuple(cfg.theta_min) + tuple(cfg.theta_max)
+        self._gamma = (cfg.gamma[0], cfg.gamma[1], cfg.gamma[2], -cfg.gamma[3])
+        self._force_net = net.channel == "force"
+        self._input_net = net.channel == "input"
+        self._valve_limit = cfg.valve_limit_v
+        self._freeze = cfg.freeze_adaptation_when_saturated
+        self._kv_adapt = cfg.valve_gain_adaptation
+        self._kv_rate = period_s * cfg.valve_gain_gamma
+        self._kv_bounds = (cfg.valve_gain_min, cfg.valve_gain_max)
+        self._w_rate = period_s * net.gain  # input channel: Ŵ̇·Ts = Ts·Γ·g3·z3·h
         self.reset(0.0, 0.0)
 
     def reset(self, t0: float, position_m: float) -> None:
@@ -474,113 +560,139 @@ class ArcnnController:
     def _g3(self, p1: float, p2: float, v1: float, v2: float, opening_positive: bool) -> float:
         ps, pr = self.ps, self.pr
         if opening_positive:
-            r1 = math.sqrt(ps - p1) if p1 < ps else 0.0
-            r2 = math.sqrt(p2 - pr) if p2 > pr else 0.0
+            r1 = _sqrt(ps - p1) if p1 < ps else 0.0
+            r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
         else:
-            r1 = math.sqrt(p1 - pr) if p1 > pr else 0.0
-            r2 = math.sqrt(ps - p2) if p2 < ps else 0.0
+            r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
+            r2 = _sqrt(ps - p2) if p2 < ps else 0.0
         g3 = (self.a1 * r1 / v1 + self.a2 * r2 / v2) * self.g * self.be
         # A chamber at a pressure rail has no flow authority in this direction.
         return g3 if g3 > 1e-9 else 1e-9
 
     def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
         """Valve command (V) for the measurement taken at ``t``. Real-time safe."""
-        cfg = self.cfg
-        yd, yd1, yd2, yd3 = self.reference.eval(t)
-        k1, k2, k3, m = cfg.k1, cfg.k2, cfg.k3, self.m
+        # Reference.eval without its call layer: the trajectory in loop time and position.
+        ref = self.reference
+        yd, yd1, yd2, yd3 = ref.trajectory.eval(t - ref.origin_s)
+        yd += ref.offset_m
+        k1, k2, k3, m, neg_mk1, k1k2 = self._gains
+        a1, a2, a1a1, a2a2, be, v01, v02 = self._geometry
         th = self.theta_hat
-        a1, a2, be = self.a1, self.a2, self.be
-        v1 = self.v01 + a1 * x1
-        v2 = self.v02 - a2 * x1
+        th0, th1, th2, th3 = th
+        v1 = v01 + a1 * x1
+        v2 = v02 - a2 * x1
         x3 = a1 * p1 - a2 * p2
         pl = p1 - p2
         w = 1000.0 * x2
-        sf = TWO_OVER_PI * math.atan(w)
-        dsf = TWO_OVER_PI * 1000.0 / (1.0 + w * w)
+        sf = TWO_OVER_PI * _atan(w)
+        dsf = SF_SLOPE0 / (1.0 + w * w)
 
         z1 = x1 - yd
-        z2 = x2 - yd1 + k1 * z1
-        x2eq_dot = yd2 - k1 * (x2 - yd1)
+        e2 = x2 - yd1
+        z2 = e2 + k1 * z1
+        x2eq_dot = yd2 - k1 * e2
 
+        # Network terms: Ŵᵀh, and for the force channel Ŵᵀ∂h/∂x1, Ŵᵀ∂h/∂x2.
+        # The indirect estimator replaces Ŵ before Ŵᵀh is used, so it forms
+        # Ŵᵀh itself (flow_update) and only h is needed here.
         net = self.net
-        force_net = self.net_channel == "force"
-        wh = wdh1 = wdh2 = 0.0
+        force_net = self._force_net
+        est = self.estimator
+        wh = 0.0
         if net is not None:
             net.evaluate(x1, x2, force_net)
-            wv = self.w_hat
             h = net.h
-            for j in range(net.n):
-                wh += wv[j] * h[j]
+            wv = self.w_hat
             if force_net:
                 dh1, dh2 = net.dh1, net.dh2
-                for j in range(net.n):
-                    wdh1 += wv[j] * dh1[j]
-                    wdh2 += wv[j] * dh2[j]
-        force_wh = wh if force_net else 0.0
+                wdh1 = wdh2 = 0.0
+                for j in net._index:
+                    wj = wv[j]
+                    wh += wj * h[j]
+                    wdh1 += wj * dh1[j]
+                    wdh2 += wj * dh2[j]
+            elif est is None:
+                for j in net._index:
+                    wh += wv[j] * h[j]
 
-        alpha2 = m * x2eq_dot + th[0] * x2 + th[1] * sf + th[2] + force_wh - k2 * z2
+        th0x2 = th0 * x2
+        th1sf = th1 * sf
+        if force_net:
+            alpha2 = m * x2eq_dot + th0x2 + th1sf + th2 + wh - k2 * z2
+            da_dx1 = wdh1 - k1k2
+            da_dx2 = neg_mk1 + th0 + th1 * dsf + wdh2 - k2
+            x2dot_hat = (x3 - th0x2 - th1sf - th2 - wh) / m
+        else:
+            alpha2 = m * x2eq_dot + th0x2 + th1sf + th2 - k2 * z2
+            da_dx1 = -k1k2
+            da_dx2 = neg_mk1 + th0 + th1 * dsf - k2
+            x2dot_hat = (x3 - th0x2 - th1sf - th2) / m
         z3 = x3 - alpha2
         da_dt = m * (yd3 + k1 * yd2) + k2 * (yd2 + k1 * yd1)
-        da_dx1 = wdh1 - k1 * k2
-        da_dx2 = -m * k1 + th[0] + th[1] * dsf + wdh2 - k2
-        x2dot_hat = (x3 - th[0] * x2 - th[1] * sf - th[2] - force_wh) / m
 
-        fc = (a1 * a1 / v1 + a2 * a2 / v2) * be * x2
+        fc = (a1a1 / v1 + a2a2 / v2) * be * x2
         fu = (a1 / v1 + a2 / v2) * be * pl
 
         c = da_dx2 / m
         ts = self.ts
-        lo, hi = cfg.theta_min, cfg.theta_max
-        rate = self._theta_rate
-        est = self.estimator
+        lo0, lo1, lo2, lo3, hi0, hi1, hi2, hi3 = self._theta_bounds
         if est is not None:
-            raw = self._raw_rate
-            est.force_rates(x2, x3, sf, th, raw)
-            r0, r1, r2, r3 = raw[0], raw[1], raw[2], 0.0
+            r0, r1, r2 = est.force_rates(x2, x3, sf, th0, th1, th2)
         else:
             # τ1 = φ2·z2 + φ3·z3 (spec eq. 21, 32).
-            gam = cfg.gamma
-            r0 = gam[0] * x2 * (c * z3 - z2)
-            r1 = gam[1] * sf * (c * z3 - z2)
-            r2 = gam[2] * (c * z3 - z2)
-            r3 = -gam[3] * fu * z3
-        # The rate used in α̇2c is the one the projection lets through.
-        rate[0] = (_clip(th[0] + ts * r0, lo[0], hi[0]) - th[0]) / ts
-        rate[1] = (_clip(th[1] + ts * r1, lo[1], hi[1]) - th[1]) / ts
-        rate[2] = (_clip(th[2] + ts * r2, lo[2], hi[2]) - th[2]) / ts
-        rate[3] = (_clip(th[3] + ts * r3, lo[3], hi[3]) - th[3]) / ts
+            g0, g1, g2, neg_g3 = self._gamma
+            cz = c * z3 - z2
+            r0 = g0 * x2 * cz
+            r1 = g1 * sf * cz
+            r2 = g2 * cz
+            # Rate of θ̂4 (unused by the indirect estimator, which sets θ̂4 itself).
+            n3 = th3 + ts * (neg_g3 * fu * z3)
+            rate3 = ((lo3 if n3 < lo3 else (hi3 if n3 > hi3 else n3)) - th3) / ts
+        # The rate used in α̇2c is the one the projection lets through:
+        # integrate, clip to the bounds (spec eq. 11), difference back.
+        n0 = th0 + ts * r0
+        n1 = th1 + ts * r1
+        n2 = th2 + ts * r2
+        rate0 = ((lo0 if n0 < lo0 else (hi0 if n0 > hi0 else n0)) - th0) / ts
+        rate1 = ((lo1 if n1 < lo1 else (hi1 if n1 > hi1 else n1)) - th1) / ts
+        rate2 = ((lo2 if n2 < lo2 else (hi2 if n2 > hi2 else n2)) - th2) / ts
 
         alpha2c_dot = (da_dt + da_dx1 * x2 + da_dx2 * x2dot_hat
-                       + x2 * rate[0] + sf * rate[1] + rate[2])
-        wrate_common = 0.0
+                       + x2 * rate0 + sf * rate1 + rate2)
         if force_net:
             # Ŵ̇ = Γ2·((1/m)·∂α2/∂x2·z3 − z2)·h; its term in α̇2c is hᵀŴ̇.
-            wrate_common = self.net_gain * (c * z3 - z2)
-            wv, h, wlo, whi = self.w_hat, net.h, self.w_lo, self.w_hi
+            # The projected new weights are kept for the update below.
+            tw = ts * (self.net_gain * (c * z3 - z2))
+            wlo, whi, wn = self.w_lo, self.w_hi, self._w_next
             acc = 0.0
-            for j in range(net.n):
+            for j in net._index:
                 wj = wv[j]
-                acc += h[j] * (_clip(wj + ts * wrate_common * h[j], wlo, whi) - wj)
+                hj = h[j]
+                x = wj + tw * hj
+                x = wlo if x < wlo else (whi if x > whi else x)
+                wn[j] = x
+                acc += hj * (x - wj)
             alpha2c_dot += acc / ts
 
         if est is not None:
             # θ̂4, θ̂5 and Ŵ from data up to the previous command: no circularity with u.
-            ua = est.acting_command()
-            th[3], self.valve_gain_hat = est.flow_update(
-                x3, fc, fu, self._g3(p1, p2, v1, v2, ua >= 0.0), net.h if net else (), th[3],
-                self.valve_gain_hat, self.w_hat, self._bounds)
-            if net is not None:
-                wv, h = self.w_hat, net.h
-                wh = 0.0
-                for j in range(net.n):
-                    wh += wv[j] * h[j]
-        numerator = fc + th[3] * fu + alpha2c_dot - k3 * z3
-        g3 = self._g3(p1, p2, v1, v2, numerator >= 0.0)
+            acting_positive = est.pending[est.head] >= 0.0  # est.acting_command()
+            g3 = self._g3(p1, p2, v1, v2, acting_positive)
+            th3, self.valve_gain_hat, wh = est.flow_update(
+                x3, fc, fu, g3, net.h if net else (), th3, self.valve_gain_hat, self.w_hat)
+            th[3] = th3
+        numerator = fc + th3 * fu + alpha2c_dot - k3 * z3
+        # g3 for the sign of the command about to be sent (the numerator's,
+        # since g3 > 0); the estimator's g3 is reused when the signs agree.
+        if est is None or (numerator >= 0.0) != acting_positive:
+            g3 = self._g3(p1, p2, v1, v2, numerator >= 0.0)
         kv = self.valve_gain_hat
-        input_wh = 0.0 if force_net else wh
-        u_raw = (numerator / g3 - input_wh) / kv
-        lim = cfg.valve_limit_v
-        u = _clip(u_raw, -lim, lim) if lim > 0.0 else u_raw
+        if self._input_net:
+            u_raw = (numerator / g3 - wh) / kv
+        else:
+            u_raw = numerator / g3 / kv
+        lim = self._valve_limit
+        u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
         saturated = u != u_raw
 
         self.z1, self.z2, self.z3 = z1, z2, z3
@@ -590,29 +702,30 @@ class ArcnnController:
         self.saturated = saturated
         self.reference_position = yd
         if est is not None:
-            th[0] += ts * rate[0]
-            th[1] += ts * rate[1]
-            th[2] += ts * rate[2]
-            est.push_command(u)
-        elif not (saturated and cfg.freeze_adaptation_when_saturated):
-            th[0] += ts * rate[0]
-            th[1] += ts * rate[1]
-            th[2] += ts * rate[2]
-            th[3] += ts * rate[3]
-            if net is not None:
-                wv, h, wlo, whi = self.w_hat, net.h, self.w_lo, self.w_hi
-                if force_net:
-                    for j in range(net.n):
-                        wv[j] = _clip(wv[j] + ts * wrate_common * h[j], wlo, whi)
-                else:
-                    # Ŵ̇ = Γ·g3·z3·h (valve-input channel, docs/controller.md).
-                    common = ts * self.net_gain * g3 * z3
-                    for j in range(net.n):
-                        wv[j] = _clip(wv[j] + common * h[j], wlo, whi)
-            if cfg.valve_gain_adaptation:
-                self.valve_gain_hat = _clip(kv + ts * cfg.valve_gain_gamma * g3 * u * z3,
-                                            cfg.valve_gain_min, cfg.valve_gain_max)
-        self.disturbance_estimate = wh + th[2] if force_net else wh
+            th[0] = th0 = th0 + ts * rate0
+            th[1] = th1 + ts * rate1
+            th[2] = th2 = th2 + ts * rate2
+            est.pending[est.head] = u  # est.push_command(u)
+            est.head = (est.head + 1) % len(est.pending)
+        elif not (saturated and self._freeze):
+            th[0] = th0 + ts * rate0
+            th[1] = th1 + ts * rate1
+            th[2] = th2 = th2 + ts * rate2
+            th[3] = th3 + ts * rate3
+            if force_net:
+                wv[:] = self._w_next
+            elif net is not None:
+                # Ŵ̇ = Γ·g3·z3·h (valve-input channel, docs/controller.md).
+                common = self._w_rate * g3 * z3
+                wlo, whi = self.w_lo, self.w_hi
+                for j in net._index:
+                    x = wv[j] + common * h[j]
+                    wv[j] = wlo if x < wlo else (whi if x > whi else x)
+            if self._kv_adapt:
+                x = kv + self._kv_rate * g3 * u * z3
+                lo, hi = self._kv_bounds
+                self.valve_gain_hat = lo if x < lo else (hi if x > hi else x)
+        self.disturbance_estimate = wh + th2 if force_net else wh
         return u
 
     def diagnostics(self) -> dict:
@@ -628,7 +741,10 @@ class ArcnnController:
 
 
 class PidController:
-    """The paper's baseline: ``u = kp·e + ki·∫e + kd·ė`` with ``e = x1d − x1``."""
+    """The paper's baseline: ``u = kp·e + ki·∫e + kd·ė`` with ``e = x1d − x1``.
+
+    Gains are read from ``cfg`` once, at construction.
+    """
 
     name = "pid"
 
@@ -638,6 +754,10 @@ class PidController:
         self.ts = period_s
         self.theta_hat = []
         self.w_hat = []
+        self._kp, self._ki, self._kd = cfg.kp, cfg.ki, cfg.kd
+        self._ki_ts = cfg.ki  # ki·e·Ts is formed as (ki·e)·Ts
+        self._integral_limit = cfg.integral_limit_v
+        self._valve_limit = cfg.valve_limit_v
         self.reset(0.0, 0.0)
 
     def reset(self, t0: float, position_m: float) -> None:
@@ -653,16 +773,19 @@ class PidController:
 
     def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
         """Valve command (V). Real-time safe."""
-        cfg = self.cfg
-        yd, yd1, _, _ = self.reference.eval(t)
+        ref = self.reference
+        yd, yd1, _, _ = ref.trajectory.eval(t - ref.origin_s)
+        yd += ref.offset_m
         e = yd - x1
         ed = yd1 - x2
-        if cfg.ki > 0.0:
-            lim_i = cfg.integral_limit_v
-            self.integral = _clip(self.integral + cfg.ki * e * self.ts, -lim_i, lim_i)
-        u_raw = cfg.kp * e + self.integral + cfg.kd * ed
-        lim = cfg.valve_limit_v
-        u = _clip(u_raw, -lim, lim) if lim > 0.0 else u_raw
+        ki = self._ki
+        if ki > 0.0:
+            lim_i = self._integral_limit
+            x = self.integral + ki * e * self.ts
+            self.integral = -lim_i if x < -lim_i else (lim_i if x > lim_i else x)
+        u_raw = self._kp * e + self.integral + self._kd * ed
+        lim = self._valve_limit
+        u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
         self.z1 = -e
         self.raw_command = u_raw
         self.saturated = u != u_raw

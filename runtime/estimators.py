@@ -43,6 +43,12 @@ class VelocityObserver:
         self.v = 0.0
         self.b = 0.0
 
+    def notice_gap(self, periods: int) -> None:
+        """Samples were missed: carry the state across the gap before the next update."""
+        dt = periods * self.ts
+        self.x += dt * self.v + 0.5 * dt * dt * self.b
+        self.v += dt * self.b
+
     def update(self, y: float, p1: float, p2: float) -> float:
         """Velocity at this sample from its position (and pressures). Real-time safe.
 

@@ -97,6 +97,12 @@ class ControlSide:
         if self.observer is not None:
             self.observer.reset(position_m)
 
+    def notice_gap(self, periods: int) -> None:
+        """``periods`` samples were missed before the next :meth:`step`."""
+        self.controller.notice_gap(periods)
+        if self.observer is not None:
+            self.observer.notice_gap(periods)
+
     def step(self, t: float, y: float, v: float, p1: float, p2: float) -> float:
         if self.observer is not None:
             v = self.observer.update(y, p1, p2)
@@ -151,22 +157,24 @@ class Recorder:
         self.data = np.full((n, len(SIGNALS)), np.nan)
         self.k = 0
 
-    def record(self, t, plant: PlantSide, ctrl, meas, command_v) -> None:
+    def record(self, t, y, v, p1, p2, plant: PlantSide, ctrl, command_v) -> None:
+        """One row: the plant's true state at the sample instant, and the controller's view."""
         a = plant.axis
         c = ctrl.controller
         th = c.theta_hat
         row = self.data[self.k]
         row[:] = (
-            t, a.y, c.reference_position, a.y - c.reference_position, a.v, a.p1, a.p2,
+            t, y, c.reference_position, y - c.reference_position, v, p1, p2,
             command_v, a.last_valve_input, c.z1, c.z2, c.z3,
             th[0] if th else np.nan, th[1] if th else np.nan, th[2] if th else np.nan,
-            th[3] if th else np.nan, c.valve_gain_hat, plant.disturbance(), c.disturbance_estimate,
+            th[3] if th else np.nan, c.valve_gain_hat, plant.case_fn(0.0, y, v), c.disturbance_estimate,
         )
         self.k += 1
 
 
-def simulate(cfg: Config, controller_name: str, case: int, transport: str = "direct") -> RunResult:
-    """One closed-loop run of ``cfg.sim.duration_s``; see the module docstring."""
+def simulate(cfg: Config, controller_name: str, case: int, transport: str | None = None) -> RunResult:
+    """One closed-loop run of ``cfg.sim.duration_s``; ``transport`` defaults to ``cfg.sim.transport``."""
+    transport = transport or cfg.sim.transport
     if transport != "direct":
         from runtime.lockstep import simulate_over_bus
 
@@ -180,14 +188,14 @@ def simulate(cfg: Config, controller_name: str, case: int, transport: str = "dir
     delay = deque([0.0] * cfg.loop.command_delay_cycles)
     rec = Recorder(n)
     limit_u = cfg.sim.divergence_command_v * 1e3
+    axis = plant.axis
     for k in range(n):
         t = k * ts
-        meas = plant.sample()
-        u = ctrl.step(t, *meas)
+        y, v, p1, p2 = axis.y, axis.v, axis.p1, axis.p2
+        u = ctrl.step(t, *plant.sample())
+        rec.record(t, y, v, p1, p2, plant, ctrl, u)
         if not math.isfinite(u) or abs(u) > limit_u:
-            rec.record(t, plant, ctrl, meas, u)
             break  # diverged beyond any use: stop integrating garbage
-        rec.record(t, plant, ctrl, meas, u)
         if delay:
             delay.append(u)
             u = delay.popleft()

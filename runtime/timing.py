@@ -137,7 +137,11 @@ class LoopConfig:
     five whole periods at 1 kHz); the second is the stats/watchdog tick.
     """
 
-    period_s: float = field(default=1e-3, metadata={"range": (5e-5, 1.0)})
+    period_s: float = field(default=1e-3, metadata={"range": (1e-5, 1.0)})
+    # Whole periods between the sample a command is computed from and the
+    # moment it reaches the valve: 1 on a CAN rig (the command of cycle k acts
+    # from k+1); 0 only in the paper's idealised direct simulation.
+    command_delay_cycles: int = field(default=1, metadata={"range": (0, 100)})
     spin_margin_s: float = field(default=2e-4, metadata={"range": (0.0, 0.01)})
     overrun_fault_streak: int = field(default=5, metadata={"range": (1, 100_000)})
     stall_fault_s: float = field(default=0.5, metadata={"range": (1e-3, 60.0)})

@@ -11,7 +11,7 @@ ARCNN_BOUND = {1: 6.5e-5, 2: 7.5e-5, 3: 1.25e-4, 4: 2.5e-4}
 
 @pytest.fixture(scope="module")
 def rig_table(rig_cfg):
-    return {(c, k): simulate(rig_cfg, c, k).metrics for c in ("arcnn", "arc", "pid") for k in (1, 2, 3, 4)}
+    return {(c, k): simulate(rig_cfg, c, k, "direct").metrics for c in ("arcnn", "arc", "pid") for k in (1, 2, 3, 4)}
 
 
 @pytest.mark.parametrize("case", [1, 2, 3, 4])
@@ -57,7 +57,7 @@ def test_paper_arcnn_is_unusable_in_the_rig_loop(paper_cfg, rig_cfg):
     """
     cfg = replace_path(rig_cfg, "controllers", paper_cfg.controllers)
     cfg = replace_path(cfg, "plant.valve_input_limit_v", 0.0)
-    m = simulate(cfg, "arcnn", 1).metrics
+    m = simulate(cfg, "arcnn", 1, "direct").metrics
     assert m["diverged"] or (m["steady_max_error_m"] > 5 * 2.6e-4 and m["max_abs_command_v"] > 100.0)
 
 
@@ -69,7 +69,7 @@ def test_rig_design_degrades_gracefully(rig_cfg, variant, case):
         cfg = replace_path(cfg, "loop.command_delay_cycles", 2)
     if variant in ("velocity_from_position", "both"):
         cfg = replace_path(cfg, "controllers.velocity.source", "position")
-    r = simulate(cfg, "arcnn", case)
+    r = simulate(cfg, "arcnn", case, "direct")
     m = r.metrics
     assert not m["diverged"]
     assert m["max_abs_command_v"] < 10.0  # no saturating limit cycle

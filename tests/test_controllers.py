@@ -130,7 +130,7 @@ def test_indirect_estimator_identifies_true_parameters(rig_cfg):
     from runtime.sim import simulate
 
     cfg = replace_path(rig_cfg, "controllers.arc_from_arcnn", True)
-    r = simulate(cfg, "arc", 2)
+    r = simulate(cfg, "arc", 2, "direct")
     assert r.column("theta1")[-1] == pytest.approx(80.0, rel=0.02)
     assert r.column("theta2")[-1] == pytest.approx(10.0, rel=0.05)
     assert abs(r.column("theta3")[-1]) < 0.5

@@ -1,0 +1,134 @@
+"""Typed inputs and outputs of the two nodes, on top of the frame layout and E2E.
+
+What the rest of the program sees of the bus: decoded measurements and
+commands with their receipt time, never frames.  One object per direction:
+
+- :class:`SensorInput` (controller side): position/velocity and pressure
+  frames → latest accepted values, their receipt stamps, and per-frame
+  E2E checkers.
+- :class:`CommandInput` (emulator side): valve command frames.
+- :class:`Transmitter`: encodes and sends any logical frame with its own alive
+  counter.
+
+Every ``offer``/``send_*`` is on the loop path: real-time safe, no logging,
+no allocation beyond the frame bytes.
+"""
+from __future__ import annotations
+
+from drivers.e2e import E2EChecker, E2EConfig, is_accepted
+
+FOREIGN = -1  # offer(): the frame is not one this port reads
+
+
+class SensorInput:
+    """Latest accepted sensor values and their age (controller side)."""
+
+    def __init__(self, layout, e2e: E2EConfig | None = None):
+        self.pos_codec = layout["position"]
+        self.prs_codec = layout["pressure"]
+        self.pos_id = self.pos_codec.can_id
+        self.prs_id = self.prs_codec.can_id
+        self.pos_check = E2EChecker.for_codec(self.pos_codec, e2e)
+        self.prs_check = E2EChecker.for_codec(self.prs_codec, e2e)
+        self.rx_ids = frozenset((self.pos_id, self.prs_id))
+        self.reset()
+
+    def reset(self) -> None:
+        self.position_m = self.velocity_m_s = 0.0
+        self.p1_pa = self.p2_pa = 0.0
+        self.position_rx_ns = self.pressure_rx_ns = -1
+        # Accepted-frame counts: a cycle has new data when they moved.
+        self.position_seq = self.pressure_seq = 0
+        self.rejected = 0
+        self.last_reject_status = 0
+        self.pos_check.reset()
+        self.prs_check.reset()
+
+    def offer(self, can_id: int, data: bytes, t_rx_ns: int) -> int:
+        """Check and take one frame; returns its E2E status or :data:`FOREIGN`."""
+        if can_id == self.pos_id:
+            status = self.pos_check.check(data, t_rx_ns)
+            if is_accepted(status):
+                self.position_m, self.velocity_m_s = self.pos_codec.decode(data)
+                self.position_rx_ns = t_rx_ns
+                self.position_seq += 1
+            else:
+                self.rejected += 1
+                self.last_reject_status = status
+            return status
+        if can_id == self.prs_id:
+            status = self.prs_check.check(data, t_rx_ns)
+            if is_accepted(status):
+                self.p1_pa, self.p2_pa = self.prs_codec.decode(data)
+                self.pressure_rx_ns = t_rx_ns
+                self.pressure_seq += 1
+            else:
+                self.rejected += 1
+                self.last_reject_status = status
+            return status
+        return FOREIGN
+
+    def age_ns(self, now_ns: int) -> int:
+        """Age of the older of the two measurements (a huge number before the first)."""
+        return max(self.pos_check.age_ns(now_ns), self.prs_check.age_ns(now_ns))
+
+    def fresh(self, now_ns: int, timeout_ns: int) -> bool:
+        return self.pos_check.is_fresh(now_ns, timeout_ns) and self.prs_check.is_fresh(now_ns, timeout_ns)
+
+    def error_streak(self) -> int:
+        return max(self.pos_check.consecutive_errors, self.prs_check.consecutive_errors)
+
+    def lost_frames(self) -> int:
+        return self.pos_check.lost + self.prs_check.lost
+
+
+class CommandInput:
+    """The newest valid valve command (emulator side)."""
+
+    def __init__(self, layout, e2e: E2EConfig | None = None):
+        self.codec = layout["valve"]
+        self.can_id = self.codec.can_id
+        self.check = E2EChecker.for_codec(self.codec, e2e)
+        self.rx_ids = frozenset((self.can_id,))
+        self.reset()
+
+    def reset(self) -> None:
+        self.command_v = 0.0
+        self.enabled = False
+        self.rx_ns = -1
+        self.seq = 0
+        self.rejected = 0
+        self.check.reset()
+
+    def offer(self, can_id: int, data: bytes, t_rx_ns: int) -> int:
+        if can_id != self.can_id:
+            return FOREIGN
+        status = self.check.check(data, t_rx_ns)
+        if is_accepted(status):
+            command, enable = self.codec.decode(data)
+            self.command_v = command
+            self.enabled = enable >= 0.5
+            self.rx_ns = t_rx_ns
+            self.seq += 1
+        else:
+            self.rejected += 1
+        return status
+
+
+class Transmitter:
+    """Sends logical frames over a link, each with its own alive counter."""
+
+    def __init__(self, link, layout, names):
+        self.link = link
+        self.codecs = {n: layout[n] for n in names}
+        self.counters = {n: 0 for n in names}
+        self.failures = 0
+
+    def send(self, name: str, values) -> bool:
+        codec = self.codecs[name]
+        c = self.counters[name]
+        self.counters[name] = c + 1
+        ok = self.link.send(codec.can_id, codec.encode(values, c))
+        if not ok:
+            self.failures += 1
+        return ok

@@ -1,0 +1,144 @@
+"""Lockstep: the emulator node and the controller node on python-can's in-process bus.
+
+Simulated time advances one period per SYNC.  Both nodes are the very code
+that runs in real time; only the clock (:class:`SimClock`, which also stamps
+receipt) and the wait (:class:`LockstepWaiter`: instead of blocking, let the
+other node handle what is queued for it) are injected.
+
+A cycle: the controller node sends SYNC k → (waiting for sensor frames) the
+emulator handles SYNC, publishes the sample and advances the plant one period
+with the command it holds → the controller gathers, runs, sends the command →
+the emulator latches it, to apply from sample k+1.  That is the rig's
+one-cycle delay; longer delays are emulated inside the emulator node.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+import time
+
+from drivers.bus import BusConfig, open_link
+from drivers.layout import load_layout
+from plant_emulator.node import EmulatorNode
+from runtime.config import Config
+from runtime.configschema import ConfigError
+from runtime.node import ControllerNode
+from runtime.sim import ControlSide, PlantSide, Recorder, RunResult, compute_metrics
+from runtime.supervisor import Supervisor
+
+_channel_ids = itertools.count()
+
+
+class SimClock:
+    """Simulated CLOCK_MONOTONIC for lockstep: set by the driver, read by everything."""
+
+    def __init__(self, t_ns: int = 0):
+        self.t_ns = t_ns
+
+    def now_ns(self) -> int:
+        return self.t_ns
+
+
+class LockstepWaiter:
+    """Instead of blocking: let the peers handle their queued frames, then look again."""
+
+    def __init__(self, peers=()):
+        self.peers = list(peers)
+
+    def recv(self, link, deadline_ns: int):
+        frame = link.recv(0.0)
+        if frame is not None:
+            return frame
+        for peer in self.peers:
+            peer.poll()
+        return link.recv(0.0)
+
+
+def layout_for(cfg: Config):
+    base = os.path.dirname(cfg.source_path) if cfg.source_path else None
+    return load_layout(cfg.layout, base_dir=base)
+
+
+def sim_supervisor_config(cfg: Config):
+    """A simulated run starts armed at t = 0 and only stops on divergence."""
+    return dataclasses.replace(cfg.supervisor, auto_enable=True, arm_after_valid_cycles=1,
+                               tracking_error_limit_m=cfg.sim.divergence_error_m,
+                               position_min_m=-math.inf, position_max_m=math.inf,
+                               velocity_limit_m_s=math.inf, pressure_min_pa=-math.inf,
+                               pressure_max_pa=math.inf)
+
+
+class LockstepRig:
+    """Both nodes on a fresh virtual channel, with a simulated clock."""
+
+    def __init__(self, cfg: Config, controller_name: str, case: int, supervisor_cfg=None,
+                 emulator_cfg=None):
+        if cfg.loop.command_delay_cycles < 1:
+            raise ConfigError("loop.command_delay_cycles",
+                              "the bus gives at least one cycle of delay; use --direct for 0")
+        self.cfg = cfg
+        self.clock = SimClock()
+        self.period_ns = int(round(cfg.loop.period_s * 1e9))
+        layout = layout_for(cfg)
+        channel = f"arcnn-lockstep-{os.getpid()}-{next(_channel_ids)}"
+        bus_cfg = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
+        self.plant = PlantSide(cfg, case)
+        self.control = ControlSide(cfg, controller_name)
+        emu_cfg = emulator_cfg or dataclasses.replace(cfg.emulator, mode="sync")
+        emu_ids = frozenset((layout["sync"].can_id, layout["valve"].can_id))
+        self.emu_link = open_link(bus_cfg, rx_ids=emu_ids, clock_ns=self.clock.now_ns)
+        self.emulator = EmulatorNode(self.plant, self.emu_link, layout, emu_cfg, cfg.loop.period_s,
+                                     clock_ns=self.clock.now_ns, e2e=cfg.e2e,
+                                     extra_command_delay_cycles=cfg.loop.command_delay_cycles - 1)
+        self.supervisor = Supervisor(supervisor_cfg or sim_supervisor_config(cfg), cfg.loop.period_s)
+        ctrl_ids = frozenset((layout["position"].can_id, layout["pressure"].can_id))
+        self.ctrl_link = open_link(bus_cfg, rx_ids=ctrl_ids, clock_ns=self.clock.now_ns)
+        self.waiter = LockstepWaiter([self.emulator])
+        self.node = ControllerNode(self.control, self.ctrl_link, layout, cfg.node, cfg.loop.period_s,
+                                   self.supervisor, self.waiter, e2e=cfg.e2e,
+                                   safe_command_v=cfg.supervisor.safe_command_v)
+        self.node.start(0)
+        self.k = 0
+
+    def step(self) -> float:
+        """One period: returns the command the controller sent."""
+        self.clock.t_ns = self.k * self.period_ns
+        u = self.node.cycle(self.k, self.clock.t_ns)
+        self.emulator.poll()  # latch the command before the next SYNC
+        if self.emulator.cfg.mode == "free":
+            self.emulator.service(self.clock.t_ns)
+        self.k += 1
+        return u
+
+    def close(self) -> None:
+        self.ctrl_link.close()
+        self.emu_link.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def simulate_over_bus(cfg: Config, controller_name: str, case: int) -> RunResult:
+    """Like :func:`runtime.sim.simulate`, with every sample and command crossing the bus."""
+    wall0 = time.perf_counter()
+    n = int(round(cfg.sim.duration_s / cfg.loop.period_s))
+    rec = Recorder(n)
+    with LockstepRig(cfg, controller_name, case) as rig:
+        ts = cfg.loop.period_s
+        limit_u = cfg.sim.divergence_command_v * 1e3
+        for k in range(n):
+            u = rig.step()
+            y, v, p1, p2 = rig.emulator.sample_state
+            rec.record(k * ts, y, v, p1, p2, rig.plant, rig.control, u)
+            if not math.isfinite(u) or abs(u) > limit_u or rig.supervisor.fault:
+                break
+    result = RunResult(controller_name, case, "bus", rec.data[: rec.k] if rec.k == n else rec.data)
+    result.metrics = compute_metrics(result, cfg)
+    result.wall_time_s = time.perf_counter() - wall0
+    result.metrics["wall_time_s"] = result.wall_time_s
+    return result

@@ -1,0 +1,145 @@
+"""The controller as a CAN node: one :meth:`ControllerNode.cycle` per period.
+
+Each cycle it sends SYNC (when it is the sync master), gathers this cycle's
+sensor frames until a deadline inside the cycle, lets the supervisor decide,
+runs the controller (or holds the safe command) and sends the valve command.
+
+The same code runs in lockstep and in real time: how to wait for a frame is
+injected (``waiter.recv(link, deadline_ns)``), and so is time (the cycle's
+scheduled instant is passed in).  :class:`RealTimeWaiter` blocks on the link
+until the deadline; runtime/lockstep.py's waiter lets the emulator node run
+instead.  Nothing here branches on which one it is.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from drivers.ports import SensorInput, Transmitter
+from runtime.supervisor import Fault, State, Supervisor
+
+
+@dataclass(frozen=True)
+class ControllerNodeConfig:
+    sync_master: bool = True
+    # Sensor frames of cycle k are awaited until this fraction of the period.
+    gather_deadline_fraction: float = field(default=0.5, metadata={"range_open": (0.0, 1.0)})
+    status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
+
+
+class RealTimeWaiter:
+    """Block on the link until a frame arrives or the deadline passes."""
+
+    def __init__(self, clock_ns=time.monotonic_ns):
+        self.clock_ns = clock_ns
+
+    def recv(self, link, deadline_ns: int):
+        left = deadline_ns - self.clock_ns()
+        return link.recv(left * 1e-9 if left > 0 else 0.0)
+
+
+class ControllerNode:
+    """One controller on one link; real-time safe on :meth:`cycle`."""
+
+    def __init__(self, control_side, link, layout, cfg: ControllerNodeConfig, period_s: float,
+                 supervisor: Supervisor, waiter, e2e=None, safe_command_v: float = 0.0):
+        self.control = control_side
+        self.link = link
+        self.cfg = cfg
+        self.period_ns = int(round(period_s * 1e9))
+        self.gather_ns = int(self.period_ns * cfg.gather_deadline_fraction)
+        self.supervisor = supervisor
+        self.waiter = waiter
+        self.sensors = SensorInput(layout, e2e)
+        self.rx_ids = self.sensors.rx_ids
+        self.tx = Transmitter(link, layout, ("sync", "valve", "controller_status"))
+        self.status_every = max(1, int(round(cfg.status_period_s / period_s)))
+        self.safe_command_v = safe_command_v
+        self.t0_ns = 0
+        self.cycles = 0
+        self.command_v = safe_command_v
+        self.missing_frames = 0
+        self.tx_fail_streak = 0
+        self.timing_us = 0  # published on the status frame; set by the housekeeping thread
+        self.loop_fault = Fault.NONE  # set by the loop (pacer) before a cycle
+        self.tracking_error_m = 0.0
+        self.last_stepped_ns = 0
+        self.gaps = 0  # controller steps that followed missed samples
+        self.late_frames = 0  # sensor frames that arrived after their cycle's deadline
+
+    def start(self, t0_ns: int) -> None:
+        """Time origin of the controller's clock (the first cycle's instant)."""
+        self.t0_ns = t0_ns
+
+    def bus_fault(self) -> Fault:
+        if self.link.bus_off:
+            return Fault.BUS_OFF
+        if self.tx_fail_streak >= self.supervisor.cfg.tx_failure_streak:
+            return Fault.TX_FAILURE_STREAK
+        return Fault.NONE
+
+    def cycle(self, k: int, t_ns: int) -> float:
+        """Run cycle ``k`` scheduled at ``t_ns``; returns the command sent (V). Real-time safe."""
+        tx = self.tx
+        sensors = self.sensors
+        # Frames that missed the previous cycle's deadline belong to an older
+        # sample: take them now, so they cannot pass for this cycle's.
+        self.late_frames += self.link.drain(sensors.offer, 16)
+        if self.cfg.sync_master:
+            tx.send("sync", (k & 0xFF,))
+        pos0, prs0 = sensors.position_seq, sensors.pressure_seq
+        deadline = t_ns + self.gather_ns
+        waiter, link = self.waiter, self.link
+        while sensors.position_seq == pos0 or sensors.pressure_seq == prs0:
+            frame = waiter.recv(link, deadline)
+            if frame is None:
+                self.missing_frames += 1
+                break
+            sensors.offer(*frame)
+        fresh_data = sensors.position_seq != pos0 and sensors.pressure_seq != prs0
+        sup = self.supervisor
+        run = sup.evaluate(sensors, fresh_data, self.loop_fault, self.bus_fault())
+        t = (t_ns - self.t0_ns) * 1e-9
+        u = self.safe_command_v
+        if run:
+            ctrl = self.control
+            if sup.just_armed:
+                ctrl.reset(t, sensors.position_m)
+                self.last_stepped_ns = t_ns - self.period_ns
+            if fresh_data:
+                gap = (t_ns - self.last_stepped_ns) // self.period_ns - 1
+                if gap > 0:
+                    self.gaps += 1
+                    ctrl.notice_gap(gap)
+                u = ctrl.step(t, sensors.position_m, sensors.velocity_m_s, sensors.p1_pa, sensors.p2_pa)
+                self.last_stepped_ns = t_ns
+                self.tracking_error_m = sensors.position_m - ctrl.controller.reference_position
+            else:
+                # No new sample this cycle: hold the last command (the supervisor
+                # times the sensors out if this goes on) and treat it as a gap.
+                u = self.command_v
+            if not sup.check_output(u, self.tracking_error_m):
+                u = self.safe_command_v
+        armed = sup.armed
+        self.command_v = u
+        if tx.send("valve", (u, 1.0 if armed else 0.0)):
+            self.tx_fail_streak = 0
+        else:
+            self.tx_fail_streak += 1
+        self.cycles += 1
+        if self.cycles % self.status_every == 0:
+            self.send_status()
+        return u
+
+    def send_status(self) -> None:
+        sup = self.supervisor
+        self.tx.send("controller_status", (int(sup.state), int(sup.fault), self.cycles & 0xFFFF,
+                                           min(self.timing_us, 0xFFFF)))
+
+    def send_safe(self) -> None:
+        """The safe command, outside the cycle (stop, fault exit). Real-time safe."""
+        self.command_v = self.safe_command_v
+        self.tx.send("valve", (self.safe_command_v, 0.0))
+
+
+__all__ = ["ControllerNode", "ControllerNodeConfig", "RealTimeWaiter", "State", "Fault"]

@@ -1,0 +1,185 @@
+"""Safety supervisor, LinuxCNC-style: start safe, arm on request, latch every fault.
+
+Pure logic with no I/O, no clock and no logging: each cycle the controller node
+hands it what it observed (:meth:`Supervisor.evaluate`) and gets back whether
+the controller may drive the valve.  The node sends the safe command in the
+same cycle whenever :attr:`Supervisor.armed` is False.
+
+States (also on the CONTROLLER_STATUS frame, ``CST_State``)::
+
+    WAIT_SENSORS ──N valid cycles──▶ READY ──enable──▶ ARMED
+         ▲                                              │ any fault
+         └──────────── reset (explicit) ◀──── FAULT ◀───┘
+
+- Never armed at start.  Arming needs ``arm_after_valid_cycles`` consecutive
+  cycles of valid, fresh sensor data, then an enable request.
+- On arming the node restarts the trajectory at the measured position (no
+  step) and the controller's adaptive estimates start again from their
+  configured initial values: a re-arm after a fault does not inherit
+  estimates that may have been learnt from the faulty data.
+- A fault latches its code (the first one wins) and is cleared only by an
+  explicit reset; after a reset the supervisor waits for valid inputs again
+  (WAIT_SENSORS → READY), and re-arms if enable is still requested.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+
+class State(enum.IntEnum):
+    INIT = 0
+    WAIT_SENSORS = 1
+    READY = 2
+    ARMED = 3
+    FAULT = 4
+    STOPPING = 5
+
+
+class Fault(enum.IntEnum):
+    """Latched fault codes (``CST_FaultCode``); stable, documented in README."""
+
+    NONE = 0
+    SENSOR_TIMEOUT = 1
+    E2E_ERROR_STREAK = 2
+    POSITION_OUT_OF_RANGE = 3
+    PRESSURE_OUT_OF_RANGE = 4
+    VELOCITY_OUT_OF_RANGE = 5
+    NONFINITE_COMMAND = 6
+    TRACKING_ERROR = 7
+    OVERRUN_STREAK = 8
+    LOOP_STALL = 9
+    BUS_ERROR = 10
+    BUS_OFF = 11
+    TX_FAILURE_STREAK = 12
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    arm_after_valid_cycles: int = field(default=10, metadata={"range": (1, 1_000_000)})
+    # Arm as soon as READY (emulated rigs, sim); a rig arms on an explicit enable.
+    auto_enable: bool = False
+    # No new sensor sample for this long of the loop's running time: fault.
+    sensor_timeout_s: float = field(default=5e-3, metadata={"range_open": (0.0, 10.0)})
+    e2e_error_streak: int = field(default=3, metadata={"range": (1, 1000)})
+    position_min_m: float = -1.4
+    position_max_m: float = 1.4
+    velocity_limit_m_s: float = field(default=3.0, metadata={"range_open": (0.0, 1e3)})
+    pressure_min_pa: float = -1e5
+    pressure_max_pa: float = 9.5e6
+    tracking_error_limit_m: float = field(default=0.02, metadata={"range_open": (0.0, 100.0)})
+    tx_failure_streak: int = field(default=5, metadata={"range": (1, 1000)})
+    safe_command_v: float = 0.0
+
+
+class Supervisor:
+    """Per-cycle arming and fault latching; see the module docstring."""
+
+    def __init__(self, cfg: SupervisorConfig, period_s: float):
+        self.cfg = cfg
+        # Sensor timeout in the loop's own cycles: while the whole machine
+        # stalls no cycle runs, and a stall is the pacer's to count, not a
+        # sensor fault.  Wall-clock age still guards the values a cycle uses.
+        self.timeout_cycles = max(1, int(round(cfg.sensor_timeout_s / period_s)))
+        self.stale_cycles = 0
+        self.state = State.WAIT_SENSORS
+        self.fault = Fault.NONE
+        self.valid_cycles = 0
+        self.enable_requested = cfg.auto_enable
+        self.reset_requested = False
+        self.just_armed = False
+        self.faults_latched = 0
+
+    @property
+    def armed(self) -> bool:
+        return self.state == State.ARMED
+
+    def request_enable(self, on: bool = True) -> None:
+        self.enable_requested = on
+
+    def request_reset(self) -> None:
+        self.reset_requested = True
+
+    def latch(self, fault: Fault) -> None:
+        """Enter FAULT with ``fault`` unless one is already latched. Real-time safe."""
+        if self.state != State.FAULT:
+            self.state = State.FAULT
+            self.fault = fault
+            self.faults_latched += 1
+
+    def inputs_fault(self, sensors, fresh_data: bool) -> Fault:
+        """The first input problem visible this cycle, or NONE. Real-time safe."""
+        cfg = self.cfg
+        if sensors.error_streak() >= cfg.e2e_error_streak:
+            return Fault.E2E_ERROR_STREAK
+        self.stale_cycles = 0 if fresh_data else self.stale_cycles + 1
+        if self.stale_cycles >= self.timeout_cycles or sensors.position_rx_ns < 0 or sensors.pressure_rx_ns < 0:
+            return Fault.SENSOR_TIMEOUT
+        y = sensors.position_m
+        if not (cfg.position_min_m <= y <= cfg.position_max_m):
+            return Fault.POSITION_OUT_OF_RANGE
+        if not abs(sensors.velocity_m_s) <= cfg.velocity_limit_m_s:
+            return Fault.VELOCITY_OUT_OF_RANGE
+        lo, hi = cfg.pressure_min_pa, cfg.pressure_max_pa
+        if not (lo <= sensors.p1_pa <= hi and lo <= sensors.p2_pa <= hi):
+            return Fault.PRESSURE_OUT_OF_RANGE
+        return Fault.NONE
+
+    def evaluate(self, sensors, fresh_data: bool, loop_fault: Fault = Fault.NONE,
+                 bus_fault: Fault = Fault.NONE) -> bool:
+        """Advance the state machine before the controller runs; True if it may run.
+
+        ``fresh_data``: both sensor frames of this cycle arrived;
+        ``loop_fault``: the pacer's latched fault mapped to a :class:`Fault`;
+        ``bus_fault``: bus-off, error or transmit-failure streak.  Real-time safe.
+        """
+        self.just_armed = False
+        fault = loop_fault or bus_fault or self.inputs_fault(sensors, fresh_data)
+        st = self.state
+        if st == State.FAULT:
+            if self.reset_requested:
+                self.reset_requested = False
+                self.fault = Fault.NONE
+                self.state = st = State.WAIT_SENSORS
+                self.valid_cycles = 0
+            else:
+                return False
+        self.reset_requested = False
+        if st == State.ARMED:
+            if fault:
+                self.latch(fault)
+                return False
+            return True
+        if st == State.STOPPING:
+            return False
+        # WAIT_SENSORS / READY: loop and bus faults latch even unarmed; input
+        # problems are simply "not ready yet".
+        if loop_fault or bus_fault:
+            self.latch(loop_fault or bus_fault)
+            return False
+        if fault or not fresh_data:
+            self.valid_cycles = 0
+            self.state = State.WAIT_SENSORS
+            return False
+        self.valid_cycles += 1
+        if self.valid_cycles >= self.cfg.arm_after_valid_cycles:
+            self.state = State.READY
+            if self.enable_requested:
+                self.state = State.ARMED
+                self.just_armed = True
+                return True
+        return False
+
+    def check_output(self, command_v: float, tracking_error_m: float) -> bool:
+        """After the controller ran: False (and FAULT) if its output cannot be trusted."""
+        if not math.isfinite(command_v):
+            self.latch(Fault.NONFINITE_COMMAND)
+            return False
+        if not abs(tracking_error_m) <= self.cfg.tracking_error_limit_m:
+            self.latch(Fault.TRACKING_ERROR)
+            return False
+        return True
+
+    def stop(self) -> None:
+        self.state = State.STOPPING
