@@ -123,12 +123,16 @@ class Transmitter:
         self.codecs = {n: layout[n] for n in names}
         self.counters = {n: 0 for n in names}
         self.failures = 0
+        self.fail_streak = 0  # consecutive failed sends, any frame
 
     def send(self, name: str, values) -> bool:
         codec = self.codecs[name]
         c = self.counters[name]
         self.counters[name] = c + 1
         ok = self.link.send(codec.can_id, codec.encode(values, c))
-        if not ok:
+        if ok:
+            self.fail_streak = 0
+        else:
             self.failures += 1
+            self.fail_streak += 1
         return ok

@@ -68,6 +68,11 @@ class EmulatorNode:
         self.applied_v = cfg.safe_command_v
         self.failsafe_events = 0
         self.sample_state = (0.0, 0.0, 0.0, 0.0)  # true (y, ẏ, P1, P2) at the last sample
+        # Injected faults (tests, fault drills); mutable while running.
+        self.stop_sensors_after = cfg.stop_sensors_after_samples
+        self.corrupt_every = cfg.corrupt_every
+        self.position_offset_m = 0.0
+        self.pressure_offset_pa = 0.0
         self.last_sync_counter = None
         self.sync_codec = layout["sync"]
         self.sync_modulo = 256
@@ -112,14 +117,16 @@ class EmulatorNode:
         a = plant.axis
         self.sample_state = (a.y, a.v, a.p1, a.p2)
         y, v, p1, p2 = plant.sample()
-        cfg = self.cfg
         n = self.samples
-        if cfg.stop_sensors_after_samples < 0 or n < cfg.stop_sensors_after_samples:
-            if cfg.corrupt_every and n % cfg.corrupt_every == cfg.corrupt_every - 1:
+        if self.stop_sensors_after < 0 or n < self.stop_sensors_after:
+            y += self.position_offset_m
+            dp = self.pressure_offset_pa
+            every = self.corrupt_every
+            if every and n % every == every - 1:
                 self._send_corrupted("position", (y, v))
             else:
                 self.tx.send("position", (y, v))
-            self.tx.send("pressure", (p1, p2))
+            self.tx.send("pressure", (p1 + dp, p2 + dp))
         plant.advance(u)
         self.samples = n + 1
         if self.samples % self.status_every == 0:

@@ -104,6 +104,33 @@ def run_many(cfg, runs, transport: str, jobs: int | None):
     return results
 
 
+def cmd_report(args) -> int:
+    """Table and figures again from a `sim --out` directory (other tools wrote or changed it)."""
+    from runtime.report import format_table, json_records, read_signals, write_figures
+    from runtime.sim import RunResult
+
+    out = Path(args.dir)
+    try:
+        metrics = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        print(f"arcnn-hil report: {out}/summary.json: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    results = []
+    for m in metrics:
+        path = out / f"{m['controller']}_case{m['case']}.csv"
+        if path.exists():
+            results.append(RunResult(m["controller"], m["case"], m.get("transport", "?"), read_signals(path), m))
+    if args.json:
+        json.dump(json_records(metrics), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(format_table(metrics))
+    if not args.no_figures and results:
+        files = write_figures(results, out)
+        print(f"wrote {len(files)} figures to {out}", file=sys.stderr)
+    return EXIT_OK
+
+
 def cmd_check_config(args) -> int:
     from runtime.configschema import to_dict
 
@@ -139,6 +166,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     s.add_argument("--duration-s", type=float, default=None, help="override sim.duration_s")
     s.set_defaults(func=cmd_sim)
+
+    rp = sub.add_parser("report", help="table and figures again from a `sim --out` directory")
+    rp.add_argument("dir")
+    rp.add_argument("--json", action="store_true")
+    rp.add_argument("--no-figures", action="store_true")
+    rp.set_defaults(func=cmd_report)
 
     c = with_config(sub.add_parser("check-config", help="validate a configuration and exit"))
     c.add_argument("--json", action="store_true", help="print the validated configuration")

@@ -186,6 +186,8 @@ class RbfNetwork:
             self.g2 = tuple(cfg.grid[1])
             self.e1 = [0.0] * len(self.g1)
             self.e2 = [0.0] * len(self.g2)
+            self._index1 = range(len(self.g1))
+            self._index2 = range(len(self.g2))
             self.c1 = tuple(a for a in self.g1 for _ in self.g2)
             self.c2 = tuple(b for _ in self.g1 for b in self.g2)
         else:
@@ -203,17 +205,13 @@ class RbfNetwork:
         h = self.h
         nk = self._nk
         if self.grid:
-            e1, e2 = self.e1, self.e2
-            i = 0
-            for c in self.g1:
-                d = xi1 - c
+            e1, e2, g1, g2 = self.e1, self.e2, self.g1, self.g2
+            for i in self._index1:
+                d = xi1 - g1[i]
                 e1[i] = _exp(nk * d * d)
-                i += 1
-            i = 0
-            for c in self.g2:
-                d = xi2 - c
+            for i in self._index2:
+                d = xi2 - g2[i]
                 e2[i] = _exp(nk * d * d)
-                i += 1
             j = 0
             for a in e1:
                 for b in e2:
@@ -289,7 +287,7 @@ class IndirectEstimator:
         self.nu = cfg.estimator_normalisation
         self.n = n_weights
         self.g3hf = [0.0] * n_weights
-        self.prev_g3h = [0.0] * n_weights
+        self.prev_g3h = [0.0] * n_weights  # ½·g3·h of the previous sample
         # Commands in flight: the one acting on the valve now was sent
         # ``command_delay_cycles`` samples before the previous one.
         self.pending = [0.0] * (command_delay_cycles + 1)
@@ -309,6 +307,22 @@ class IndirectEstimator:
         self.reset()
 
     def reset(self) -> None:
+        self.restart()
+        self.pending[:] = [0.0] * len(self.pending)
+        self.head = 0
+        self.force_error = 0.0
+        self.flow_error = 0.0
+        g = self.force_gain
+        self.P[:] = [g[0], 0.0, 0.0, 0.0, g[1], 0.0, 0.0, 0.0, g[2]]
+        self.Q[:] = [self.flow_p0, 0.0, self.leak_p0]
+
+    def restart(self) -> None:
+        """Restart the filters from the next sample; estimates and covariances are kept.
+
+        For missed samples: the filtered regressions assume one period between
+        samples, and zero filter states with the derivative filters started
+        at the next sample keep both sides of each filtered equation consistent.
+        """
         self.force_started = False
         self.flow_started = False
         self.x2d = self.x2f = self.x3f = self.sff = self.onef = 0.0
@@ -317,13 +331,6 @@ class IndirectEstimator:
         self.prev_fc = self.prev_fu = self.prev_g3 = 0.0
         self.g3hf[:] = [0.0] * self.n
         self.prev_g3h[:] = [0.0] * self.n
-        self.pending[:] = [0.0] * len(self.pending)
-        self.head = 0
-        self.force_error = 0.0
-        self.flow_error = 0.0
-        g = self.force_gain
-        self.P[:] = [g[0], 0.0, 0.0, 0.0, g[1], 0.0, 0.0, 0.0, g[2]]
-        self.Q[:] = [self.flow_p0, 0.0, self.leak_p0]
 
     def acting_command(self) -> float:
         """The command that drove the valve over the last sample."""
@@ -398,9 +405,10 @@ class IndirectEstimator:
             self.x3d = x3
             self.prev_fc, self.prev_fu, self.prev_g3 = fc, fu, g3_acting
             wh = 0.0
+            g3_half = 0.5 * g3_acting
             for j in index:
                 hj = h[j]
-                prev_g3h[j] = g3_acting * hj
+                prev_g3h[j] = g3_half * hj
                 wh += w[j] * hj
             return th4, kv, wh
         a = self.a
@@ -423,11 +431,14 @@ class IndirectEstimator:
         pred = phi_u * kv + phi_l * th4s
         sq = phi_u * phi_u + phi_l * phi_l
         # One pass per node: filter the regressor g3·h_j (trapezoid), then add
-        # its term to the prediction and to the normalisation.
+        # its term to the prediction and to the normalisation.  prev_g3h holds
+        # the previous sample's ½·g3·h_j: halving is exact in binary floating
+        # point, so ½g3·h_j + ½g3'·h_j' is ½·(g3·h_j + g3'·h_j') to the bit.
+        g3_half = 0.5 * g3_acting
         for j in index:
-            gh = g3_acting * h[j]
+            gh = g3_half * h[j]
             f = g3hf[j]
-            f += a * (0.5 * (gh + prev_g3h[j]) - f)
+            f += a * ((gh + prev_g3h[j]) - f)
             g3hf[j] = f
             prev_g3h[j] = gh
             pj = f * inv
@@ -557,6 +568,15 @@ class ArcnnController:
         if self.estimator is not None:
             self.estimator.reset()
 
+    def notice_gap(self, periods: int) -> None:
+        """``periods`` samples were missed before the next :meth:`step` (docs/controller.md).
+
+        The indirect estimator restarts its filters from the next sample
+        (estimates and covariances kept); the direct laws keep no filter state.
+        """
+        if self.estimator is not None:
+            self.estimator.restart()
+
     def _g3(self, p1: float, p2: float, v1: float, v2: float, opening_positive: bool) -> float:
         ps, pr = self.ps, self.pr
         if opening_positive:
@@ -588,7 +608,7 @@ class ArcnnController:
         dsf = SF_SLOPE0 / (1.0 + w * w)
 
         z1 = x1 - yd
-        e2 = x2 - yd1
+        e2 = x2 - yd1  # ż1, shared by z2 and ẋ2eq
         z2 = e2 + k1 * z1
         x2eq_dot = yd2 - k1 * e2
 
@@ -623,6 +643,7 @@ class ArcnnController:
             da_dx2 = neg_mk1 + th0 + th1 * dsf + wdh2 - k2
             x2dot_hat = (x3 - th0x2 - th1sf - th2 - wh) / m
         else:
+            # ARC or the valve-input channel: no network force in α2 (and no ∂(Ŵᵀh)/∂x).
             alpha2 = m * x2eq_dot + th0x2 + th1sf + th2 - k2 * z2
             da_dx1 = -k1k2
             da_dx2 = neg_mk1 + th0 + th1 * dsf - k2
@@ -755,7 +776,6 @@ class PidController:
         self.theta_hat = []
         self.w_hat = []
         self._kp, self._ki, self._kd = cfg.kp, cfg.ki, cfg.kd
-        self._ki_ts = cfg.ki  # ki·e·Ts is formed as (ki·e)·Ts
         self._integral_limit = cfg.integral_limit_v
         self._valve_limit = cfg.valve_limit_v
         self.reset(0.0, 0.0)
@@ -770,6 +790,9 @@ class PidController:
         self.reference_position = position_m
         self.raw_command = 0.0
         self.saturated = False
+
+    def notice_gap(self, periods: int) -> None:
+        """Missed samples: nothing to restart (no filters; the integral is per sample)."""
 
     def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
         """Valve command (V). Real-time safe."""

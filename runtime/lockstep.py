@@ -105,10 +105,9 @@ class LockstepRig:
     def step(self) -> float:
         """One period: returns the command the controller sent."""
         self.clock.t_ns = self.k * self.period_ns
+        self.emulator.service(self.clock.t_ns)  # free-running mode: its own sample clock
         u = self.node.cycle(self.k, self.clock.t_ns)
-        self.emulator.poll()  # latch the command before the next SYNC
-        if self.emulator.cfg.mode == "free":
-            self.emulator.service(self.clock.t_ns)
+        self.emulator.poll()  # latch the command before the next sample
         self.k += 1
         return u
 

@@ -59,13 +59,13 @@ class ControllerNode:
         self.cycles = 0
         self.command_v = safe_command_v
         self.missing_frames = 0
-        self.tx_fail_streak = 0
         self.timing_us = 0  # published on the status frame; set by the housekeeping thread
         self.loop_fault = Fault.NONE  # set by the loop (pacer) before a cycle
         self.tracking_error_m = 0.0
         self.last_stepped_ns = 0
         self.gaps = 0  # controller steps that followed missed samples
         self.late_frames = 0  # sensor frames that arrived after their cycle's deadline
+        self.seen_seq = (0, 0)
 
     def start(self, t0_ns: int) -> None:
         """Time origin of the controller's clock (the first cycle's instant)."""
@@ -74,7 +74,7 @@ class ControllerNode:
     def bus_fault(self) -> Fault:
         if self.link.bus_off:
             return Fault.BUS_OFF
-        if self.tx_fail_streak >= self.supervisor.cfg.tx_failure_streak:
+        if self.tx.fail_streak >= self.supervisor.cfg.tx_failure_streak:
             return Fault.TX_FAILURE_STREAK
         return Fault.NONE
 
@@ -82,12 +82,15 @@ class ControllerNode:
         """Run cycle ``k`` scheduled at ``t_ns``; returns the command sent (V). Real-time safe."""
         tx = self.tx
         sensors = self.sensors
-        # Frames that missed the previous cycle's deadline belong to an older
-        # sample: take them now, so they cannot pass for this cycle's.
-        self.late_frames += self.link.drain(sensors.offer, 16)
         if self.cfg.sync_master:
+            # Frames that missed the previous cycle's deadline belong to an older
+            # sample: take them now, so they cannot pass for this cycle's.
+            self.late_frames += self.link.drain(sensors.offer, 16)
             tx.send("sync", (k & 0xFF,))
-        pos0, prs0 = sensors.position_seq, sensors.pressure_seq
+            pos0, prs0 = sensors.position_seq, sensors.pressure_seq
+        else:
+            # Free-running sensors: whatever arrived since the last cycle is new.
+            pos0, prs0 = self.seen_seq
         deadline = t_ns + self.gather_ns
         waiter, link = self.waiter, self.link
         while sensors.position_seq == pos0 or sensors.pressure_seq == prs0:
@@ -96,6 +99,9 @@ class ControllerNode:
                 self.missing_frames += 1
                 break
             sensors.offer(*frame)
+        if not self.cfg.sync_master:
+            self.late_frames += self.link.drain(sensors.offer, 16)  # keep only the newest
+        self.seen_seq = (sensors.position_seq, sensors.pressure_seq)
         fresh_data = sensors.position_seq != pos0 and sensors.pressure_seq != prs0
         sup = self.supervisor
         run = sup.evaluate(sensors, fresh_data, self.loop_fault, self.bus_fault())
@@ -122,10 +128,7 @@ class ControllerNode:
                 u = self.safe_command_v
         armed = sup.armed
         self.command_v = u
-        if tx.send("valve", (u, 1.0 if armed else 0.0)):
-            self.tx_fail_streak = 0
-        else:
-            self.tx_fail_streak += 1
+        tx.send("valve", (u, 1.0 if armed else 0.0))
         self.cycles += 1
         if self.cycles % self.status_every == 0:
             self.send_status()

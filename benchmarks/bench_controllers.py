@@ -1,0 +1,130 @@
+#!/usr/bin/env python3
+"""Per-step cost of the controllers (PID, ARC, ARCNN) on this machine.
+
+    python3 benchmarks/bench_controllers.py [--steps 20000] [--repeats 5] [--no-wall] [--json]
+
+For the rig configuration (configs/emulated-rig.yaml) and the paper's
+(configs/paper.yaml), each controller is built by
+:func:`runtime.sim.make_controller` and fed a realistic measurement sequence:
+the position, velocity and pressures recorded by a short direct simulation of
+that controller on case 1 (:func:`runtime.sim.simulate`), replayed into a
+fresh controller (``reset`` at the first sample, as the loop does).  Every
+``step`` is timed on its own with ``time.perf_counter_ns``; the median cost
+of an identically timed empty call is subtracted.  A repetition gives a
+median and a p99; the table shows the median over ``--repeats`` repetitions
+of each.  Numbers are in µs.
+
+Last, the wall time of the 12-run table (``arcnn-hil sim --direct``: three
+controllers × four cases on the rig configuration), run in-process and
+sequentially.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from runtime.config import CONFIG_DIR, load_config  # noqa: E402
+from runtime.sim import CASES, CONTROLLERS, make_controller, simulate  # noqa: E402
+
+CONFIGS = ("emulated-rig", "paper")
+
+
+def measurements(cfg, name: str, steps: int):
+    """``steps`` samples ``(t, x1, x2, p1, p2)`` recorded by a direct case-1 run of ``name``."""
+    duration = steps * cfg.loop.period_s
+    sim = dataclasses.replace(cfg.sim, duration_s=duration, steady_start_s=min(cfg.sim.steady_start_s, duration / 2))
+    r = simulate(dataclasses.replace(cfg, sim=sim), name, 1, transport="direct")
+    cols = [r.column(c).tolist() for c in ("t", "position_m", "velocity_m_s", "p1_pa", "p2_pa")]
+    return list(zip(*cols))
+
+
+def _empty(t, x1, x2, p1, p2):
+    return 0.0
+
+
+def time_steps(step, samples) -> list[int]:
+    """Nanoseconds of each ``step(*sample)`` call, timed one by one."""
+    clock = time.perf_counter_ns
+    out = [0] * len(samples)
+    i = 0
+    for t, x1, x2, p1, p2 in samples:
+        t0 = clock()
+        step(t, x1, x2, p1, p2)
+        out[i] = clock() - t0
+        i += 1
+    return out
+
+
+def percentile(sorted_values, q: float) -> float:
+    k = min(len(sorted_values) - 1, int(round(q * (len(sorted_values) - 1))))
+    return sorted_values[k]
+
+
+def bench(cfg, name: str, samples, repeats: int) -> dict:
+    medians, p99s = [], []
+    for _ in range(repeats):
+        ctrl = make_controller(cfg, name)
+        ctrl.reset(samples[0][0], samples[0][1])
+        gc.collect()
+        gc.disable()
+        try:
+            overhead = statistics.median(time_steps(_empty, samples))
+            ns = sorted(time_steps(ctrl.step, samples))
+        finally:
+            gc.enable()
+        medians.append((statistics.median(ns) - overhead) / 1000.0)
+        p99s.append((percentile(ns, 0.99) - overhead) / 1000.0)
+    return {"median_us": statistics.median(medians), "p99_us": statistics.median(p99s),
+            "median_spread_us": (min(medians), max(medians))}
+
+
+def wall_time_12(cfg) -> float:
+    t0 = time.perf_counter()
+    for case in CASES:
+        for name in CONTROLLERS:
+            simulate(cfg, name, case, transport="direct")
+    return time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-wall", action="store_true", help="skip the 12-run wall time")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+
+    rows = []
+    for cname in CONFIGS:
+        cfg = load_config(CONFIG_DIR / f"{cname}.yaml")
+        for name in CONTROLLERS:
+            samples = measurements(cfg, name, args.steps)
+            r = bench(cfg, name, samples, args.repeats)
+            rows.append({"controller": name, "config": cname, "steps": len(samples), **r})
+    wall = None if args.no_wall else wall_time_12(load_config(CONFIG_DIR / "emulated-rig.yaml"))
+
+    if args.json:
+        print(json.dumps({"python": platform.python_version(), "rows": rows, "wall_12_runs_s": wall}, indent=2))
+        return 0
+    print(f"Python {platform.python_version()} on {platform.machine()}; "
+          f"{args.steps} steps, median of {args.repeats} repetitions; µs per step, timer overhead subtracted\n")
+    print("| controller | config | median µs | p99 µs |")
+    print("|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['controller']} | {r['config']} | {r['median_us']:.2f} | {r['p99_us']:.2f} |")
+    if wall is not None:
+        print(f"\n12-run table (rig config, direct, sequential, in-process): {wall:.2f} s wall")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

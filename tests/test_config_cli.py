@@ -1,0 +1,101 @@
+"""Configuration validation and the command line: key paths, ranges, exit codes, JSON."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from runtime.cli import EXIT_BUS, EXIT_CONFIG, main
+from runtime.config import load_config
+from runtime.configschema import ConfigError
+from runtime.report import JSON_KEYS
+
+from conftest import CONFIGS
+
+
+def write(tmp_path, data, name="c.yaml"):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def rig_data():
+    return yaml.safe_load((CONFIGS / "emulated-rig.yaml").read_text())
+
+
+@pytest.mark.parametrize("mutate, key_path, words", [
+    (lambda d: d["plant"].update(supply_presure_pa=7e6), "plant.supply_presure_pa", "did you mean 'supply_pressure_pa'"),
+    (lambda d: d["loop"].update(period_s=5.0), "loop.period_s", "allowed [1e-05, 1.0]"),
+    (lambda d: d["controllers"]["arcnn"].update(k1=-1.0), "controllers.arcnn.k1", "allowed (0.0, 1000000.0)"),
+    (lambda d: d["controllers"]["arcnn"]["network"].update(channel="both"), "controllers.arcnn.network.channel", "not one of"),
+    (lambda d: d["sim"].update(steady_start_s=30.0), "sim.steady_start_s", "must be below duration_s"),
+    (lambda d: d.update(layout={"can_ids": {"valve": 0x900}}), "layout.can_ids.valve", "11-bit"),
+    (lambda d: d["controllers"]["arcnn"].update(theta_init=[50.0, 0.0, 0.0, 4e-12]), "controllers.arcnn.theta_init", "outside"),
+    (lambda d: d["loop"].update(command_delay_cycles=0), "loop.command_delay_cycles", "use --direct" ),
+])
+def test_bad_values_name_their_key_path_and_range(tmp_path, mutate, key_path, words):
+    d = rig_data()
+    mutate(d)
+    with pytest.raises(ConfigError) as info:
+        load_config(write(tmp_path, d))
+    assert info.value.key_path == key_path
+    assert words in str(info.value) or (key_path == "loop.command_delay_cycles" and "direct" in str(info.value))
+
+
+def test_shipped_configs_validate():
+    for p in CONFIGS.glob("*.yaml"):
+        if p.name == "frames.yaml":
+            continue
+        assert load_config(p).name
+
+
+def test_cli_exits_2_before_touching_the_bus(tmp_path, capsys):
+    d = rig_data()
+    d["bus"] = {"interface": "virtual", "channel": "never-opened", "bitrate": -5}
+    rc = main(["control", "--config", str(write(tmp_path, d)), "--duration-s", "0.1"])
+    assert rc == EXIT_CONFIG
+    assert "bus.bitrate" in capsys.readouterr().err
+
+
+def test_cli_exits_3_when_the_bus_cannot_be_opened(tmp_path, caplog):
+    d = rig_data()
+    # socketcan on an interface no machine has: fails with or without AF_CAN.
+    d["bus"] = {"interface": "socketcan", "channel": "arcnnnope0"}
+    rc = main(["control", "--config", str(write(tmp_path, d)), "--duration-s", "0.1"])
+    assert rc == EXIT_BUS
+    assert "arcnnnope0" in caplog.text
+
+
+def test_cli_refuses_a_bus_loop_without_delay(capsys):
+    rc = main(["sim", "--config", str(CONFIGS / "paper.yaml"), "--bus", "--controller", "pid", "--case", "1"])
+    assert rc == EXIT_CONFIG
+    assert "--direct" in capsys.readouterr().err
+
+
+def test_sim_json_is_stable_and_out_writes_signals_and_figures(tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "runtime.cli", "sim", "--controller", "arcnn,pid", "--case", "3",
+           "--duration-s", "2", "--json", "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    runs = json.loads(proc.stdout)
+    assert [(r["controller"], r["case"]) for r in runs] == [("arcnn", 3), ("pid", 3)]
+    for r in runs:
+        assert tuple(r) == JSON_KEYS
+        assert r["transport"] == "bus"
+        assert isinstance(r["diverged"], bool)
+    names = {p.name for p in out.iterdir()}
+    assert {"arcnn_case3.csv", "pid_case3.csv", "summary.json", "tracking_error_case3.png",
+            "disturbance_case3.png", "estimates_case3.png", "command_case3.png"} <= names
+    assert (out / "tracking_error_case3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rep = subprocess.run([sys.executable, "-m", "runtime.cli", "report", str(out), "--json", "--no-figures"],
+                         capture_output=True, text=True, timeout=60)
+    assert rep.returncode == 0, rep.stderr
+    assert json.loads(rep.stdout) == runs
+
+
+def test_sim_rejects_unknown_controller(capsys):
+    assert main(["sim", "--controller", "lqr"]) == EXIT_CONFIG
+    assert "lqr" in capsys.readouterr().err
