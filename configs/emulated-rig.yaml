@@ -60,3 +60,8 @@ trajectory:
 sim:
   duration_s: 20.0
   steady_start_s: 10.0
+supervisor:
+  # An emulated rig shares a noisy machine with its emulator: allow 20 missed
+  # samples (of the loop's own cycles) before SENSOR_TIMEOUT.  A rig with its
+  # sensors on the bus can use the 5 ms default.
+  sensor_timeout_s: 0.02

@@ -48,7 +48,7 @@ def cmd_sim(args) -> int:
     import dataclasses
 
     from runtime.report import format_table, json_records, write_outputs
-    from runtime.sim import CASES, CONTROLLERS, simulate
+    from runtime.sim import CASES, CONTROLLERS
 
     controllers = _parse_list(args.controller, CONTROLLERS)
     cases = _parse_list(args.case, CASES, int)

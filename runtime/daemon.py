@@ -33,13 +33,13 @@ import time
 
 from drivers import BusLoadError, BusOpenError
 from drivers.bus import check_bus_load, open_link
-from runtime.lockstep import layout_for
 from runtime.node import ControllerNode, RealTimeWaiter
-from runtime.rtsetup import apply_realtime, format_items, realtime_section, refused
+from runtime.rtsetup import apply_realtime, format_items, realtime_section
 from runtime.sdnotify import Notifier, WatchdogFeeder
-from runtime.sim import ControlSide, PlantSide
+from runtime.sim import ControlSide
 from runtime.supervisor import Fault, State, Supervisor
 from runtime.timing import FAULT_OVERRUN_STREAK, FAULT_STALL, Histogram, Housekeeping, Pacer
+from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
 
 log = logging.getLogger("arcnn-hil")
 
@@ -228,7 +228,7 @@ def cmd_control(args) -> int:
     _setup_logging(args.verbose)
     cfg = _with_overrides(_load(args), args)
     try:
-        layout, link = _open(cfg, lambda lay: frozenset((lay["position"].can_id, lay["pressure"].can_id)))
+        layout, link = _open(cfg, controller_rx_ids)
     except (BusOpenError, BusLoadError) as exc:
         log.error("%s", exc)
         return EXIT_BUS
@@ -245,7 +245,7 @@ def cmd_control(args) -> int:
 
 
 def cmd_plant(args) -> int:
-    from plant_emulator.node import EmulatorNode, run_realtime
+    from plant_emulator.node import run_realtime
     from runtime.cli import EXIT_BUS, EXIT_OK, _load
 
     _setup_logging(args.verbose)
@@ -253,12 +253,11 @@ def cmd_plant(args) -> int:
     if args.case is not None:
         cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, case=args.case))
     try:
-        layout, link = _open(cfg, lambda lay: frozenset((lay["sync"].can_id, lay["valve"].can_id)))
+        layout, link = _open(cfg, emulator_rx_ids)
     except (BusOpenError, BusLoadError) as exc:
         log.error("%s", exc)
         return EXIT_BUS
-    node = EmulatorNode(PlantSide(cfg, cfg.emulator.case), link, layout, cfg.emulator, cfg.loop.period_s,
-                        e2e=cfg.e2e, extra_command_delay_cycles=max(0, cfg.loop.command_delay_cycles - 1))
+    node = build_emulator(cfg, cfg.emulator.case, link, layout)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -285,7 +284,7 @@ def cmd_plant(args) -> int:
 
 def cmd_run(args) -> int:
     """Both nodes in one process on the in-process bus: an emulated rig without kernel support."""
-    from plant_emulator.node import EmulatorNode, run_realtime
+    from plant_emulator.node import run_realtime
     from runtime.cli import EXIT_FAULT, EXIT_OK, _load
 
     _setup_logging(args.verbose)
@@ -296,14 +295,27 @@ def cmd_run(args) -> int:
     cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
     case = args.case or cfg.emulator.case
     layout = layout_for(cfg)
-    emu_link = open_link(bus, rx_ids=frozenset((layout["sync"].can_id, layout["valve"].can_id)))
-    emulator = EmulatorNode(PlantSide(cfg, case), emu_link, layout, cfg.emulator, cfg.loop.period_s,
-                            e2e=cfg.e2e, extra_command_delay_cycles=max(0, cfg.loop.command_delay_cycles - 1))
+    load = check_bus_load(layout, bus, frame_rates(cfg, layout))
+    log.info("in-process bus %s, load %.1f %% of %d bit/s (limit %.0f %%)", channel, load, bus.bitrate,
+             bus.bus_load_limit_pct)
+    emu_link = open_link(bus, rx_ids=emulator_rx_ids(layout))
+    emulator = build_emulator(cfg, case, emu_link, layout)
     stop = threading.Event()
-    emu_thread = threading.Thread(target=run_realtime, args=(emulator, stop.is_set), name="emulator",
-                                  daemon=True)
+
+    def emulate():
+        # The emulator stands in for the rig: it must answer SYNC within the
+        # gather deadline, so it runs SCHED_FIFO just below the controller.
+        prio = cfg.loop.rt_priority - 1
+        if prio > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            except OSError as exc:
+                log.warning("emulator thread: SCHED_FIFO %d refused (%s)", prio, exc.strerror)
+        run_realtime(emulator, stop.is_set)
+
+    emu_thread = threading.Thread(target=emulate, name="emulator", daemon=True)
     emu_thread.start()
-    ctrl_link = open_link(bus, rx_ids=frozenset((layout["position"].can_id, layout["pressure"].can_id)))
+    ctrl_link = open_link(bus, rx_ids=controller_rx_ids(layout))
     loop = ControlLoop(cfg, args.controller, ctrl_link, layout)
     loop.install_signals()
     try:

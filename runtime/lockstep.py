@@ -19,14 +19,13 @@ import math
 import os
 import time
 
-from drivers.bus import BusConfig, open_link
-from drivers.layout import load_layout
-from plant_emulator.node import EmulatorNode
+from drivers.bus import open_link
 from runtime.config import Config
 from runtime.configschema import ConfigError
 from runtime.node import ControllerNode
-from runtime.sim import ControlSide, PlantSide, Recorder, RunResult, compute_metrics
+from runtime.sim import ControlSide, Recorder, RunResult, compute_metrics
 from runtime.supervisor import Supervisor
+from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
 
 _channel_ids = itertools.count()
 
@@ -56,11 +55,6 @@ class LockstepWaiter:
         return link.recv(0.0)
 
 
-def layout_for(cfg: Config):
-    base = os.path.dirname(cfg.source_path) if cfg.source_path else None
-    return load_layout(cfg.layout, base_dir=base)
-
-
 def sim_supervisor_config(cfg: Config):
     """A simulated run starts armed at t = 0 and only stops on divergence."""
     return dataclasses.replace(cfg.supervisor, auto_enable=True, arm_after_valid_cycles=1,
@@ -84,17 +78,14 @@ class LockstepRig:
         layout = layout_for(cfg)
         channel = f"arcnn-lockstep-{os.getpid()}-{next(_channel_ids)}"
         bus_cfg = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
-        self.plant = PlantSide(cfg, case)
         self.control = ControlSide(cfg, controller_name)
         emu_cfg = emulator_cfg or dataclasses.replace(cfg.emulator, mode="sync")
-        emu_ids = frozenset((layout["sync"].can_id, layout["valve"].can_id))
-        self.emu_link = open_link(bus_cfg, rx_ids=emu_ids, clock_ns=self.clock.now_ns)
-        self.emulator = EmulatorNode(self.plant, self.emu_link, layout, emu_cfg, cfg.loop.period_s,
-                                     clock_ns=self.clock.now_ns, e2e=cfg.e2e,
-                                     extra_command_delay_cycles=cfg.loop.command_delay_cycles - 1)
+        self.emu_link = open_link(bus_cfg, rx_ids=emulator_rx_ids(layout), clock_ns=self.clock.now_ns)
+        self.emulator = build_emulator(cfg, case, self.emu_link, layout, clock_ns=self.clock.now_ns,
+                                       emulator_cfg=emu_cfg)
+        self.plant = self.emulator.plant
         self.supervisor = Supervisor(supervisor_cfg or sim_supervisor_config(cfg), cfg.loop.period_s)
-        ctrl_ids = frozenset((layout["position"].can_id, layout["pressure"].can_id))
-        self.ctrl_link = open_link(bus_cfg, rx_ids=ctrl_ids, clock_ns=self.clock.now_ns)
+        self.ctrl_link = open_link(bus_cfg, rx_ids=controller_rx_ids(layout), clock_ns=self.clock.now_ns)
         self.waiter = LockstepWaiter([self.emulator])
         self.node = ControllerNode(self.control, self.ctrl_link, layout, cfg.node, cfg.loop.period_s,
                                    self.supervisor, self.waiter, e2e=cfg.e2e,

@@ -23,7 +23,7 @@ from runtime.supervisor import Fault, State, Supervisor
 class ControllerNodeConfig:
     sync_master: bool = True
     # Sensor frames of cycle k are awaited until this fraction of the period.
-    gather_deadline_fraction: float = field(default=0.5, metadata={"range_open": (0.0, 1.0)})
+    gather_deadline_fraction: float = field(default=0.8, metadata={"range_open": (0.0, 1.0)})
     status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
 
 
