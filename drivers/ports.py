@@ -72,9 +72,6 @@ class SensorInput:
         """Age of the older of the two measurements (a huge number before the first)."""
         return max(self.pos_check.age_ns(now_ns), self.prs_check.age_ns(now_ns))
 
-    def fresh(self, now_ns: int, timeout_ns: int) -> bool:
-        return self.pos_check.is_fresh(now_ns, timeout_ns) and self.prs_check.is_fresh(now_ns, timeout_ns)
-
     def error_streak(self) -> int:
         return max(self.pos_check.consecutive_errors, self.prs_check.consecutive_errors)
 

@@ -41,6 +41,8 @@ class EmulatorConfig:
     # this many samples (-1: never), corrupt every Nth frame's CRC (0: never).
     stop_sensors_after_samples: int = -1
     corrupt_every: int = field(default=0, metadata={"range": (0, 1_000_000)})
+    # CPUs for the `arcnn-hil plant` process (empty: the machine's choice).
+    cpu_affinity: tuple[int, ...] = ()
 
 
 class EmulatorNode:
@@ -98,9 +100,15 @@ class EmulatorNode:
                 if last is not None:
                     # Periods since the previous SYNC; the first of them was
                     # integrated right after that SYNC's sample.
-                    gap = (counter - last) % self.sync_modulo
-                    for _ in range(min(gap - 1, MAX_CATCH_UP_PERIODS)):
-                        self.plant.advance(self.applied_v)
+                    # The valve holds its command until the command timeout,
+                    # then centres, exactly as it would in real time.
+                    gap = min((counter - last) % self.sync_modulo - 1, MAX_CATCH_UP_PERIODS)
+                    hold = self.timeout_ns // self.sample_period_ns
+                    for i in range(gap):
+                        if i == hold and self.state != VALVE_FAILSAFE:
+                            self.state = VALVE_FAILSAFE
+                            self.failsafe_events += 1
+                        self.plant.advance(self.applied_v if i < hold else self.cfg.safe_command_v)
                         self.catch_up_periods += 1
                 self.sample(t_rx_ns)
         else:

@@ -47,6 +47,13 @@ log = logging.getLogger("arcnn-hil")
 SUMMARY_SCHEMA = "arcnn-hil.control-summary/1"
 
 
+def plant_loop_config(cfg):
+    """Real-time set-up of the emulator process: the loop's, one priority below the
+    controller's, so a plant sharing the controller's machine never pre-empts it."""
+    prio = max(0, cfg.loop.rt_priority - 10) if cfg.loop.rt_priority else 0
+    return dataclasses.replace(cfg.loop, rt_priority=prio, cpu_affinity=cfg.emulator.cpu_affinity)
+
+
 def frame_rates(cfg, layout) -> dict[str, float]:
     """Frames per second on the bus for this configuration (for the bus-load check)."""
     rate = 1.0 / cfg.loop.period_s
@@ -159,12 +166,13 @@ class ControlLoop:
                     node.loop_fault = (Fault.OVERRUN_STREAK if f & FAULT_OVERRUN_STREAK else
                                        Fault.LOOP_STALL if f & FAULT_STALL else Fault.NONE)
                     pos_seq, prs_seq = node.sensors.position_seq, node.sensors.pressure_seq
+                    was_armed = sup.armed
                     # Cycles are numbered by deadline, so SYNC counts periods, missed ones too.
                     node.cycle((pacer.deadline_ns - t0) // period_ns, pacer.deadline_ns)
                     s = node.sensors
                     if s.position_seq != pos_seq and s.pressure_seq != prs_seq:
                         latency.record(now_ns() - max(s.position_rx_ns, s.pressure_rx_ns))
-                    if sup.armed:
+                    if was_armed or sup.armed:  # the cycle that trips a fault counts too
                         self.armed_cycles += 1
                         e = abs(node.tracking_error_m)
                         self.err_sq += e * e
@@ -266,8 +274,11 @@ def cmd_plant(args) -> int:
     notifier.ready(f"emulating case {cfg.emulator.case}, {cfg.emulator.mode} mode")
     log.info("emulator: case %d, %s mode, command timeout %.0f ms", cfg.emulator.case, cfg.emulator.mode,
              cfg.emulator.command_timeout_s * 1e3)
+    for item in apply_realtime(plant_loop_config(cfg)):
+        (log.info if item.granted or not item.requested else log.warning)("realtime: %s", format_items([item]))
     try:
-        run_realtime(node, lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline))
+        with realtime_section():
+            run_realtime(node, lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline))
     finally:
         notifier.stopping()
         link.close()

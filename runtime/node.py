@@ -22,8 +22,11 @@ from runtime.supervisor import Fault, State, Supervisor
 @dataclass(frozen=True)
 class ControllerNodeConfig:
     sync_master: bool = True
-    # Sensor frames of cycle k are awaited until this fraction of the period.
-    gather_deadline_fraction: float = field(default=0.8, metadata={"range_open": (0.0, 1.0)})
+    # Sensor frames of cycle k are awaited for this fraction of the period
+    # after SYNC went out, but never past ``gather_cap_fraction`` of the
+    # cycle: compute and send must still fit before the next deadline.
+    gather_deadline_fraction: float = field(default=0.6, metadata={"range_open": (0.0, 1.0)})
+    gather_cap_fraction: float = field(default=0.9, metadata={"range_open": (0.0, 1.0)})
     status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
 
 
@@ -48,6 +51,7 @@ class ControllerNode:
         self.cfg = cfg
         self.period_ns = int(round(period_s * 1e9))
         self.gather_ns = int(self.period_ns * cfg.gather_deadline_fraction)
+        self.gather_cap_ns = int(self.period_ns * max(cfg.gather_cap_fraction, cfg.gather_deadline_fraction))
         self.supervisor = supervisor
         self.waiter = waiter
         self.sensors = SensorInput(layout, e2e)
@@ -88,10 +92,12 @@ class ControllerNode:
             self.late_frames += self.link.drain(sensors.offer, 16)
             tx.send("sync", (k & 0xFF,))
             pos0, prs0 = sensors.position_seq, sensors.pressure_seq
+            # A late wake sends SYNC late: the sensors answer SYNC, not the schedule.
+            deadline = min(max(t_ns, self.link.clock_ns()) + self.gather_ns, t_ns + self.gather_cap_ns)
         else:
             # Free-running sensors: whatever arrived since the last cycle is new.
             pos0, prs0 = self.seen_seq
-        deadline = t_ns + self.gather_ns
+            deadline = t_ns + self.gather_ns
         waiter, link = self.waiter, self.link
         while sensors.position_seq == pos0 or sensors.pressure_seq == prs0:
             frame = waiter.recv(link, deadline)

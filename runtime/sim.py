@@ -75,11 +75,6 @@ class PlantSide:
         self.command_v = command_v
         self.axis.step(command_v, self.period_s)
 
-    def disturbance(self) -> float:
-        """The valve-input disturbance the case adds at the present state (V)."""
-        a = self.axis
-        return self.case_fn(0.0, a.y, a.v)
-
 
 class ControlSide:
     """Sensor sample in, valve command out: velocity source, then the controller. Pure."""

@@ -1,0 +1,259 @@
+"""SIGTERM (and SIGINT) on a real `arcnn-hil control` process: safe command frame, exit 0, fast.
+
+Everything runs in ONE private network namespace (tests/netns.py; the link is
+python-can's udp_multicast, which must never reach the machine's real
+interfaces).  The only command given to :func:`run_in_netns` is an
+orchestrator script (ORCHESTRATOR below) that, inside the namespace,
+
+1. starts a listener process (LISTENER) that opens the link with the valve
+   frame as its only rx ID, decodes every VALVE_COMMAND frame with
+   ``drivers.layout.load_layout()`` and appends ``{"t": monotonic_ns, "cmd":
+   volts, "en": enable}`` as a JSON line to a file, flushed per frame;
+2. per attempt, starts the plant emulator and ``control --auto-enable`` (no
+   duration), waits until the listener has logged ``ARMED_FRAMES`` valve
+   frames with enable = 1 from this controller, sends the signal, and times
+   ``os.kill`` → ``waitpid`` returning (CLOCK_MONOTONIC is system-wide, so
+   the listener's receipt stamps and the orchestrator's are comparable);
+3. prints one JSON report.
+
+The assertions are made here, on the report and the listener's log.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import textwrap
+
+import pytest
+import yaml
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from netns import netns_available, run_in_netns  # noqa: E402
+
+from runtime.config import DEFAULT_CONFIG  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+GROUP = "239.74.163.2"
+EXIT_BOUND_S = 0.100     # the requirement: exit within 100 ms of the signal
+EXIT_HARD_BOUND_S = 1.0  # what every attempt must meet, stalls or not
+SIGTERM_ATTEMPTS = 3
+ARMED_FRAMES = 200       # ~0.2 s armed before the signal
+# As in tests/test_two_process.py (see the reason there): a host stall of the
+# emulator's vCPU alone must not latch SENSOR_TIMEOUT and disarm the
+# controller before the signal.  The stop path does not depend on it.
+SUPERVISOR_OVERRIDES = {"sensor_timeout_s": 0.5}
+
+LISTENER = textwrap.dedent("""
+    import json, os, signal, sys, time
+    from drivers.bus import BusConfig, open_link
+    from drivers.layout import load_layout
+
+    cfg_group, log_path, ready_path = sys.argv[1:4]
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    vlv = load_layout()["valve"]
+    bus = BusConfig(interface="udp_multicast", channel=cfg_group)
+    with open_link(bus, rx_ids=[vlv.can_id]) as link, open(log_path, "w", buffering=1) as log:
+        open(ready_path, "w").close()
+        while not stop:
+            frame = link.recv(0.05)
+            if frame is None:
+                continue
+            can_id, data, t_rx = frame
+            cmd, en = vlv.decode(data)
+            log.write(json.dumps({"t": t_rx, "cmd": cmd, "en": en}) + "\\n")
+""")
+
+ORCHESTRATOR = textwrap.dedent("""
+    import json, os, signal, subprocess, sys, time
+
+    spec = json.loads(sys.argv[1])
+    mono = time.monotonic_ns
+    d = spec["dir"]
+    frames_log = os.path.join(d, "valve_frames.jsonl")
+    ready = os.path.join(d, "listener.ready")
+
+    def wait_for(pred, timeout_s, step=0.01):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if pred():
+                return True
+            time.sleep(step)
+        return pred()
+
+    def frames_since(t0):
+        out = []
+        with open(frames_log) as fh:
+            for line in fh:
+                if not line.endswith("\\n"):
+                    break  # a line being written
+                f = json.loads(line)
+                if f["t"] >= t0:
+                    out.append(f)
+        return out
+
+    def stop(p, timeout=5.0):
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+    listener = subprocess.Popen([sys.executable, spec["listener"], spec["group"], frames_log, ready],
+                                stdin=subprocess.DEVNULL, stderr=open(os.path.join(d, "listener.err"), "w"))
+    report = {"attempts": []}
+    try:
+        if not wait_for(lambda: os.path.exists(ready), 15):
+            report["error"] = "listener never became ready"
+            raise SystemExit
+        for i, signame in enumerate(spec["attempts"]):
+            if signame == "SIGTERM" and any(a["signal"] == "SIGTERM" and a["exit_s"] is not None
+                                            and a["exit_s"] <= spec["bound_s"] for a in report["attempts"]):
+                continue  # the bound was met once already: no more SIGTERM attempts
+            a = {"signal": signame, "index": i, "exit_s": None}
+            report["attempts"].append(a)
+            t_start = mono()
+            a["t_start"] = t_start
+            plant = subprocess.Popen(spec["plant_pre"] + spec["cli"] + ["plant", "--config", spec["config"]],
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=open(os.path.join(d, f"plant{i}.err"), "w"))
+            time.sleep(0.2)
+            ctl_err = os.path.join(d, f"control{i}.err")
+            ctl = subprocess.Popen(spec["ctl_pre"] + spec["cli"] + ["control", "--config", spec["config"],
+                                                                     "--auto-enable"],
+                                   stdin=subprocess.DEVNULL, stdout=open(os.path.join(d, f"control{i}.out"), "w"),
+                                   stderr=open(ctl_err, "w"))
+            try:
+                armed = wait_for(lambda: ctl.poll() is not None
+                                 or sum(f["en"] == 1 for f in frames_since(t_start)) >= spec["armed_frames"], 20)
+                if ctl.poll() is not None or not armed:
+                    a["error"] = f"controller not armed (exit code {ctl.poll()})"
+                    continue
+                sig = getattr(signal, signame)
+                t_sig = mono()
+                os.kill(ctl.pid, sig)
+                rc = ctl.wait(10)
+                t_exit = mono()
+                a.update(t_sig=t_sig, t_exit=t_exit, returncode=rc, exit_s=(t_exit - t_sig) / 1e9)
+                # The listener has the last frame once it logged a frame received after the
+                # signal with enable 0; then nothing can follow (the controller is gone).
+                wait_for(lambda: any(f["t"] > t_sig and f["en"] == 0 for f in frames_since(t_start)), 2)
+                time.sleep(0.05)
+                a["t_end"] = mono()
+            finally:
+                stop(ctl)
+                stop(plant)
+                a["stderr"] = open(ctl_err).read()[-4000:]
+    finally:
+        stop(listener)
+        print(json.dumps(report))
+""")
+
+
+def _cli() -> list[str]:
+    """The `arcnn-hil` console command, with this interpreter for sure."""
+    return [sys.executable, "-m", "runtime.cli"]
+
+
+def placement() -> tuple[list[str], list[str]]:
+    """Plant SCHED_FIFO 70 on one CPU, controller on another, as systemd/ deploys them.
+
+    Same as tests/test_two_process.py: the test runs what the rig runs.
+    """
+    import shutil
+    import subprocess
+
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if len(cpus) < 2 or not (shutil.which("taskset") and shutil.which("chrt")):
+        return [], []
+    try:
+        ok = subprocess.run(["chrt", "-f", "70", "true"], capture_output=True, timeout=5).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        ok = False
+    return (["taskset", "-c", str(cpus[0])] + (["chrt", "-f", "70"] if ok else []),
+            ["taskset", "-c", str(cpus[1])])
+
+
+@pytest.fixture(scope="module")
+def namespace():
+    pytest.importorskip("msgpack", reason="udp_multicast needs msgpack (python-can[multicast] extra) - not installed")
+    ok, why = netns_available()
+    if not ok:
+        pytest.skip(f"no private network namespace, and udp_multicast may only run inside one: {why}")
+
+
+def write_config(tmp_path) -> str:
+    with open(DEFAULT_CONFIG, encoding="utf-8") as fh:
+        data = yaml.safe_load(fh)
+    data["bus"] = {"interface": "udp_multicast", "channel": GROUP}
+    data.setdefault("supervisor", {}).update(SUPERVISOR_OVERRIDES)
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return str(path)
+
+
+def run_attempts(tmp_path, signals: list[str]) -> tuple[list[dict], list[dict]]:
+    """Run the orchestrator for ``signals`` (one attempt each); returns (attempts, all valve frames)."""
+    cfg = write_config(tmp_path)
+    (tmp_path / "listener.py").write_text(LISTENER)
+    (tmp_path / "orchestrator.py").write_text(ORCHESTRATOR)
+    plant_pre, ctl_pre = placement()
+    spec = {"dir": str(tmp_path), "listener": str(tmp_path / "listener.py"), "group": GROUP,
+            "config": cfg, "cli": _cli(), "plant_pre": plant_pre, "ctl_pre": ctl_pre,
+            "attempts": list(signals), "bound_s": EXIT_BOUND_S,
+            "armed_frames": ARMED_FRAMES}
+    r, = run_in_netns([[sys.executable, str(tmp_path / "orchestrator.py"), json.dumps(spec)]],
+                      timeout_s=30 * len(signals) + 20, cwd=REPO)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = json.loads(r.stdout.strip().splitlines()[-1])
+    assert "error" not in report, report
+    frames = [json.loads(line) for line in (tmp_path / "valve_frames.jsonl").read_text().splitlines()
+              if line.endswith("}")]
+    return report["attempts"], frames
+
+
+def safe_command_v(tmp_path) -> float:
+    from runtime.config import load_config
+
+    return load_config(tmp_path / "rig.yaml").supervisor.safe_command_v
+
+
+def check_attempt(a: dict, frames: list[dict], safe_v: float = 0.0) -> None:
+    """Exit code 0, the stop line, and a safe last frame that followed the signal."""
+    assert "error" not in a, a
+    assert a["returncode"] == 0, a["stderr"]
+    assert "stopped:" in a["stderr"], a["stderr"]
+    mine = [f for f in frames if a["t_start"] <= f["t"] <= a["t_end"]]
+    assert any(f["en"] == 1 and f["t"] < a["t_sig"] for f in mine), "never saw the controller armed"
+    last = mine[-1]
+    assert last["en"] == 0, f"last valve frame is not disabled: {last}"
+    assert last["cmd"] == safe_v, f"last valve frame is not the safe command {safe_v} V: {last}"
+    assert last["t"] > a["t_sig"], "the safe frame was not sent after the signal"
+    # Armed from arming until the signal: no safe frame (no fault) in between.
+    first_armed = next(i for i, f in enumerate(mine) if f["en"] == 1)
+    assert all(f["en"] == 1 for f in mine[first_armed:] if f["t"] < a["t_sig"]), "disarmed before the signal"
+
+
+def test_sigterm_safe_command_and_exit_0_within_100_ms(namespace, tmp_path):
+    attempts, frames = run_attempts(tmp_path, ["SIGTERM"] * SIGTERM_ATTEMPTS)
+    for a in attempts:
+        check_attempt(a, frames, safe_command_v(tmp_path))
+    times = [a["exit_s"] for a in attempts]
+    # Retry policy: this VM's host stalls the CPU for 1-8 ms a few times a
+    # minute and sometimes for 50-300 ms; one such stall between the signal
+    # and the exit would fail a single-shot 100 ms assertion for a reason
+    # that has nothing to do with the daemon.  So: up to 3 attempts (the
+    # orchestrator stops at the first within the bound), at least one within
+    # 100 ms, and every one within 1 s (a real regression - a join on the
+    # housekeeping thread, a blocking close - shows in all attempts).
+    assert min(times) <= EXIT_BOUND_S, f"no attempt exited within {EXIT_BOUND_S * 1e3:.0f} ms: {times}"
+    assert max(times) <= EXIT_HARD_BOUND_S, f"an attempt took more than {EXIT_HARD_BOUND_S} s: {times}"
+
+
+def test_sigint_safe_command_and_exit_0(namespace, tmp_path):
+    (a,), frames = run_attempts(tmp_path, ["SIGINT"])
+    check_attempt(a, frames, safe_command_v(tmp_path))
+    assert a["exit_s"] <= EXIT_HARD_BOUND_S, a["exit_s"]
