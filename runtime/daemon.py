@@ -120,35 +120,44 @@ class ControlLoop:
             "loop": loop,
         }
 
-    def housekeeping_tick(self, summary: dict) -> None:
-        loop = summary["loop"]
-        self.node.timing_us = int(loop["period_jitter_us"]["p99"] or 0)
+    def watchdog_view(self) -> dict:
+        """What every housekeeping tick needs: cheap, so the GIL is back at once."""
+        return {"cycle": self.pacer.cycle, "healthy": self.pacer.healthy}
+
+    def housekeeping_tick(self, view: dict) -> None:
         # The watchdog watches the loop, not the rig: a latched input fault with
         # the valve safe is a healthy daemon; a stalled or overrunning loop is not.
-        self.feeder.maybe_kick(self.pacer.cycle, healthy=self.pacer.healthy)
+        self.feeder.maybe_kick(view["cycle"], healthy=view["healthy"])
         fault = self.supervisor.fault
         if fault != self.last_logged_fault:
             if fault:
                 log.error("FAULT latched: %s (code %d); valve at safe command; send SIGUSR1 to reset",
                           Fault(fault).name, int(fault))
             self.last_logged_fault = fault
+        # The full summary holds the GIL for about half a millisecond, during
+        # which the loop thread can wait up to a switch interval for it: once a
+        # second, not on every watchdog tick.
+        if self.housekeeping.ticks % self.ticks_per_log:
+            return
+        summary = self.summary()
+        loop, lat = summary["loop"], summary["latency_in_out_us"]
+        self.node.timing_us = int(loop["period_jitter_us"]["p99"] or 0)
         self.notifier.status(f"{summary['state']} fault={summary['fault']} cycles={summary['cycles']} "
                              f"missed own/stall={loop['missed_own']}/{loop['missed_stall']}")
-        if self.housekeeping.ticks % max(1, int(round(1.0 / self.housekeeping.interval_s))) == 0:
-            lat = summary["latency_in_out_us"]
-            log.info("loop: state=%s cycles=%d jitter p99=%s us max=%s us, missed own=%d stall=%d, "
-                     "in->out p50=%s p99=%s us, lost frames=%d, |e|max=%.3g m",
-                     summary["state"], summary["cycles"], loop["period_jitter_us"]["p99"],
-                     loop["period_jitter_us"]["max"], loop["missed_own"], loop["missed_stall"],
-                     lat["p50"], lat["p99"], summary["frames_lost"], summary["tracking_error_max_m"])
+        log.info("loop: state=%s cycles=%d jitter p99=%s us max=%s us, missed own=%d stall=%d, "
+                 "in->out p50=%s p99=%s us, lost frames=%d, |e|max=%.3g m",
+                 summary["state"], summary["cycles"], loop["period_jitter_us"]["p99"],
+                 loop["period_jitter_us"]["max"], loop["missed_own"], loop["missed_stall"],
+                 lat["p50"], lat["p99"], summary["frames_lost"], summary["tracking_error_max_m"])
 
     # -- the loop --------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> dict:
         """Run until a stop request (or ``duration_s``); returns the summary."""
         for item in apply_realtime(self.cfg.loop):
             (log.info if item.granted or not item.requested else log.warning)("realtime: %s", format_items([item]))
-        self.housekeeping = Housekeeping(self.summary, self.housekeeping_tick,
+        self.housekeeping = Housekeeping(self.watchdog_view, self.housekeeping_tick,
                                          self.feeder.recommended_interval_s(0.25))
+        self.ticks_per_log = max(1, int(round(1.0 / self.housekeeping.interval_s)))
         self.housekeeping.start()
         pacer, node, sup = self.pacer, self.node, self.supervisor
         now_ns = self.clock.now_ns
