@@ -142,6 +142,15 @@ def _bus_kwargs(cfg: BusConfig, can_filters: list | None) -> dict[str, Any]:
     return kw
 
 
+# Interfaces whose python-can filters run in the kernel or the adapter.  Elsewhere
+# python-can filters in software inside ``BusABC.recv``, and with timeout 0 a
+# frame it filters out makes ``recv`` return None although wanted frames are
+# queued behind it: a drain would stop at the first foreign frame (udp_multicast
+# echoes every frame we send).  There the link filters by ID itself and keeps
+# reading.
+KERNEL_FILTERING = frozenset({"socketcan"})
+
+
 def open_link(
     cfg: BusConfig,
     *,
@@ -152,8 +161,9 @@ def open_link(
     """Open the bus described by ``cfg`` (set-up only; raises :class:`BusOpenError`).
 
     ``rx_ids``: the only CAN IDs :meth:`CanLink.recv` returns (11-bit data
-    frames); they also become python-can ``can_filters`` (kernel filters on
-    socketcan) unless ``can_filters`` is given explicitly.  None accepts
+    frames); on socketcan they also become kernel filters (python-can
+    ``can_filters``) unless ``can_filters`` is given explicitly; see
+    :data:`KERNEL_FILTERING` for why not elsewhere.  None accepts
     every ID.  ``clock_ns`` stamps receipt (``time.monotonic_ns`` on a real
     loop; lockstep simulation injects its simulated clock).
     """
@@ -162,7 +172,7 @@ def open_link(
         bad = [i for i in ids if not 0 <= i <= 0x7FF]
         if bad:
             raise BusOpenError(f"rx_ids {[hex(i) for i in bad]} are not 11-bit IDs")
-        if can_filters is None:
+        if can_filters is None and cfg.interface in KERNEL_FILTERING:
             can_filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(ids)]
     kw = _bus_kwargs(cfg, can_filters)
     try:

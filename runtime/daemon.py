@@ -33,12 +33,13 @@ import time
 
 from drivers import BusLoadError, BusOpenError
 from drivers.bus import check_bus_load, open_link
-from runtime.node import ControllerNode, RealTimeWaiter
+from runtime.node import ControllerNode, PeerWaiter, RealTimeWaiter
 from runtime.rtsetup import apply_realtime, format_items, realtime_section
 from runtime.sdnotify import Notifier, WatchdogFeeder
 from runtime.sim import ControlSide
 from runtime.supervisor import Fault, State, Supervisor
-from runtime.timing import FAULT_OVERRUN_STREAK, FAULT_STALL, Histogram, Housekeeping, Pacer
+from runtime.timing import (FAULT_OVERRUN_STREAK, FAULT_STALL, Histogram, Housekeeping, Pacer, Throttle,
+                            loop_warnings)
 from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
 
 log = logging.getLogger("arcnn-hil")
@@ -67,14 +68,16 @@ def frame_rates(cfg, layout) -> dict[str, float]:
 class ControlLoop:
     """The controller node under a pacer, a supervisor and a housekeeping thread."""
 
-    def __init__(self, cfg, controller_name: str, link, layout, clock=None, notifier=None):
+    def __init__(self, cfg, controller_name: str, link, layout, clock=None, notifier=None, peers=()):
         self.cfg = cfg
         self.link = link
         self.control = ControlSide(cfg, controller_name)
         self.supervisor = Supervisor(cfg.supervisor, cfg.loop.period_s)
         self.pacer = Pacer.from_config(cfg.loop, clock)
         self.clock = self.pacer.clock
-        self.waiter = RealTimeWaiter(self.clock.now_ns)
+        # Peers sharing this thread (`run`) answer inside the wait; otherwise block on the link.
+        self.waiter = (PeerWaiter(peers, self.clock.now_ns, block=True) if peers
+                       else RealTimeWaiter(self.clock.now_ns))
         self.node = ControllerNode(self.control, link, layout, cfg.node, cfg.loop.period_s,
                                    self.supervisor, self.waiter, e2e=cfg.e2e,
                                    safe_command_v=cfg.supervisor.safe_command_v)
@@ -87,6 +90,8 @@ class ControlLoop:
         self.err_max = 0.0
         self.err_sq = 0.0
         self.last_logged_fault = Fault.NONE
+        self.throttle = Throttle(cfg.loop.warn_interval_s)
+        self.prev_loop_summary = None
 
     # -- signals and requests (any thread; the loop reads flags) -----------------------
     def request_stop(self, *_):
@@ -142,6 +147,10 @@ class ControlLoop:
         summary = self.summary()
         loop, lat = summary["loop"], summary["latency_in_out_us"]
         self.node.timing_us = int(loop["period_jitter_us"]["p99"] or 0)
+        for key, message in loop_warnings(self.prev_loop_summary, loop):
+            if self.throttle.allow(key):
+                log.warning("%s", message)
+        self.prev_loop_summary = loop
         self.notifier.status(f"{summary['state']} fault={summary['fault']} cycles={summary['cycles']} "
                              f"missed own/stall={loop['missed_own']}/{loop['missed_stall']}")
         log.info("loop: state=%s cycles=%d jitter p99=%s us max=%s us, missed own=%d stall=%d, "
@@ -304,7 +313,6 @@ def cmd_plant(args) -> int:
 
 def cmd_run(args) -> int:
     """Both nodes in one process on the in-process bus: an emulated rig without kernel support."""
-    from plant_emulator.node import run_realtime
     from runtime.cli import EXIT_FAULT, EXIT_OK, _load
 
     _setup_logging(args.verbose)
@@ -320,29 +328,15 @@ def cmd_run(args) -> int:
              bus.bus_load_limit_pct)
     emu_link = open_link(bus, rx_ids=emulator_rx_ids(layout))
     emulator = build_emulator(cfg, case, emu_link, layout)
-    stop = threading.Event()
-
-    def emulate():
-        # The emulator stands in for the rig: it must answer SYNC within the
-        # gather deadline, so it runs SCHED_FIFO just below the controller.
-        prio = cfg.loop.rt_priority - 1
-        if prio > 0:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-            except OSError as exc:
-                log.warning("emulator thread: SCHED_FIFO %d refused (%s)", prio, exc.strerror)
-        run_realtime(emulator, stop.is_set)
-
-    emu_thread = threading.Thread(target=emulate, name="emulator", daemon=True)
-    emu_thread.start()
     ctrl_link = open_link(bus, rx_ids=controller_rx_ids(layout))
-    loop = ControlLoop(cfg, args.controller, ctrl_link, layout)
+    # Both nodes in the loop thread: the emulator handles its frames while the
+    # controller waits for sensor data, so no thread wake-up (200-450 µs on a
+    # VM whose idle vCPU halts) sits between SYNC and the sensor frames.
+    loop = ControlLoop(cfg, args.controller, ctrl_link, layout, peers=[emulator])
     loop.install_signals()
     try:
         summary = loop.run(args.duration_s)
     finally:
-        stop.set()
-        emu_thread.join(1.0)
         ctrl_link.close()
         emu_link.close()
     summary["case"] = case

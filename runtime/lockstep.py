@@ -2,7 +2,7 @@
 
 Simulated time advances one period per SYNC.  Both nodes are the very code
 that runs in real time; only the clock (:class:`SimClock`, which also stamps
-receipt) and the wait (:class:`LockstepWaiter`: instead of blocking, let the
+receipt) and the wait (:class:`runtime.node.PeerWaiter`: instead of blocking, let the
 other node handle what is queued for it) are injected.
 
 A cycle: the controller node sends SYNC k → (waiting for sensor frames) the
@@ -22,7 +22,7 @@ import time
 from drivers.bus import open_link
 from runtime.config import Config
 from runtime.configschema import ConfigError
-from runtime.node import ControllerNode
+from runtime.node import ControllerNode, PeerWaiter
 from runtime.sim import ControlSide, Recorder, RunResult, compute_metrics
 from runtime.supervisor import Supervisor
 from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
@@ -38,21 +38,6 @@ class SimClock:
 
     def now_ns(self) -> int:
         return self.t_ns
-
-
-class LockstepWaiter:
-    """Instead of blocking: let the peers handle their queued frames, then look again."""
-
-    def __init__(self, peers=()):
-        self.peers = list(peers)
-
-    def recv(self, link, deadline_ns: int):
-        frame = link.recv(0.0)
-        if frame is not None:
-            return frame
-        for peer in self.peers:
-            peer.poll()
-        return link.recv(0.0)
 
 
 def sim_supervisor_config(cfg: Config):
@@ -86,7 +71,7 @@ class LockstepRig:
         self.plant = self.emulator.plant
         self.supervisor = Supervisor(supervisor_cfg or sim_supervisor_config(cfg), cfg.loop.period_s)
         self.ctrl_link = open_link(bus_cfg, rx_ids=controller_rx_ids(layout), clock_ns=self.clock.now_ns)
-        self.waiter = LockstepWaiter([self.emulator])
+        self.waiter = PeerWaiter([self.emulator], self.clock.now_ns, block=False)
         self.node = ControllerNode(self.control, self.ctrl_link, layout, cfg.node, cfg.loop.period_s,
                                    self.supervisor, self.waiter, e2e=cfg.e2e,
                                    safe_command_v=cfg.supervisor.safe_command_v)

@@ -8,7 +8,7 @@ The same code runs in lockstep and in real time: how to wait for a frame is
 injected (``waiter.recv(link, deadline_ns)``), and so is time (the cycle's
 scheduled instant is passed in).  :class:`RealTimeWaiter` blocks on the link
 until the deadline; runtime/lockstep.py's waiter lets the emulator node run
-instead.  Nothing here branches on which one it is.
+instead (:class:`PeerWaiter`).  Nothing here branches on which one it is.
 """
 from __future__ import annotations
 
@@ -39,6 +39,34 @@ class RealTimeWaiter:
     def recv(self, link, deadline_ns: int):
         left = deadline_ns - self.clock_ns()
         return link.recv(left * 1e-9 if left > 0 else 0.0)
+
+
+class PeerWaiter:
+    """For nodes sharing one thread: let the peers handle their queued frames, then look again.
+
+    Lockstep uses it with ``block=False`` (simulated time: never wait for
+    real).  ``arcnn-hil run`` uses it with ``block=True`` and the real clock:
+    both nodes in the loop thread, so no thread wake-up sits between SYNC and
+    the sensor frames, and whatever a peer could not answer is waited for
+    until the deadline as a real bus would.
+    """
+
+    def __init__(self, peers=(), clock_ns=time.monotonic_ns, block: bool = False):
+        self.peers = list(peers)
+        self.clock_ns = clock_ns
+        self.block = block
+
+    def recv(self, link, deadline_ns: int):
+        frame = link.recv(0.0)
+        if frame is not None:
+            return frame
+        for peer in self.peers:
+            peer.service(self.clock_ns())
+            peer.poll()
+        if self.block:
+            left = deadline_ns - self.clock_ns()
+            return link.recv(left * 1e-9 if left > 0 else 0.0)
+        return link.recv(0.0)
 
 
 class ControllerNode:
@@ -151,4 +179,4 @@ class ControllerNode:
         self.tx.send("valve", (self.safe_command_v, 0.0))
 
 
-__all__ = ["ControllerNode", "ControllerNodeConfig", "RealTimeWaiter", "State", "Fault"]
+__all__ = ["ControllerNode", "ControllerNodeConfig", "PeerWaiter", "RealTimeWaiter", "State", "Fault"]

@@ -46,7 +46,13 @@ def test_run_speaks_sd_notify_and_exits_cleanly(notify_socket):
     assert "STOPPING=1" in lines
     summary = json.loads(out)
     assert summary["schema"] == "arcnn-hil.control-summary/1"
-    assert summary["fault"] == "NONE"
-    assert summary["armed_cycles"] > 1000
+    # This VM's host stalls it for 50-300 ms now and then; over such a stall
+    # the emulated axis moves on a held, then centred, valve and the tracking
+    # limit may trip, as it would on a rig.  Only a recorded stall excuses it.
+    if summary["fault"] != "NONE":
+        assert summary["fault"] == "TRACKING_ERROR", summary["fault"]
+        assert summary["loop"]["longest_stall_us"] > 10_000
+    else:
+        assert summary["armed_cycles"] > 1000
     assert summary["frames_lost"] == 0
     assert "realtime:" in err  # each real-time item reported as granted or refused

@@ -243,6 +243,12 @@ def test_args_passed_to_python_can(monkeypatch):
     with pytest.raises(BusOpenError, match=r"interface='pcan' channel='PCAN_USBBUS1'.*no hardware"):
         open_link(BusConfig(interface="pcan", channel="PCAN_USBBUS1", bitrate=500_000), rx_ids=[0x181])
     assert seen["ignore_config"] is True and seen["bitrate"] == 500_000 and seen["fd"] is False
+    # Software-filtering backends get no python-can filters (see KERNEL_FILTERING) ...
+    assert "can_filters" not in seen
+    # ... socketcan gets kernel filters.
+    seen.clear()
+    with pytest.raises(BusOpenError):
+        open_link(BusConfig(interface="socketcan", channel="x"), rx_ids=[0x181])
     assert seen["can_filters"] == [{"can_id": 0x181, "can_mask": 0x7FF, "extended": False}]
     for interface in ("virtual", "udp_multicast", "socketcan"):
         seen.clear()
@@ -289,3 +295,16 @@ def test_bus_load_above_the_limit_is_refused(layout):
     with pytest.raises(BusLoadError):
         check_bus_load(layout, BusConfig(), rates)
     assert check_bus_load(layout, BusConfig(bitrate=500_000, bus_load_limit_pct=90)) == pytest.approx(86.54)
+
+
+def test_drain_reads_past_foreign_frames():
+    """python-can's software filter makes recv(0) return None at a filtered frame;
+    the link must keep reading the wanted frames queued behind it."""
+    ch = unique_channel()
+    with open_link(BusConfig(channel=ch)) as tx, open_link(BusConfig(channel=ch), rx_ids=[0x181, 0x182]) as rx:
+        for can_id in (0x701, 0x181, 0x702, 0x701, 0x182):
+            assert tx.send(can_id, bytes(8))
+        got = []
+        assert rx.drain(lambda i, d, t: got.append(i), 16) == 2
+        assert got == [0x181, 0x182]
+        assert rx.rx_foreign == 3
