@@ -26,7 +26,7 @@ class ControllerNodeConfig:
     # after SYNC went out, but never past ``gather_cap_fraction`` of the
     # cycle: compute and send must still fit before the next deadline.
     gather_deadline_fraction: float = field(default=0.6, metadata={"range_open": (0.0, 1.0)})
-    gather_cap_fraction: float = field(default=0.9, metadata={"range_open": (0.0, 1.0)})
+    gather_cap_fraction: float = field(default=0.7, metadata={"range_open": (0.0, 1.0)})
     status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
 
 
