@@ -56,3 +56,61 @@ def test_run_speaks_sd_notify_and_exits_cleanly(notify_socket):
         assert summary["armed_cycles"] > 1000
     assert summary["frames_lost"] == 0
     assert "realtime:" in err  # each real-time item reported as granted or refused
+
+
+def test_watchdog_stops_while_the_loop_stalls(notify_socket, monkeypatch):
+    """The housekeeping thread keeps running, but WATCHDOG=1 stops with the loop."""
+    import dataclasses
+    import threading
+
+    from drivers.bus import open_link
+    from runtime.config import load_config
+    from runtime.daemon import ControlLoop
+    from runtime.sdnotify import Notifier
+    from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
+
+    path, sock = notify_socket
+    monkeypatch.setenv("NOTIFY_SOCKET", path)
+    monkeypatch.setenv("WATCHDOG_USEC", "400000")  # kick every ~0.2 s
+    cfg = load_config()
+    bus = dataclasses.replace(cfg.bus, channel=f"wd-{os.getpid()}")
+    cfg = dataclasses.replace(cfg, bus=bus, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
+    layout = layout_for(cfg)
+    emu_link = open_link(bus, rx_ids=emulator_rx_ids(layout))
+    ctrl_link = open_link(bus, rx_ids=controller_rx_ids(layout))
+    try:
+        emulator = build_emulator(cfg, 1, emu_link, layout)
+        loop = ControlLoop(cfg, "arcnn", ctrl_link, layout, notifier=Notifier.from_env(), peers=[emulator])
+        stall = threading.Event()
+        real_cycle = loop.node.cycle
+
+        def cycle(k, t):
+            if loop.node.cycles == 800:
+                stall.set()
+                time.sleep(1.5)  # the loop thread hangs; housekeeping does not
+            return real_cycle(k, t)
+
+        loop.node.cycle = cycle
+        t = threading.Thread(target=loop.run, args=(2.5,), daemon=True)
+        t.start()
+        kicks = []
+        end = time.monotonic() + 8.0
+        while t.is_alive() and time.monotonic() < end:
+            try:
+                msg = sock.recv(4096).decode()
+            except socket.timeout:
+                continue
+            if "WATCHDOG=1" in msg.splitlines():
+                kicks.append((time.monotonic(), stall.is_set()))
+        t.join(2.0)
+    finally:
+        ctrl_link.close()
+        emu_link.close()
+    assert any(not during for _, during in kicks), "no watchdog kicks before the stall"
+    stall_kicks = [ts for ts, during in kicks if during]
+    # At most one kick can be in flight as the stall begins; then silence.  After
+    # a 1.5 s stall the pacer latches its stall fault, so the watchdog stays off
+    # and systemd would restart the service.
+    assert len(stall_kicks) <= 1, f"watchdog kept being fed during/after the stall: {len(stall_kicks)}"
+    assert not loop.pacer.healthy
+    assert loop.supervisor.fault.name == "LOOP_STALL"
