@@ -10,8 +10,6 @@ stderr.  Never run it outside a namespace: the link is udp_multicast.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -47,16 +45,11 @@ def write_yaml(data: dict, path: Path) -> str:
 
 
 def placement() -> tuple[list[str], list[str]]:
-    """Plant SCHED_FIFO 70 on the first CPU, controller on the second (as systemd/ deploys them)."""
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    if len(cpus) < 2 or not (shutil.which("taskset") and shutil.which("chrt")):
-        return [], []
-    try:
-        ok = subprocess.run(["chrt", "-f", "70", "true"], capture_output=True, timeout=5).returncode == 0
-    except (OSError, subprocess.TimeoutExpired):
-        ok = False
-    return (["taskset", "-c", str(cpus[0])] + (["chrt", "-f", "70"] if ok else []),
-            ["taskset", "-c", str(cpus[1])])
+    """Plant and controller placement as systemd/ deploys them (tests/netns.py)."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from netns import placement as _placement
+
+    return _placement()
 
 
 def cli() -> list[str]:

@@ -156,3 +156,25 @@ def run_in_netns(
         subprocess.CompletedProcess(list(c), r["returncode"], r["stdout"], r["stderr"])
         for c, r in zip(cmds, report["results"])
     ]
+
+
+def placement() -> tuple[list[str], list[str]]:
+    """Command prefixes placing the plant and the controller as systemd/ deploys them.
+
+    Plant SCHED_FIFO 70 on the first CPU, controller on the second (its own
+    SCHED_FIFO 80 comes from runtime.rtsetup), so the two loops do not
+    compete for a CPU.  Where chrt/taskset or a second CPU are missing, the
+    processes run unplaced.
+    """
+    import os
+    import shutil
+
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if len(cpus) < 2 or not (shutil.which("taskset") and shutil.which("chrt")):
+        return [], []
+    try:
+        ok = subprocess.run(["chrt", "-f", "70", "true"], capture_output=True, timeout=5).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        ok = False
+    return (["taskset", "-c", str(cpus[0])] + (["chrt", "-f", "70"] if ok else []),
+            ["taskset", "-c", str(cpus[1])])

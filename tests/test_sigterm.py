@@ -29,7 +29,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from netns import netns_available, run_in_netns  # noqa: E402
+from netns import netns_available, placement, run_in_netns  # noqa: E402
 
 from runtime.config import DEFAULT_CONFIG  # noqa: E402
 
@@ -156,25 +156,6 @@ ORCHESTRATOR = textwrap.dedent("""
 def _cli() -> list[str]:
     """The `arcnn-hil` console command, with this interpreter for sure."""
     return [sys.executable, "-m", "runtime.cli"]
-
-
-def placement() -> tuple[list[str], list[str]]:
-    """Plant SCHED_FIFO 70 on one CPU, controller on another, as systemd/ deploys them.
-
-    Same as tests/test_two_process.py: the test runs what the rig runs.
-    """
-    import shutil
-    import subprocess
-
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    if len(cpus) < 2 or not (shutil.which("taskset") and shutil.which("chrt")):
-        return [], []
-    try:
-        ok = subprocess.run(["chrt", "-f", "70", "true"], capture_output=True, timeout=5).returncode == 0
-    except (OSError, subprocess.TimeoutExpired):
-        ok = False
-    return (["taskset", "-c", str(cpus[0])] + (["chrt", "-f", "70"] if ok else []),
-            ["taskset", "-c", str(cpus[1])])
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -35,7 +34,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from netns import netns_available, run_in_netns  # noqa: E402
+from netns import netns_available, placement, run_in_netns  # noqa: E402
 
 from runtime.config import DEFAULT_CONFIG  # noqa: E402
 
@@ -98,27 +97,6 @@ def write_config(tmp_path, bus: dict) -> str:
     path = tmp_path / "rig.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return str(path)
-
-
-def placement() -> tuple[list[str], list[str]]:
-    """Command prefixes that place plant and controller as systemd/ deploys them.
-
-    arcnn-hil-plant@.service runs the emulator SCHED_FIFO 70 on CPU 0 and
-    arcnn-hil-controller@.service the controller on CPU 1 (it makes itself
-    SCHED_FIFO 80, runtime.rtsetup): the test runs what the rig runs, and
-    the two loops do not compete for a CPU.  (This alone did not cure the
-    SENSOR_TIMEOUT faults above: those are host stalls.)  Where chrt/taskset
-    or a second CPU are missing, the processes run unplaced.
-    """
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    if len(cpus) < 2 or not (shutil.which("taskset") and shutil.which("chrt")):
-        return [], []
-    try:
-        ok = subprocess.run(["chrt", "-f", "70", "true"], capture_output=True, timeout=5).returncode == 0
-    except (OSError, subprocess.TimeoutExpired):
-        ok = False
-    plant = ["taskset", "-c", str(cpus[0])] + (["chrt", "-f", "70"] if ok else [])
-    return plant, ["taskset", "-c", str(cpus[1])]
 
 
 def _commands(cfg_path: str) -> list[list[str]]:
