@@ -69,9 +69,14 @@ def test_watchdog_stops_while_the_loop_stalls(notify_socket, monkeypatch):
     from runtime.sdnotify import Notifier
     from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
 
+    import gc
+
     path, sock = notify_socket
     monkeypatch.setenv("NOTIFY_SOCKET", path)
     monkeypatch.setenv("WATCHDOG_USEC", "400000")  # kick every ~0.2 s
+    # The daemon's real-time set-up is process-wide (GIL switch interval) and a
+    # daemon never undoes it; this test runs it inside pytest, so it does.
+    switch_interval, gc_enabled = sys.getswitchinterval(), gc.isenabled()
     cfg = load_config()
     bus = dataclasses.replace(cfg.bus, channel=f"wd-{os.getpid()}")
     cfg = dataclasses.replace(cfg, bus=bus, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
@@ -106,6 +111,8 @@ def test_watchdog_stops_while_the_loop_stalls(notify_socket, monkeypatch):
     finally:
         ctrl_link.close()
         emu_link.close()
+        sys.setswitchinterval(switch_interval)
+        (gc.enable if gc_enabled else gc.disable)()
     assert any(not during for _, during in kicks), "no watchdog kicks before the stall"
     stall_kicks = [ts for ts, during in kicks if during]
     # At most one kick can be in flight as the stall begins; then silence.  After
