@@ -208,14 +208,8 @@ class E2EStatus(enum.IntEnum):
 
 
 # Plain-int aliases: what check() returns (cheaper to compare than enum members).
-OK = 0
-OK_SOME_LOST = 1
-OK_SYNC = 2
-WRONG_LENGTH = 3
-CRC_ERROR = 4
-COUNTER_INVALID = 5
-REPEATED = 6
-COUNTER_JUMP = 7
+(OK, OK_SOME_LOST, OK_SYNC, WRONG_LENGTH, CRC_ERROR, COUNTER_INVALID, REPEATED,
+ COUNTER_JUMP) = (int(s) for s in E2EStatus)
 
 #: ``age_ns`` before any frame was accepted.
 NEVER = (1 << 63) - 1

@@ -119,28 +119,29 @@ def write_figures(results: list[RunResult], out_dir: Path) -> list[Path]:
             ax.plot(r.column("t"), r.column("disturbance_true"), color="k", lw=1.0, label="true (valve input, V)")
             ax.plot(r.column("t"), r.column("disturbance_estimate"), color="tab:red", lw=0.9, ls="--",
                     label="ARCNN estimate Ŵᵀh")
-            ax.set_xlabel("t (s)")
-            ax.set_ylabel("disturbance")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-            ax.set_title(f"Disturbance and its estimate, case {case}")
-            fig.tight_layout()
-            written.append(_save(fig, out_dir / f"disturbance_case{case}.png"))
-            plt.close(fig)
+            written.append(_finish_single(plt, fig, ax, "disturbance", f"Disturbance and its estimate, case {case}",
+                                          out_dir / f"disturbance_case{case}.png"))
 
         fig, ax = plt.subplots(figsize=(8, 3))
         for r in runs:
             ax.plot(r.column("t"), r.column("command_v"), color=colours.get(r.controller, "k"), lw=0.7,
                     label=r.controller.upper())
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("valve command (V)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title(f"Valve command, case {case}")
-        fig.tight_layout()
-        written.append(_save(fig, out_dir / f"command_case{case}.png"))
-        plt.close(fig)
+        written.append(_finish_single(plt, fig, ax, "valve command (V)", f"Valve command, case {case}",
+                                      out_dir / f"command_case{case}.png"))
     return written
+
+
+def _finish_single(plt, fig, ax, ylabel: str, title: str, path: Path) -> Path:
+    """Label, save and close a one-axes figure over time."""
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+    return path
 
 
 def _save(fig, path: Path) -> Path:
