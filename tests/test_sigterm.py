@@ -25,11 +25,10 @@ import os
 import sys
 import textwrap
 
-import pytest
 import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from netns import netns_available, placement, run_in_netns  # noqa: E402
+from netns import placement, run_in_netns  # noqa: E402
 
 from runtime.config import DEFAULT_CONFIG  # noqa: E402
 
@@ -156,14 +155,6 @@ ORCHESTRATOR = textwrap.dedent("""
 def _cli() -> list[str]:
     """The `arcnn-hil` console command, with this interpreter for sure."""
     return [sys.executable, "-m", "runtime.cli"]
-
-
-@pytest.fixture(scope="module")
-def namespace():
-    pytest.importorskip("msgpack", reason="udp_multicast needs msgpack (python-can[multicast] extra) - not installed")
-    ok, why = netns_available()
-    if not ok:
-        pytest.skip(f"no private network namespace, and udp_multicast may only run inside one: {why}")
 
 
 def write_config(tmp_path) -> str:

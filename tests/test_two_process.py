@@ -34,7 +34,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from netns import netns_available, placement, run_in_netns  # noqa: E402
+from netns import placement, run_in_netns  # noqa: E402
 
 from runtime.config import DEFAULT_CONFIG  # noqa: E402
 
@@ -179,14 +179,6 @@ def _period_s(cfg_path: str) -> float:
 
 
 # ------------------------------------------------------------------ udp_multicast in a netns
-@pytest.fixture(scope="module")
-def namespace():
-    pytest.importorskip("msgpack", reason="udp_multicast needs msgpack (python-can[multicast] extra) - not installed")
-    ok, why = netns_available()
-    if not ok:
-        pytest.skip(f"no private network namespace, and udp_multicast may only run inside one: {why}")
-
-
 def test_plant_and_control_processes_over_udp_multicast(namespace, tmp_path):
     cfg = write_config(tmp_path, {"interface": "udp_multicast", "channel": GROUP})
     # Plant first, the controller a little later: it then finds sensor data at once.
