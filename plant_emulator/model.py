@@ -100,7 +100,7 @@ def _config_error(key: str, message: str) -> ValueError:
     # plant_emulator does not depend on runtime/; the loader maps this error's
     # key to a full key path (see runtime.configschema).
     try:
-        from runtime.configschema import ConfigError
+        from runtime.errors import ConfigError
     except ImportError:  # pragma: no cover - plant used stand-alone
         return ValueError(f"{key}: {message}")
     return ConfigError(key, message)

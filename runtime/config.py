@@ -19,12 +19,15 @@ from plant_emulator.model import PlantParams
 from plant_emulator.node import EmulatorConfig
 from plant_emulator.sensors import SensorConfig
 from runtime.configschema import ConfigError, build, fail
-from runtime.controllers import ArcnnConfig, NetworkConfig, NominalModel, PidConfig
-from runtime.estimators import VelocityConfig
+from runtime.control.arcnn import ArcnnConfig
+from runtime.control.model import NominalModel
+from runtime.control.network import NetworkConfig
+from runtime.control.pid import PidConfig
+from runtime.control.velocity import VelocityConfig
 from runtime.node import ControllerNodeConfig
-from runtime.supervisor import SupervisorConfig
+from runtime.control.supervisor import SupervisorConfig
 from runtime.timing import LoopConfig
-from runtime.trajectories import TrajectoryConfig
+from runtime.control.trajectories import TrajectoryConfig
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 CONFIG_DIR = PACKAGE_ROOT / "configs"

@@ -28,20 +28,9 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from runtime.errors import ConfigError, fail  # noqa: F401 - re-exported
+
 T = TypeVar("T")
-
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range."""
-
-    def __init__(self, key_path: str, message: str):
-        self.key_path = key_path
-        self.message = message
-        super().__init__(f"{key_path}: {message}" if key_path else message)
-
-
-def fail(key_path: str, message: str) -> typing.NoReturn:
-    raise ConfigError(key_path, message)
 
 
 def _join(path: str, key: str) -> str:

@@ -37,7 +37,7 @@ from runtime.node import ControllerNode, PeerWaiter, RealTimeWaiter
 from runtime.rtsetup import apply_realtime, format_items, realtime_section
 from runtime.sdnotify import Notifier, WatchdogFeeder
 from runtime.sim import ControlSide
-from runtime.supervisor import Fault, State, Supervisor
+from runtime.control.supervisor import Fault, State, Supervisor
 from runtime.timing import (FAULT_OVERRUN_STREAK, FAULT_STALL, Histogram, Housekeeping, Pacer, Throttle,
                             loop_warnings)
 from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for

@@ -24,7 +24,7 @@ from runtime.config import Config
 from runtime.configschema import ConfigError
 from runtime.node import ControllerNode, PeerWaiter
 from runtime.sim import ControlSide, Recorder, RunResult, compute_metrics
-from runtime.supervisor import Supervisor
+from runtime.control.supervisor import Supervisor
 from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
 
 _channel_ids = itertools.count()

@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from drivers.ports import SensorInput, Transmitter
-from runtime.supervisor import Fault, State, Supervisor
+from runtime.control.supervisor import Fault, State, Supervisor
 
 
 @dataclass(frozen=True)

@@ -23,9 +23,10 @@ import numpy as np
 from plant_emulator.model import CASE_NAMES, DISTURBANCE_CASES, HydraulicAxis
 from plant_emulator.sensors import SensorModel
 from runtime.config import Config
-from runtime.controllers import ArcnnController, PidController
-from runtime.estimators import VelocityObserver
-from runtime.trajectories import Reference, make_trajectory
+from runtime.control.arcnn import ArcnnController
+from runtime.control.pid import PidController
+from runtime.control.velocity import VelocityObserver
+from runtime.control.trajectories import Reference, make_trajectory
 
 CONTROLLERS = ("arcnn", "arc", "pid")
 CASES = (1, 2, 3, 4)

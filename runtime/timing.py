@@ -103,7 +103,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from runtime.configschema import fail
+from runtime.errors import fail
 
 __all__ = [
     "LoopConfig",

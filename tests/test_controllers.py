@@ -4,9 +4,12 @@ import math
 import pytest
 
 from plant_emulator.model import HydraulicAxis, PlantParams
-from runtime.controllers import ArcnnConfig, ArcnnController, NetworkConfig, NominalModel, PidConfig, PidController
+from runtime.control.arcnn import ArcnnConfig, ArcnnController
+from runtime.control.model import NominalModel
+from runtime.control.network import NetworkConfig
+from runtime.control.pid import PidConfig, PidController
 from runtime.sim import make_controller
-from runtime.trajectories import PaperSine, Reference
+from runtime.control.trajectories import PaperSine, Reference
 
 from conftest import replace_path
 

@@ -6,7 +6,7 @@ import math
 import pytest
 
 from runtime.lockstep import LockstepRig
-from runtime.supervisor import Fault, State
+from runtime.control.supervisor import Fault, State
 from runtime.timing import FAULT_OVERRUN_STREAK, FakeClock, Pacer
 
 from conftest import replace_path

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from runtime.trajectories import PaperSine, PointToPoint, Reference, SumOfSines
+from runtime.control.trajectories import PaperSine, PointToPoint, Reference, SumOfSines
 
 
 def numeric_derivatives(f, t, h=1e-4):

@@ -66,7 +66,7 @@ class TrajectoryConfig:
     def __post_init__(self) -> None:
         n = len(self.sine_amplitudes_m)
         if len(self.sine_frequencies_hz) != n or len(self.sine_phases_rad) != n:
-            from runtime.configschema import fail
+            from runtime.errors import fail
 
             fail("sine_frequencies_hz", "sine_amplitudes_m, sine_frequencies_hz and "
                  "sine_phases_rad must have the same length")

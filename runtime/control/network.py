@@ -1,0 +1,127 @@
+"""The RBF disturbance observer's network (spec eq. 18): configuration and evaluation.
+
+Pure math; :meth:`RbfNetwork.evaluate` is real-time safe (fills preallocated lists).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from runtime.errors import fail
+
+_exp = math.exp
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """The RBF disturbance observer.
+
+    ``channel``: ``force`` (the paper: the network's output is a force added
+    to ``α2``), ``input`` (the rig design: a valve-input-equivalent disturbance
+    in volts added at the valve, see docs/controller.md) or ``none`` (ARC).
+    Node inputs are ``ξᵢ = xᵢ / input_scale[i]`` with ``x = (position,
+    velocity)``.  Centres are either listed (``centres``, points in ξ) or
+    the tensor grid of ``grid`` (one list of ξ values per input); a grid
+    is evaluated separably, which is what keeps a 5×5 network cheap.
+    """
+
+    channel: str = field(default="none", metadata={"choices": ("none", "force", "input")})
+    input_scale: tuple[float, float] = (1.0, 1.0)
+    centres: tuple[tuple[float, float], ...] = ()
+    grid: tuple[tuple[float, ...], ...] = ()
+    width: float = field(default=5.0, metadata={"range_open": (0.0, 1e6)})
+    gain: float = field(default=10.0, metadata={"range": (0.0, 1e12)})
+    initial_weight: float = 10.0
+    weight_min: float = -100.0
+    weight_max: float = 100.0
+
+    def __post_init__(self) -> None:
+        if self.channel == "none":
+            return
+        if bool(self.centres) == bool(self.grid):
+            fail("centres", "give exactly one of centres (points) or grid (two axes)")
+        if self.grid and len(self.grid) != 2:
+            fail("grid", "needs two axes: position values and velocity values")
+        if any(s <= 0.0 for s in self.input_scale):
+            fail("input_scale", "must be positive")
+        if not self.weight_min <= self.initial_weight <= self.weight_max:
+            fail("initial_weight", f"outside [weight_min, weight_max] = [{self.weight_min}, {self.weight_max}]")
+
+    @property
+    def size(self) -> int:
+        if self.channel == "none":
+            return 0
+        return len(self.centres) if self.centres else len(self.grid[0]) * len(self.grid[1])
+
+
+class RbfNetwork:
+    """Gaussian RBF nodes over ``(position, velocity)`` (spec eq. 18).
+
+    :meth:`evaluate` fills ``h`` and, with ``gradient=True``, ``dh1``/``dh2``
+    (∂h/∂x in physical units) in place.  A grid is separable,
+    ``h_ab = exp(-k(ξ1 − c1_a)²)·exp(-k(ξ2 − c2_b)²)``: ``n1 + n2`` exponentials
+    instead of ``n1·n2``, row-major (``j = a·n2 + b``).
+    """
+
+    def __init__(self, cfg: NetworkConfig):
+        self.n = cfg.size
+        self.s1 = 1.0 / cfg.input_scale[0]
+        self.s2 = 1.0 / cfg.input_scale[1]
+        self.inv2b2 = 1.0 / (2.0 * cfg.width * cfg.width)
+        self.invb2 = 1.0 / (cfg.width * cfg.width)
+        self._nk = -self.inv2b2  # exponent factor -1/(2b²), negated once here
+        # ∂h_j/∂x_i = -h_j·(ξ_i − c_ji)/b² · ∂ξ_i/∂x_i: the constant factor per input.
+        self._g1 = -self.invb2 * self.s1
+        self._g2 = -self.invb2 * self.s2
+        self.grid = bool(cfg.grid)
+        if self.grid:
+            self.g1 = tuple(cfg.grid[0])
+            self.g2 = tuple(cfg.grid[1])
+            self.e1 = [0.0] * len(self.g1)
+            self.e2 = [0.0] * len(self.g2)
+            self._index1 = range(len(self.g1))
+            self._index2 = range(len(self.g2))
+            self.c1 = tuple(a for a in self.g1 for _ in self.g2)
+            self.c2 = tuple(b for _ in self.g1 for b in self.g2)
+        else:
+            self.c1 = tuple(c[0] for c in cfg.centres)
+            self.c2 = tuple(c[1] for c in cfg.centres)
+        self._centres = tuple(zip(self.c1, self.c2))
+        self._index = range(self.n)
+        self.h = [0.0] * self.n
+        self.dh1 = [0.0] * self.n
+        self.dh2 = [0.0] * self.n
+
+    def evaluate(self, x1: float, x2: float, gradient: bool) -> None:
+        xi1 = x1 * self.s1
+        xi2 = x2 * self.s2
+        h = self.h
+        nk = self._nk
+        if self.grid:
+            e1, e2, g1, g2 = self.e1, self.e2, self.g1, self.g2
+            for i in self._index1:
+                d = xi1 - g1[i]
+                e1[i] = _exp(nk * d * d)
+            for i in self._index2:
+                d = xi2 - g2[i]
+                e2[i] = _exp(nk * d * d)
+            j = 0
+            for a in e1:
+                for b in e2:
+                    h[j] = a * b
+                    j += 1
+        else:
+            j = 0
+            for c1, c2 in self._centres:
+                d1 = xi1 - c1
+                d2 = xi2 - c2
+                h[j] = _exp(nk * (d1 * d1 + d2 * d2))
+                j += 1
+        if gradient:
+            dh1, dh2, g1, g2 = self.dh1, self.dh2, self._g1, self._g2
+            j = 0
+            for c1, c2 in self._centres:
+                hj = h[j]
+                dh1[j] = g1 * hj * (xi1 - c1)
+                dh2[j] = g2 * hj * (xi2 - c2)
+                j += 1

@@ -1,0 +1,22 @@
+"""The configuration error every layer raises: floor 0, standard library only.
+
+Controllers, the plant model and drivers declare their config sections as
+frozen dataclasses whose ``__post_init__`` cross-checks call :func:`fail`;
+the loader (runtime.config) prefixes the section's key path.
+"""
+from __future__ import annotations
+
+import typing
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range."""
+
+    def __init__(self, key_path: str, message: str):
+        self.key_path = key_path
+        self.message = message
+        super().__init__(f"{key_path}: {message}" if key_path else message)
+
+
+def fail(key_path: str, message: str) -> typing.NoReturn:
+    raise ConfigError(key_path, message)
