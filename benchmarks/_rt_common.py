@@ -26,7 +26,7 @@ def rig_config(period_s: float = 1e-3, **sections) -> dict:
     import yaml
 
     sys.path.insert(0, str(REPO))
-    from runtime.config import DEFAULT_CONFIG
+    from runtime.config.tree import DEFAULT_CONFIG
 
     with open(DEFAULT_CONFIG, encoding="utf-8") as fh:
         data = yaml.safe_load(fh)

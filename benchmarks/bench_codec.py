@@ -23,7 +23,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from drivers.e2e import E2EChecker  # noqa: E402
-from drivers.layout import load_layout  # noqa: E402
+from runtime.frames import load_frames  # noqa: E402
 
 
 def per_call_us(fn, number: int, repeat: int) -> float:
@@ -37,7 +37,7 @@ def main() -> None:
     args = ap.parse_args()
     number, repeat = (2_000, 3) if args.quick else (20_000, 7)
 
-    layout = load_layout()
+    layout = load_frames()
     try:
         import cantools
 

@@ -5,9 +5,9 @@
 
 For the rig configuration (configs/emulated-rig.yaml) and the paper's
 (configs/paper.yaml), each controller is built by
-:func:`runtime.sim.make_controller` and fed a realistic measurement sequence:
+:func:`runtime.control.registry.make_controller` and fed a realistic measurement sequence:
 the position, velocity and pressures recorded by a short direct simulation of
-that controller on case 1 (:func:`runtime.sim.simulate`), replayed into a
+that controller on case 1 (:func:`runtime.sim.runs.simulate`), replayed into a
 fresh controller (``reset`` at the first sample, as the loop does).  Every
 ``step`` is timed on its own with ``time.perf_counter_ns``; the median cost
 of an identically timed empty call is subtracted.  A repetition gives a
@@ -32,8 +32,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from runtime.config import CONFIG_DIR, load_config  # noqa: E402
-from runtime.sim import CASES, CONTROLLERS, make_controller, simulate  # noqa: E402
+from runtime.config.tree import CONFIG_DIR, load_config  # noqa: E402
+from runtime.control.registry import make_controller  # noqa: E402
+from runtime.sim.direct import CASES, CONTROLLERS  # noqa: E402
+from runtime.sim.runs import simulate  # noqa: E402
 
 CONFIGS = ("emulated-rig", "paper")
 

@@ -17,9 +17,9 @@ import subprocess
 import sys
 import time
 
-from runtime.cli import run_many
-from runtime.config import load_config
-from runtime.sim import CASES, CONTROLLERS
+from runtime.sim.runs import run_many
+from runtime.config.tree import load_config
+from runtime.sim.direct import CASES, CONTROLLERS
 
 
 def table_wall(cfg, transport, jobs):

@@ -4,7 +4,7 @@
     python3 benchmarks/bench_loop.py [--seconds 10] [--rates 1000 2000]
                                      [--cpu 1] [--priority 80] [--compare-other] [--json]
 
-Runs :func:`runtime.latency_test.run_latency_test` (the daemon's pacer with
+Runs :func:`runtime.rt.latency_test.run_latency_test` (the daemon's pacer with
 its real-time set-up: SCHED_FIFO, mlockall, gc freeze where granted) for each
 rate and prints a Markdown table: scheduling latency (cycles that slept,
 machine stalls excluded) p50/p99/p99.9/max, period jitter |T-T0| p99/max,
@@ -23,8 +23,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from runtime.latency_test import run_latency_test  # noqa: E402
-from runtime.timing import LoopConfig  # noqa: E402
+from runtime.rt.latency_test import run_latency_test  # noqa: E402
+from runtime.rt.pacer import LoopConfig  # noqa: E402
 
 
 def fmt(v) -> str:

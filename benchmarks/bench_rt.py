@@ -24,7 +24,7 @@ Configuration: configs/emulated-rig.yaml with, for every rate,
 and for 2 kHz in addition
 
 * ``loop.period_s: 5e-4``;
-* ``bus.bus_load_limit_pct: 90``: runtime.daemon.frame_rates counts SYNC,
+* ``bus.bus_load_limit_pct: 90``: runtime.rt.daemon.frame_rates counts SYNC,
   POSITION, PRESSURE and VALVE at the loop rate; worst-case classic-CAN load
   at 1 Mbit/s (the highest bitrate BusConfig allows; CAN FD is not modelled)
   is 43.3 % at 1 kHz and 86.3 % at 2 kHz, over the 60 % default limit, so
@@ -78,9 +78,9 @@ def config_for(rate_hz: int, rig_sensor_timeout: bool, gather: float | None,
 
 def bus_load(data: dict, path: str) -> float:
     from drivers.bus import bus_load_pct
-    from runtime.config import load_config
-    from runtime.daemon import frame_rates
-    from runtime.lockstep import layout_for
+    from runtime.config.tree import load_config
+    from runtime.rt.daemon import frame_rates
+    from runtime.frames import layout_for
 
     cfg = load_config(path)
     layout = layout_for(cfg)

@@ -26,7 +26,7 @@ or ``False``/``None`` and never raise.  The tree::
           ├── BusLoadError           the frame schedule exceeds bus.bus_load_limit_pct
           └── DriverConfigError      a config dataclass's cross-field check failed;
                                      also a ValueError, carries ``key_path`` like
-                                     runtime.configschema.ConfigError so the lead's
+                                     runtime.config.schema.ConfigError so the lead's
                                      loader can re-raise it with the section prefix
 
 The heavy submodules are imported lazily, so ``import drivers`` (e.g. for the
@@ -84,7 +84,7 @@ class DriverConfigError(DriverError, ValueError):
     """A cross-field rule of a drivers/ config dataclass failed in ``__post_init__``.
 
     ``key_path`` is relative to the section (``"data_bitrate"``), as with
-    ``runtime.configschema.ConfigError``; the loader prefixes the section name.
+    ``runtime.config.schema.ConfigError``; the loader prefixes the section name.
     """
 
     def __init__(self, key_path: str, message: str):

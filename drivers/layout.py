@@ -1,7 +1,8 @@
 """Frame layout: logical frames of the program -> DBC messages, compiled to codecs.
 
-The rest of the program speaks only the logical frames and signals of
-:data:`LOGICAL_FRAMES` (in that order).  ``configs/frames.yaml`` says which
+The application speaks only its logical frames and signals, which it passes
+to :func:`load_layout` as ``frames`` (name -> signal names, in codec order;
+drivers/ knows no rig).  ``configs/frames.yaml`` says which
 DBC message and which DBC signals carry them, plus the E2E counter/CRC
 signals, data ID and nominal period of each frame; so a rig with other
 sensors needs another DBC and another mapping file, not code.  The format is
@@ -44,23 +45,12 @@ from drivers.dbc import Database, Message, Signal, load_dbc
 from drivers.e2e import E2ESpec, compile_crc
 
 __all__ = [
-    "LOGICAL_FRAMES",
     "DEFAULT_CONFIG_DIR",
     "LayoutConfig",
     "FrameCodec",
     "FrameLayout",
     "load_layout",
 ]
-
-#: The program's frames and their signals, in the order codecs use.
-LOGICAL_FRAMES: dict[str, tuple[str, ...]] = {
-    "sync": ("sync_counter",),
-    "position": ("position_m", "velocity_m_s"),
-    "pressure": ("p1_pa", "p2_pa"),
-    "valve": ("valve_command_v", "enable"),
-    "controller_status": ("state", "fault_code", "cycle_counter", "timing_us"),
-    "emulator_status": ("state", "command_age_ms", "cycle_counter"),
-}
 
 #: ``configs/`` of the source tree: where relative paths fall back to.
 DEFAULT_CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -97,8 +87,6 @@ class LayoutConfig:
     def __post_init__(self) -> None:
         ids: dict[str, int] = {}
         for name, value in dict(self.can_ids).items():
-            if name not in LOGICAL_FRAMES:
-                raise DriverConfigError(f"can_ids.{name}", "unknown frame" + _did_you_mean(name, list(LOGICAL_FRAMES)))
             if isinstance(value, str):
                 try:
                     value = int(value, 0)
@@ -422,7 +410,7 @@ class FrameCodec:
 
 
 class FrameLayout:
-    """All compiled frames of one rig, in :data:`LOGICAL_FRAMES` order.
+    """All compiled frames of one rig, in the application's frame order.
 
     ``layout["valve"]`` is a :class:`FrameCodec`; ``layout.by_id(0x201)``
     finds one by CAN ID; iteration yields codecs.
@@ -489,7 +477,8 @@ def _as_int(value: Any, what: str) -> int:
     raise LayoutError(f"{what}: expected an integer, got {value!r}")
 
 
-def _build(mapping: Mapping[str, Any], dbc: Database, can_ids: Mapping[str, int], src: str) -> list[FrameCodec]:
+def _build(mapping: Mapping[str, Any], dbc: Database, can_ids: Mapping[str, int], src: str,
+           logical_frames: Mapping[str, Sequence[str]]) -> list[FrameCodec]:
     if not isinstance(mapping, Mapping):
         raise LayoutError(f"{src}: expected a mapping at the top level")
     for key in mapping:
@@ -499,14 +488,17 @@ def _build(mapping: Mapping[str, Any], dbc: Database, can_ids: Mapping[str, int]
     if not isinstance(frames, Mapping):
         raise LayoutError(f"{src}: frames: expected a mapping of logical frame -> message")
     for name in frames:
-        if name not in LOGICAL_FRAMES:
-            raise LayoutError(f"{src}: frames.{name}: unknown logical frame{_did_you_mean(name, list(LOGICAL_FRAMES))}")
-    missing = [n for n in LOGICAL_FRAMES if n not in frames]
+        if name not in logical_frames:
+            raise LayoutError(f"{src}: frames.{name}: unknown logical frame{_did_you_mean(name, list(logical_frames))}")
+    for name in can_ids:
+        if name not in logical_frames:
+            raise LayoutError(f"layout.can_ids.{name}: unknown frame{_did_you_mean(name, list(logical_frames))}")
+    missing = [n for n in logical_frames if n not in frames]
     if missing:
         raise LayoutError(f"{src}: frames: missing logical frames {missing}")
 
     codecs = []
-    for name, logical in LOGICAL_FRAMES.items():
+    for name, logical in logical_frames.items():
         where = f"{src}: frames.{name}"
         entry = frames[name]
         if not isinstance(entry, Mapping):
@@ -583,7 +575,8 @@ def _build(mapping: Mapping[str, Any], dbc: Database, can_ids: Mapping[str, int]
 
 
 def load_layout(
-    cfg: LayoutConfig | str | Path | None = None,
+    cfg: LayoutConfig | str | Path | None,
+    frames: Mapping[str, Sequence[str]],
     *,
     base_dir: str | Path | None = None,
     mapping: Mapping[str, Any] | None = None,
@@ -592,7 +585,9 @@ def load_layout(
 
     ``cfg`` is a :class:`LayoutConfig`, a path to a mapping file (as
     ``LayoutConfig(frames_path=...)``) or None for the defaults
-    (``configs/frames.yaml`` + ``configs/arcnn-hil.dbc``).  ``base_dir`` is
+    (``configs/frames.yaml`` + ``configs/arcnn-hil.dbc``).  ``frames`` is
+    the application's logical frames (name -> signal names); the mapping must
+    cover exactly these.  ``base_dir`` is
     the directory of the config file the section came from.  ``mapping``
     passes an already-parsed mapping instead of reading ``frames_path``; its
     ``dbc`` is then relative to ``base_dir``.
@@ -635,5 +630,5 @@ def load_layout(
             raise LayoutError(f"{src}: dbc: required (path of the DBC file)")
         dbc_path = _resolve(str(mapping["dbc"]), map_bases)
     dbc = load_dbc(dbc_path)
-    codecs = _build(mapping, dbc, cfg.can_ids, src)
+    codecs = _build(mapping, dbc, cfg.can_ids, src, frames)
     return FrameLayout(codecs, dbc, frames_path, dbc_path)

@@ -18,31 +18,15 @@ is that loop for a process of its own.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
-from drivers.ports import CommandInput, Transmitter
+from plant_emulator.config import EmulatorConfig
+
+from plant_emulator.side import PlantSide
+from runtime.frames import CommandInput, Transmitter
 
 RUNNING, VALVE_FAILSAFE, FAULT = 0, 1, 2
 # At most this many missed periods are integrated on one SYNC (an 8-bit counter wraps at 256).
 MAX_CATCH_UP_PERIODS = 255
-
-
-@dataclass(frozen=True)
-class EmulatorConfig:
-    mode: str = field(default="sync", metadata={"choices": ("sync", "free")})
-    # Own sample period in free mode (the loop's period when 0).
-    free_period_s: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
-    command_timeout_s: float = field(default=0.02, metadata={"range_open": (0.0, 60.0)})
-    safe_command_v: float = 0.0
-    status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
-    # Disturbance case of spec §3 applied by `arcnn-hil plant`.
-    case: int = field(default=1, metadata={"range": (1, 4)})
-    # Injected faults (tests, fault drills): stop publishing sensor frames after
-    # this many samples (-1: never), corrupt every Nth frame's CRC (0: never).
-    stop_sensors_after_samples: int = -1
-    corrupt_every: int = field(default=0, metadata={"range": (0, 1_000_000)})
-    # CPUs for the `arcnn-hil plant` process (empty: the machine's choice).
-    cpu_affinity: tuple[int, ...] = ()
 
 
 class EmulatorNode:
@@ -184,3 +168,10 @@ def run_realtime(node: EmulatorNode, should_stop, clock_ns=time.monotonic_ns) ->
         if frame is not None:
             node.on_frame(*frame)
             node.poll()
+
+
+def build_emulator(cfg, case: int, link, layout, *, clock_ns=time.monotonic_ns, emulator_cfg=None) -> EmulatorNode:
+    """The plant emulator node of configuration ``cfg``; a loop delay above one cycle is emulated inside it."""
+    return EmulatorNode(PlantSide(cfg, case), link, layout, emulator_cfg or cfg.emulator, cfg.loop.period_s,
+                        clock_ns=clock_ns, e2e=cfg.e2e,
+                        extra_command_delay_cycles=max(0, cfg.loop.command_delay_cycles - 1))

@@ -8,27 +8,8 @@ from __future__ import annotations
 
 import random
 from collections import deque
-from dataclasses import dataclass, field
 
-
-@dataclass(frozen=True)
-class SensorConfig:
-    """Resolution (one LSB), noise standard deviation and range of each channel."""
-
-    position_resolution_m: float = field(default=1e-6, metadata={"range": (0.0, 1.0)})
-    velocity_resolution_m_s: float = field(default=1e-6, metadata={"range": (0.0, 1.0)})
-    # 16 bits over 0-10 MPa by default.
-    pressure_full_scale_pa: float = field(default=10e6, metadata={"range_open": (0.0, 1e9)})
-    pressure_bits: int = field(default=16, metadata={"range": (0, 32)})
-    position_noise_m: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
-    velocity_noise_m_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
-    pressure_noise_pa: float = field(default=0.0, metadata={"range": (0.0, 1e7)})
-    latency_samples: int = field(default=0, metadata={"range": (0, 1000)})
-    seed: int = 1
-
-    @property
-    def pressure_resolution_pa(self) -> float:
-        return self.pressure_full_scale_pa / ((1 << self.pressure_bits) - 1) if self.pressure_bits else 0.0
+from plant_emulator.config import SensorConfig
 
 
 def quantise(x: float, q: float) -> float:

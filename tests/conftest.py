@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime.config import load_config
+from runtime.config.tree import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"

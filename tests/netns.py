@@ -162,7 +162,7 @@ def placement() -> tuple[list[str], list[str]]:
     """Command prefixes placing the plant and the controller as systemd/ deploys them.
 
     Plant SCHED_FIFO 70 on the first CPU, controller on the second (its own
-    SCHED_FIFO 80 comes from runtime.rtsetup), so the two loops do not
+    SCHED_FIFO 80 comes from runtime.rt.rtsetup), so the two loops do not
     compete for a CPU.  Where chrt/taskset or a second CPU are missing, the
     processes run unplaced.
     """

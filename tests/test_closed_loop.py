@@ -1,7 +1,7 @@
 """Closed-loop regression bounds: the acceptance figures of the control core."""
 import pytest
 
-from runtime.sim import simulate
+from runtime.sim.runs import simulate
 
 from conftest import replace_path
 

@@ -6,10 +6,11 @@ import sys
 import pytest
 import yaml
 
-from runtime.cli import EXIT_BUS, EXIT_CONFIG, main
-from runtime.config import load_config
-from runtime.configschema import ConfigError
-from runtime.report import JSON_KEYS
+from runtime.app import EXIT_BUS, EXIT_CONFIG
+from runtime.cli import main
+from runtime.config.tree import load_config
+from runtime.config.schema import ConfigError
+from runtime.sim.report import JSON_KEYS
 
 from conftest import CONFIGS
 

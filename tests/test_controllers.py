@@ -8,7 +8,7 @@ from runtime.control.arcnn import ArcnnConfig, ArcnnController
 from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
 from runtime.control.pid import PidConfig, PidController
-from runtime.sim import make_controller
+from runtime.control.registry import make_controller
 from runtime.control.trajectories import PaperSine, Reference
 
 from conftest import replace_path
@@ -130,7 +130,7 @@ def test_arc_error_energy_decays_with_exact_parameters():
 
 def test_indirect_estimator_identifies_true_parameters(rig_cfg):
     """The rig estimator converges on B, Af, dn and the valve gain of case 2 (0.5)."""
-    from runtime.sim import simulate
+    from runtime.sim.runs import simulate
 
     cfg = replace_path(rig_cfg, "controllers.arc_from_arcnn", True)
     r = simulate(cfg, "arc", 2, "direct")

@@ -64,10 +64,11 @@ def test_watchdog_stops_while_the_loop_stalls(notify_socket, monkeypatch):
     import threading
 
     from drivers.bus import open_link
-    from runtime.config import load_config
-    from runtime.daemon import ControlLoop
-    from runtime.sdnotify import Notifier
-    from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
+    from runtime.config.tree import load_config
+    from runtime.rt.daemon import ControlLoop
+    from runtime.rt.sdnotify import Notifier
+    from plant_emulator.node import build_emulator
+    from runtime.frames import controller_rx_ids, emulator_rx_ids, layout_for
 
     import gc
 

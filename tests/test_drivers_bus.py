@@ -18,7 +18,7 @@ from drivers.bus import (
     open_link,
 )
 from drivers.e2e import OK, OK_SYNC, E2EChecker
-from drivers.layout import load_layout
+from runtime.frames import load_frames
 
 
 @pytest.fixture(autouse=True)
@@ -64,7 +64,7 @@ def socketcan_unavailable_reason(channel: str = "vcan0") -> str | None:
 
 @pytest.fixture(scope="module")
 def layout():
-    return load_layout()
+    return load_frames()
 
 
 # --- back to back ------------------------------------------------------------------------
@@ -203,7 +203,7 @@ def test_socketcan_open_failure_is_reported_with_interface_and_channel():
 
 
 def test_bus_config_defaults_and_schema():
-    from runtime.configschema import build, validate_defaults
+    from runtime.config.schema import build, validate_defaults
 
     validate_defaults(BusConfig)
     cfg = build(BusConfig, {"interface": "socketcan", "channel": "can0", "bitrate": 500000,

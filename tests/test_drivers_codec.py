@@ -15,7 +15,8 @@ import yaml
 from drivers import DriverConfigError, LayoutError
 from drivers.dbc import load_dbc, parse_dbc
 from drivers.e2e import E2EChecker, OK, OK_SYNC
-from drivers.layout import DEFAULT_CONFIG_DIR, LOGICAL_FRAMES, LayoutConfig, load_layout
+from drivers.layout import DEFAULT_CONFIG_DIR, LayoutConfig
+from runtime.frames import LOGICAL_FRAMES, load_frames
 
 cantools = pytest.importorskip("cantools", reason="cantools (test extra) is needed for the cross-check")
 
@@ -26,7 +27,7 @@ N_RANDOM = 400
 
 @pytest.fixture(scope="module")
 def layout():
-    return load_layout()
+    return load_frames()
 
 
 @pytest.fixture(scope="module")
@@ -98,21 +99,22 @@ def test_periods_agree_with_dbc_cycle_times(layout, db):
 
 
 def test_can_id_override_and_config_checks(tmp_path):
-    lay = load_layout(LayoutConfig(can_ids={"valve": 0x202, "sync": "0x81"}))
+    lay = load_frames(LayoutConfig(can_ids={"valve": 0x202, "sync": "0x81"}))
     assert lay["valve"].can_id == 0x202 and lay["sync"].can_id == 0x81
-    with pytest.raises(DriverConfigError, match="can_ids.valv.*did you mean 'valve'"):
-        LayoutConfig(can_ids={"valv": 1})
+    # drivers/ knows no frame names: an unknown one is refused when the application's frames are laid out.
+    with pytest.raises(LayoutError, match="can_ids.valv.*did you mean 'valve'"):
+        load_frames(LayoutConfig(can_ids={"valv": 1}))
     with pytest.raises(DriverConfigError, match="11-bit"):
         LayoutConfig(can_ids={"valve": 0x800})
     with pytest.raises(LayoutError, match="share CAN ID"):
-        load_layout(LayoutConfig(can_ids={"valve": 0x181}))
+        load_frames(LayoutConfig(can_ids={"valve": 0x181}))
 
 
 def test_layout_config_builds_with_the_schema():
-    from runtime.configschema import build
+    from runtime.config.schema import build
 
     cfg = build(LayoutConfig, {"frames_path": "frames.yaml", "can_ids": {"valve": 0x210}}, "layout")
-    assert load_layout(cfg)["valve"].can_id == 0x210
+    assert load_frames(cfg)["valve"].can_id == 0x210
 
 
 def test_paths_resolve_against_base_dir_then_configs(tmp_path):
@@ -120,19 +122,19 @@ def test_paths_resolve_against_base_dir_then_configs(tmp_path):
     m["frames"]["valve"]["data_id"] = 0x4321
     m["dbc"] = str(DBC)
     (tmp_path / "rig.yaml").write_text(yaml.safe_dump(m))
-    lay = load_layout(LayoutConfig(frames_path="rig.yaml"), base_dir=tmp_path)
+    lay = load_frames(LayoutConfig(frames_path="rig.yaml"), base_dir=tmp_path)
     assert lay["valve"].data_id == 0x4321 and lay.frames_path == tmp_path / "rig.yaml"
     # a mapping file next to its own DBC
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "my.dbc").write_text(DBC.read_text())
     m["dbc"] = "my.dbc"
     (tmp_path / "sub" / "f.yaml").write_text(yaml.safe_dump(m))
-    assert load_layout(tmp_path / "sub" / "f.yaml").dbc_path == tmp_path / "sub" / "my.dbc"
+    assert load_frames(tmp_path / "sub" / "f.yaml").dbc_path == tmp_path / "sub" / "my.dbc"
     # falling back to configs/ for the default name; dbc_path override
-    assert load_layout(LayoutConfig(), base_dir=tmp_path).frames_path == FRAMES
-    assert load_layout(LayoutConfig(dbc_path=str(tmp_path / "sub" / "my.dbc"))).dbc_path == tmp_path / "sub" / "my.dbc"
+    assert load_frames(LayoutConfig(), base_dir=tmp_path).frames_path == FRAMES
+    assert load_frames(LayoutConfig(dbc_path=str(tmp_path / "sub" / "my.dbc"))).dbc_path == tmp_path / "sub" / "my.dbc"
     # already-parsed mapping
-    assert load_layout(mapping={**frames_mapping(), "dbc": str(DBC)})["position"].can_id == 0x181
+    assert load_frames(mapping={**frames_mapping(), "dbc": str(DBC)})["position"].can_id == 0x181
 
 
 @pytest.mark.parametrize("mutate, match", [
@@ -157,14 +159,14 @@ def test_bad_mappings_are_refused_with_the_key(mutate, match):
     m["dbc"] = str(DBC)
     mutate(m)
     with pytest.raises(LayoutError, match=match):
-        load_layout(mapping=m)
+        load_frames(mapping=m)
 
 
 def test_missing_files_raise_layout_error(tmp_path):
     with pytest.raises(LayoutError, match="cannot read frame mapping"):
-        load_layout(tmp_path / "nope.yaml")
+        load_frames(tmp_path / "nope.yaml")
     with pytest.raises(LayoutError, match="cannot read DBC"):
-        load_layout(LayoutConfig(dbc_path=str(tmp_path / "nope.dbc")))
+        load_frames(LayoutConfig(dbc_path=str(tmp_path / "nope.dbc")))
 
 
 # --- codec round trips -------------------------------------------------------------------
@@ -194,7 +196,7 @@ def test_exact_values_survive(layout):
 
 
 def test_saturation_at_range_ends(layout):
-    vlv = load_layout()["valve"]  # fresh codec: its own counters
+    vlv = load_frames()["valve"]  # fresh codec: its own counters
     lo, hi = vlv.limits("valve_command_v")
     assert (lo, hi) == (-32.768, 32.767)
     assert vlv.decode(vlv.encode((100.0, 1), 0))[0] == hi
@@ -203,16 +205,16 @@ def test_saturation_at_range_ends(layout):
     assert vlv.saturations == 2
     assert vlv.decode(vlv.encode((0.0, 5), 0))[1] == 1.0  # 1-bit flag
     assert vlv.decode(vlv.encode((0.0, -1), 0))[1] == 0.0
-    prs = load_layout()["pressure"]
+    prs = load_frames()["pressure"]
     assert prs.decode(prs.encode((-5e5, 1e9), 0)) == (0.0, float(2**24 - 1))
-    cst = load_layout()["controller_status"]
+    cst = load_frames()["controller_status"]
     assert cst.decode(cst.encode((9, 300, 70000, -1), 0)) == (5.0, 255.0, 65535.0, 0.0)  # DBC [min|max] wins
-    pos = load_layout()["position"]
+    pos = load_frames()["position"]
     assert pos.decode(pos.encode((1e300, -1e300), 0)) == pytest.approx((8.388607, -83.88608))
 
 
 def test_nonfinite_inputs_take_the_safe_path():
-    vlv = load_layout()["valve"]
+    vlv = load_frames()["valve"]
     assert vlv.decode(vlv.encode((math.nan, 1), 0)) == (0.0, 1.0)
     assert vlv.decode(vlv.encode((math.inf, 1), 0))[0] == 32.767
     assert vlv.decode(vlv.encode((-math.inf, math.nan), 0)) == (-32.768, 0.0)
@@ -406,11 +408,11 @@ def test_float_signals_and_extended_ids_are_refused(tmp_path):
     p = tmp_path / "ext.dbc"
     p.write_text(text)
     with pytest.raises(LayoutError, match="extended"):
-        load_layout(LayoutConfig(dbc_path=str(p)))
+        load_frames(LayoutConfig(dbc_path=str(p)))
     text = DBC.read_text() + "SIG_VALTYPE_ 513 VLV_Command : 1;\n"
     p.write_text(text)
     with pytest.raises(LayoutError, match="float"):
-        load_layout(LayoutConfig(dbc_path=str(p)))
+        load_frames(LayoutConfig(dbc_path=str(p)))
 
 
 def test_dbc_syntax_errors_name_the_line():

@@ -23,7 +23,7 @@ from drivers.e2e import (
     crc8_j1850,
     is_accepted,
 )
-from drivers.layout import load_layout
+from runtime.frames import load_frames
 
 MS = 1_000_000
 
@@ -94,7 +94,7 @@ def test_compile_crc_rejects_bad_arguments():
 
 @pytest.fixture(scope="module")
 def codec():
-    return load_layout()["position"]
+    return load_frames()["position"]
 
 
 def frame(codec, counter, pos=0.1, vel=0.0):
@@ -260,11 +260,11 @@ def test_checker_argument_checks(codec):
     with pytest.raises(DriverConfigError):
         E2EChecker(codec.e2e, max_delta=0)
     with pytest.raises(LayoutError):
-        E2EChecker.for_codec(load_layout()["sync"])
+        E2EChecker.for_codec(load_frames()["sync"])
 
 
 def test_e2e_config_defaults_respect_their_ranges():
-    from runtime.configschema import build, validate_defaults
+    from runtime.config.schema import build, validate_defaults
 
     validate_defaults(E2EConfig)
     assert build(E2EConfig, {"max_delta": 2}, "e2e").max_delta == 2

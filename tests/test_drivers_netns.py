@@ -24,10 +24,10 @@ COMMON = textwrap.dedent(f"""
     import json, os, sys, time
     from drivers.bus import BusConfig, open_link
     from drivers.e2e import E2EChecker, is_accepted
-    from drivers.layout import load_layout
+    from runtime.frames import load_frames
 
     READY = sys.argv[1]
-    layout = load_layout()
+    layout = load_frames()
     pos, vlv = layout["position"], layout["valve"]
     cfg = BusConfig(interface="udp_multicast", channel="{GROUP}", send_timeout_s=0.1)
 """)

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from runtime.lockstep import LockstepRig
+from runtime.sim.lockstep import LockstepRig
 from runtime.control.supervisor import Fault, State
-from runtime.timing import FAULT_OVERRUN_STREAK, FakeClock, Pacer
+from runtime.rt.pacer import FAULT_OVERRUN_STREAK, FakeClock, Pacer
 
 from conftest import replace_path
 

@@ -10,9 +10,9 @@ import sys
 
 import pytest
 
-from runtime.configschema import ConfigError
-from runtime.latency_test import REPORT_SCHEMA, format_report, register, run_latency_test, verdict
-from runtime.timing import FakeClock, LoopConfig
+from runtime.config.schema import ConfigError
+from runtime.rt.latency_test import REPORT_SCHEMA, format_report, register, run_latency_test, verdict
+from runtime.rt.pacer import FakeClock, LoopConfig
 
 P = 1_000_000
 
@@ -142,7 +142,7 @@ def test_cli_json_run(capsys):
     rc = a.func(a)
     out = capsys.readouterr().out
     r = json.loads(out)
-    assert r["schema"] == REPORT_SCHEMA and rc == (0 if r["verdict"]["band"] in ("good", "usable") else 1)
+    assert r["schema"] == REPORT_SCHEMA and rc == (0 if r["verdict"]["band"] in ("good", "usable") else 4)  # EXIT_CHECK
     assert r["test"]["rt_priority"] == 0
 
 

@@ -6,8 +6,8 @@ import pytest
 
 from drivers.bus import live_links
 from plant_emulator.node import RUNNING, VALVE_FAILSAFE
-from runtime.lockstep import LockstepRig
-from runtime.sim import simulate
+from runtime.sim.lockstep import LockstepRig
+from runtime.sim.runs import simulate
 
 from conftest import replace_path
 

@@ -12,9 +12,9 @@ import sys
 
 import pytest
 
-from runtime import rtsetup
-from runtime.rtsetup import RtItem, apply_realtime, format_items, realtime_applied, realtime_section, refused
-from runtime.timing import LoopConfig
+from runtime.rt import rtsetup
+from runtime.rt.rtsetup import RtItem, apply_realtime, format_items, realtime_applied, realtime_section, refused
+from runtime.rt.pacer import LoopConfig
 
 NAMES = ["rt_kernel", "sched_fifo", "cpu_affinity", "mlockall", "gc_freeze", "gil_switch_interval"]
 

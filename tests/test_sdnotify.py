@@ -7,7 +7,7 @@ import uuid
 
 import pytest
 
-from runtime.sdnotify import Notifier, WatchdogFeeder, watchdog_interval_s
+from runtime.rt.sdnotify import Notifier, WatchdogFeeder, watchdog_interval_s
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ orchestrator script (ORCHESTRATOR below) that, inside the namespace,
 
 1. starts a listener process (LISTENER) that opens the link with the valve
    frame as its only rx ID, decodes every VALVE_COMMAND frame with
-   ``drivers.layout.load_layout()`` and appends ``{"t": monotonic_ns, "cmd":
+   ``drivers.layout.load_frames()`` and appends ``{"t": monotonic_ns, "cmd":
    volts, "en": enable}`` as a JSON line to a file, flushed per frame;
 2. per attempt, starts the plant emulator and ``control --auto-enable`` (no
    duration), waits until the listener has logged ``ARMED_FRAMES`` valve
@@ -30,7 +30,7 @@ import yaml
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from netns import placement, run_in_netns  # noqa: E402
 
-from runtime.config import DEFAULT_CONFIG  # noqa: E402
+from runtime.config.tree import DEFAULT_CONFIG  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GROUP = "239.74.163.2"
@@ -46,12 +46,12 @@ SUPERVISOR_OVERRIDES = {"sensor_timeout_s": 0.5}
 LISTENER = textwrap.dedent("""
     import json, os, signal, sys, time
     from drivers.bus import BusConfig, open_link
-    from drivers.layout import load_layout
+    from runtime.frames import load_frames
 
     cfg_group, log_path, ready_path = sys.argv[1:4]
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    vlv = load_layout()["valve"]
+    vlv = load_frames()["valve"]
     bus = BusConfig(interface="udp_multicast", channel=cfg_group)
     with open_link(bus, rx_ids=[vlv.can_id]) as link, open(log_path, "w", buffering=1) as log:
         open(ready_path, "w").close()
@@ -188,7 +188,7 @@ def run_attempts(tmp_path, signals: list[str]) -> tuple[list[dict], list[dict]]:
 
 
 def safe_command_v(tmp_path) -> float:
-    from runtime.config import load_config
+    from runtime.config.tree import load_config
 
     return load_config(tmp_path / "rig.yaml").supervisor.safe_command_v
 

@@ -12,23 +12,19 @@ import threading
 
 import pytest
 
-from runtime.configschema import ConfigError, build, validate_defaults
-from runtime.timing import (
-    DISPLAY_EDGES_NS,
+from runtime.config.schema import ConfigError, build, validate_defaults
+from runtime.rt.histogram import _N_BUCKETS, DISPLAY_EDGES_NS, Histogram, _bucket_bounds, _bucket_index
+from runtime.rt.housekeeping import Housekeeping, Throttle, loop_warnings
+from runtime.rt.pacer import (
     FAULT_OVERRUN_STREAK,
     FAULT_STALL,
     FakeClock,
-    Histogram,
-    Housekeeping,
     LoopConfig,
     LoopStats,
     MonotonicClock,
     Pacer,
-    Throttle,
     fault_names,
-    loop_warnings,
 )
-from runtime.timing import _N_BUCKETS, _bucket_bounds, _bucket_index
 
 P = 1_000_000  # 1 ms
 M = 200_000  # spin margin

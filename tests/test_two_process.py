@@ -36,7 +36,7 @@ import yaml
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from netns import placement, run_in_netns  # noqa: E402
 
-from runtime.config import DEFAULT_CONFIG  # noqa: E402
+from runtime.config.tree import DEFAULT_CONFIG  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GROUP = "239.74.163.2"  # IPv4 group: python-can's IPv6 default does not deliver on lo
@@ -88,7 +88,7 @@ def write_config(tmp_path, bus: dict) -> str:
 
     The layout (frames.yaml + DBC) is not copied: relative layout paths resolve
     against the config's directory first, then the package's configs dir
-    (runtime.lockstep.layout_for / drivers.layout.load_layout).
+    (runtime.frames.layout_for / drivers.layout.load_layout).
     """
     with open(DEFAULT_CONFIG, encoding="utf-8") as fh:
         data = yaml.safe_load(fh)
@@ -173,7 +173,7 @@ def run_with_retries(run_once, period_s: float) -> dict:
 
 
 def _period_s(cfg_path: str) -> float:
-    from runtime.config import load_config
+    from runtime.config.tree import load_config
 
     return load_config(cfg_path).loop.period_s
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from runtime.control.estimation import IndirectEstimator, _clip
+from runtime.control.estimation import IndirectEstimator
 from runtime.control.model import NominalModel, SF_SLOPE0, TWO_OVER_PI
 from runtime.control.network import NetworkConfig, RbfNetwork
 from runtime.control.trajectories import Reference
@@ -108,6 +108,8 @@ class ArcnnController:
     """
 
     name = "arcnn"
+    signal_names = ("z1", "z2", "z3", "theta1", "theta2", "theta3", "theta4", "valve_gain_hat",
+                    "disturbance_estimate")
 
     def __init__(self, cfg: ArcnnConfig, model: NominalModel, reference: Reference, period_s: float,
                  command_delay_cycles: int = 0):
@@ -352,6 +354,11 @@ class ArcnnController:
                 self.valve_gain_hat = lo if x < lo else (hi if x > hi else x)
         self.disturbance_estimate = wh + th2 if force_net else wh
         return u
+
+    def signal_values(self) -> tuple[float, ...]:
+        th = self.theta_hat
+        return (self.z1, self.z2, self.z3, th[0], th[1], th[2], th[3], self.valve_gain_hat,
+                self.disturbance_estimate)
 
     def diagnostics(self) -> dict:
         """A copy of the diagnostic state, for tools and records (allocates)."""

@@ -6,12 +6,7 @@ from __future__ import annotations
 
 import math
 
-from typing import TYPE_CHECKING
-
-from runtime.control.model import NominalModel, TWO_OVER_PI
-
-if TYPE_CHECKING:
-    from runtime.control.arcnn import ArcnnConfig
+from runtime.control.model import NominalModel
 
 _sqrt = math.sqrt
 _atan = math.atan
@@ -49,7 +44,7 @@ class IndirectEstimator:
     results are the same to the last bit.
     """
 
-    def __init__(self, cfg: ArcnnConfig, model: NominalModel, n_weights: int, period_s: float,
+    def __init__(self, cfg, model: NominalModel, n_weights: int, period_s: float,
                  command_delay_cycles: int):
         lam = cfg.estimator_filter_rad_s
         self.a = 1.0 - math.exp(-lam * period_s)

@@ -26,13 +26,12 @@ class PidController:
     """
 
     name = "pid"
+    signal_names = ("z1", "integral_v")
 
     def __init__(self, cfg: PidConfig, reference: Reference, period_s: float):
         self.cfg = cfg
         self.reference = reference
         self.ts = period_s
-        self.theta_hat = []
-        self.w_hat = []
         self._kp, self._ki, self._kd = cfg.kp, cfg.ki, cfg.kd
         self._integral_limit = cfg.integral_limit_v
         self._valve_limit = cfg.valve_limit_v
@@ -43,8 +42,6 @@ class PidController:
         self.reference.offset_m = position_m
         self.integral = 0.0
         self.z1 = self.z2 = self.z3 = 0.0
-        self.disturbance_estimate = 0.0
-        self.valve_gain_hat = 1.0
         self.reference_position = position_m
         self.raw_command = 0.0
         self.saturated = False
@@ -72,6 +69,9 @@ class PidController:
         self.saturated = u != u_raw
         self.reference_position = yd
         return u
+
+    def signal_values(self) -> tuple[float, ...]:
+        return (self.z1, self.integral)
 
     def diagnostics(self) -> dict:
         return {"z1": self.z1, "integral": self.integral, "saturated": self.saturated}

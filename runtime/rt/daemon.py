@@ -1,6 +1,6 @@
-"""The real-time daemon: `arcnn-hil control`, `arcnn-hil plant` and `arcnn-hil run`.
+"""The real-time controller daemon: `arcnn-hil control` (and the loop `arcnn-hil run` reuses).
 
-:class:`ControlLoop` is the rig's controller process: a :class:`~runtime.timing.Pacer`
+:class:`ControlLoop` is the rig's controller process: a :class:`~runtime.rt.pacer.Pacer`
 on CLOCK_MONOTONIC with absolute deadlines drives one
 :meth:`~runtime.node.ControllerNode.cycle` per period.  Around it:
 
@@ -16,7 +16,7 @@ on CLOCK_MONOTONIC with absolute deadlines drives one
 ``READY=1`` is sent once the bus is open and the supervisor has seen
 valid, fresh sensor data (state READY or ARMED).
 
-Exit codes are runtime.cli's: 0 stopped by a signal or end of ``--duration-s``
+Exit codes are runtime.app's: 0 stopped by a signal or end of ``--duration-s``
 (1 with ``--fail-on-fault`` if a fault latched), 2 configuration, 3 bus.
 """
 from __future__ import annotations
@@ -25,44 +25,26 @@ import dataclasses
 import json
 import logging
 import math
-import os
 import signal
 import sys
-import threading
-import time
 
 from drivers import BusLoadError, BusOpenError
 from drivers.bus import check_bus_load, open_link
-from runtime.node import ControllerNode, PeerWaiter, RealTimeWaiter
-from runtime.rtsetup import apply_realtime, format_items, realtime_section
-from runtime.sdnotify import Notifier, WatchdogFeeder
-from runtime.sim import ControlSide
+from runtime.app import EXIT_BUS, EXIT_FAULT, EXIT_OK, load
 from runtime.control.supervisor import Fault, State, Supervisor
-from runtime.timing import (FAULT_OVERRUN_STREAK, FAULT_STALL, Histogram, Housekeeping, Pacer, Throttle,
-                            loop_warnings)
-from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
+from runtime.frames import controller_rx_ids, frame_rates, layout_for
+from runtime.node.control_side import ControlSide
+from runtime.node.controller_node import ControllerNode, PeerWaiter, RealTimeWaiter
+from runtime.rt.histogram import Histogram
+from runtime.rt.housekeeping import Housekeeping, Throttle, loop_warnings
+from runtime.rt.pacer import FAULT_OVERRUN_STREAK, FAULT_STALL, Pacer
+from runtime.rt.rtsetup import apply_realtime, format_items, realtime_section
+from runtime.rt.sdnotify import Notifier, WatchdogFeeder
 
 log = logging.getLogger("arcnn-hil")
 
 # Schema of the JSON summary printed at exit; other tools read it, only ever add keys.
 SUMMARY_SCHEMA = "arcnn-hil.control-summary/1"
-
-
-def plant_loop_config(cfg):
-    """Real-time set-up of the emulator process: the loop's, one priority below the
-    controller's, so a plant sharing the controller's machine never pre-empts it."""
-    prio = max(0, cfg.loop.rt_priority - 10) if cfg.loop.rt_priority else 0
-    return dataclasses.replace(cfg.loop, rt_priority=prio, cpu_affinity=cfg.emulator.cpu_affinity)
-
-
-def frame_rates(cfg, layout) -> dict[str, float]:
-    """Frames per second on the bus for this configuration (for the bus-load check)."""
-    rate = 1.0 / cfg.loop.period_s
-    rates = {name: 1.0 / layout[name].period_s for name in ("controller_status", "emulator_status")}
-    rates.update({"position": rate, "pressure": rate, "valve": rate})
-    if cfg.node.sync_master:
-        rates["sync"] = rate
-    return rates
 
 
 class ControlLoop:
@@ -209,7 +191,7 @@ class ControlLoop:
         return self.summary()
 
 
-def _open(cfg, rx_ids):
+def open_configured(cfg, rx_ids):
     layout = layout_for(cfg)
     load = check_bus_load(layout, cfg.bus, frame_rates(cfg, layout))
     log.info("bus %s:%s at %d bit/s, load %.1f %% (limit %.0f %%)", cfg.bus.interface, cfg.bus.channel,
@@ -217,7 +199,7 @@ def _open(cfg, rx_ids):
     return layout, open_link(cfg.bus, rx_ids=rx_ids(layout))
 
 
-def _setup_logging(verbose: bool) -> None:
+def setup_logging(verbose: bool) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
@@ -228,7 +210,7 @@ def _with_overrides(cfg, args):
     return cfg
 
 
-def _print_summary(summary: dict, as_json: bool) -> None:
+def print_summary(summary: dict, as_json: bool) -> None:
     if as_json:
         json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -249,12 +231,10 @@ def _print_summary(summary: dict, as_json: bool) -> None:
 
 
 def cmd_control(args) -> int:
-    from runtime.cli import EXIT_BUS, EXIT_FAULT, EXIT_OK, _load
-
-    _setup_logging(args.verbose)
-    cfg = _with_overrides(_load(args), args)
+    setup_logging(args.verbose)
+    cfg = _with_overrides(load(args), args)
     try:
-        layout, link = _open(cfg, controller_rx_ids)
+        layout, link = open_configured(cfg, controller_rx_ids)
     except (BusOpenError, BusLoadError) as exc:
         log.error("%s", exc)
         return EXIT_BUS
@@ -265,103 +245,6 @@ def cmd_control(args) -> int:
     finally:
         link.close()
     log.info("stopped: %s, fault %s", summary["state"], summary["fault"])
-    _print_summary(summary, args.json)
+    print_summary(summary, args.json)
     logging.shutdown()
     return EXIT_FAULT if args.fail_on_fault and summary["faults_latched"] else EXIT_OK
-
-
-def cmd_plant(args) -> int:
-    from plant_emulator.node import run_realtime
-    from runtime.cli import EXIT_BUS, EXIT_OK, _load
-
-    _setup_logging(args.verbose)
-    cfg = _load(args)
-    if args.case is not None:
-        cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, case=args.case))
-    try:
-        layout, link = _open(cfg, emulator_rx_ids)
-    except (BusOpenError, BusLoadError) as exc:
-        log.error("%s", exc)
-        return EXIT_BUS
-    node = build_emulator(cfg, cfg.emulator.case, link, layout)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    deadline = time.monotonic() + args.duration_s if args.duration_s else None
-    notifier = Notifier.from_env(unset=True)
-    notifier.ready(f"emulating case {cfg.emulator.case}, {cfg.emulator.mode} mode")
-    log.info("emulator: case %d, %s mode, command timeout %.0f ms", cfg.emulator.case, cfg.emulator.mode,
-             cfg.emulator.command_timeout_s * 1e3)
-    for item in apply_realtime(plant_loop_config(cfg)):
-        (log.info if item.granted or not item.requested else log.warning)("realtime: %s", format_items([item]))
-    try:
-        with realtime_section():
-            run_realtime(node, lambda: stop.is_set() or (deadline is not None and time.monotonic() > deadline))
-    finally:
-        notifier.stopping()
-        link.close()
-    summary = {"schema": "arcnn-hil.plant-summary/1", "samples": node.samples,
-               "commands_accepted": node.commands.seq, "commands_rejected": node.commands.rejected,
-               "commands_lost": node.commands.check.lost, "failsafe_events": node.failsafe_events,
-               "state": ["RUNNING", "VALVE_FAILSAFE", "FAULT"][node.state]}
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        log.info("emulator stopped: %s", summary)
-    return EXIT_OK
-
-
-def cmd_run(args) -> int:
-    """Both nodes in one process on the in-process bus: an emulated rig without kernel support."""
-    from runtime.cli import EXIT_FAULT, EXIT_OK, _load
-
-    _setup_logging(args.verbose)
-    cfg = _load(args)
-    channel = f"arcnn-run-{os.getpid()}"
-    bus = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
-    cfg = dataclasses.replace(cfg, bus=bus)
-    cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
-    case = args.case or cfg.emulator.case
-    layout = layout_for(cfg)
-    load = check_bus_load(layout, bus, frame_rates(cfg, layout))
-    log.info("in-process bus %s, load %.1f %% of %d bit/s (limit %.0f %%)", channel, load, bus.bitrate,
-             bus.bus_load_limit_pct)
-    emu_link = open_link(bus, rx_ids=emulator_rx_ids(layout))
-    emulator = build_emulator(cfg, case, emu_link, layout)
-    ctrl_link = open_link(bus, rx_ids=controller_rx_ids(layout))
-    # Both nodes in the loop thread: the emulator handles its frames while the
-    # controller waits for sensor data, so no thread wake-up (200-450 µs on a
-    # VM whose idle vCPU halts) sits between SYNC and the sensor frames.
-    loop = ControlLoop(cfg, args.controller, ctrl_link, layout, peers=[emulator])
-    loop.install_signals()
-    try:
-        summary = loop.run(args.duration_s)
-    finally:
-        ctrl_link.close()
-        emu_link.close()
-    summary["case"] = case
-    summary["controller"] = args.controller
-    _print_summary(summary, args.json)
-    return EXIT_FAULT if args.fail_on_fault and summary["faults_latched"] else EXIT_OK
-
-
-def register(sub) -> None:
-    def common(sp, controller=True):
-        sp.add_argument("--config", "-c", default=None, help="YAML configuration")
-        sp.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: run)")
-        sp.add_argument("--json", action="store_true", help="print the summary at exit as JSON")
-        sp.add_argument("--verbose", "-v", action="store_true")
-        if controller:
-            sp.add_argument("--controller", default="arcnn", choices=("arcnn", "arc", "pid"))
-            sp.add_argument("--fail-on-fault", action="store_true", help="exit 1 if any fault latched")
-        return sp
-
-    c = common(sub.add_parser("control", help="the controller daemon on the configured bus"))
-    c.add_argument("--auto-enable", action="store_true", help="arm as soon as inputs are valid")
-    c.set_defaults(func=cmd_control)
-    p = common(sub.add_parser("plant", help="the plant emulator node on the configured bus"), controller=False)
-    p.add_argument("--case", type=int, choices=(1, 2, 3, 4), default=None)
-    p.set_defaults(func=cmd_plant)
-    r = common(sub.add_parser("run", help="emulator and controller in one process, in-process bus, real time"))
-    r.add_argument("--case", type=int, choices=(1, 2, 3, 4), default=None)
-    r.set_defaults(func=cmd_run)

@@ -1,7 +1,9 @@
-"""Typed inputs and outputs of the two nodes, on top of the frame layout and E2E.
+"""The application's frames: their logical names and signals, who sends them, and typed ports.
 
-What the rest of the program sees of the bus: decoded measurements and
-commands with their receipt time, never frames.  One object per direction:
+drivers/ knows CAN, DBCs, codecs and E2E; this module knows this rig: the
+logical frames of :data:`LOGICAL_FRAMES` (``configs/frames.yaml`` maps each
+to a DBC message), which node receives which, their rates for the bus-load
+budget, and the typed ports on top of the codecs:
 
 - :class:`SensorInput` (controller side): position/velocity and pressure
   frames → latest accepted values, their receipt stamps, and per-frame
@@ -10,12 +12,59 @@ commands with their receipt time, never frames.  One object per direction:
 - :class:`Transmitter`: encodes and sends any logical frame with its own alive
   counter.
 
-Every ``offer``/``send_*`` is on the loop path: real-time safe, no logging,
-no allocation beyond the frame bytes.
+Every ``offer``/``send`` is on the loop path: real-time safe, no logging,
+no allocation beyond the frame bytes.  Floor 2: imports drivers only.
 """
 from __future__ import annotations
 
+import os
+
 from drivers.e2e import E2EChecker, E2EConfig, is_accepted
+from drivers.layout import load_layout
+
+#: The program's frames and their signals, in the order codecs use.
+LOGICAL_FRAMES: dict[str, tuple[str, ...]] = {
+    "sync": ("sync_counter",),
+    "position": ("position_m", "velocity_m_s"),
+    "pressure": ("p1_pa", "p2_pa"),
+    "valve": ("valve_command_v", "enable"),
+    "controller_status": ("state", "fault_code", "cycle_counter", "timing_us"),
+    "emulator_status": ("state", "command_age_ms", "cycle_counter"),
+}
+
+#: What each node receives (its link's ``rx_ids``).
+CONTROLLER_RX = ("position", "pressure")
+EMULATOR_RX = ("sync", "valve")
+
+
+def load_frames(cfg=None, **kwargs):
+    """:func:`drivers.layout.load_layout` for this application's frames."""
+    return load_layout(cfg, LOGICAL_FRAMES, **kwargs)
+
+
+def layout_for(cfg):
+    """The frame layout of configuration ``cfg``, relative paths resolved beside its file."""
+    base = os.path.dirname(cfg.source_path) if cfg.source_path else None
+    return load_layout(cfg.layout, LOGICAL_FRAMES, base_dir=base)
+
+
+def controller_rx_ids(layout) -> frozenset:
+    return layout.ids_of(*CONTROLLER_RX)
+
+
+def emulator_rx_ids(layout) -> frozenset:
+    return layout.ids_of(*EMULATOR_RX)
+
+
+def frame_rates(cfg, layout) -> dict[str, float]:
+    """Frames per second on the bus for this configuration (for the bus-load check)."""
+    rate = 1.0 / cfg.loop.period_s
+    rates = {name: 1.0 / layout[name].period_s for name in ("controller_status", "emulator_status")}
+    rates.update({"position": rate, "pressure": rate, "valve": rate})
+    if cfg.node.sync_master:
+        rates["sync"] = rate
+    return rates
+
 
 FOREIGN = -1  # offer(): the frame is not one this port reads
 

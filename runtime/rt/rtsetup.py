@@ -1,11 +1,11 @@
 """Real-time set-up of the loop thread: scheduling, affinity, memory, GC, GIL.
 
-:func:`apply_realtime` asks for everything :class:`~runtime.timing.LoopConfig`
+:func:`apply_realtime` asks for everything :class:`~runtime.rt.pacer.LoopConfig`
 requests and *reports* what was granted — it never raises for a refusal, so
 an unprivileged run (a laptop, CI) works and warns.  Call it **from the loop
 thread** before the loop starts: on Linux ``sched_setscheduler(0, …)`` and
 ``sched_setaffinity(0, …)`` act on the calling thread only (threads started
-afterwards inherit the settings, which is why :class:`~runtime.timing.Housekeeping`
+afterwards inherit the settings, which is why :class:`~runtime.rt.pacer.Housekeeping`
 demotes itself back to SCHED_OTHER).
 
 Items, in order (``RtItem.name``):
@@ -42,7 +42,7 @@ import sys
 from collections.abc import Iterator
 from typing import NamedTuple
 
-from runtime.timing import LoopConfig
+from runtime.rt.pacer import LoopConfig
 
 __all__ = [
     "RtItem",

@@ -95,15 +95,11 @@ a sample being recorded at that moment.
 """
 from __future__ import annotations
 
-import bisect
-import itertools
-import math
-import threading
 import time
-from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from runtime.errors import fail
+from runtime.config.sections import LoopConfig
+from runtime.rt.histogram import DISPLAY_EDGES_NS, NS_PER_S, Histogram
 
 __all__ = [
     "LoopConfig",
@@ -111,69 +107,16 @@ __all__ = [
     "MonotonicClock",
     "FakeClock",
     "Pacer",
-    "Histogram",
-    "HistogramSnapshot",
     "LoopStats",
-    "Housekeeping",
-    "Throttle",
-    "loop_warnings",
     "FAULT_OVERRUN_STREAK",
     "FAULT_STALL",
     "fault_names",
     "SUMMARY_SCHEMA",
 ]
 
-NS_PER_S = 1_000_000_000
 
 
 # --------------------------------------------------------------------------- config
-@dataclass(frozen=True)
-class LoopConfig:
-    """Timing of the fixed-rate loop and the real-time set-up of its thread.
-
-    ``gil_switch_interval_s`` and ``housekeeping_interval_s`` are additions to
-    the minimal set: the first bounds how long the loop thread can wait for
-    the GIL held by another Python thread (CPython's default is 5 ms, i.e.
-    five whole periods at 1 kHz); the second is the stats/watchdog tick.
-    """
-
-    period_s: float = field(default=1e-3, metadata={"range": (1e-5, 1.0)})
-    # Whole periods between the sample a command is computed from and the
-    # moment it reaches the valve: 1 on a CAN rig (the command of cycle k acts
-    # from k+1); 0 only in the paper's idealised direct simulation.
-    command_delay_cycles: int = field(default=1, metadata={"range": (0, 100)})
-    spin_margin_s: float = field(default=2e-4, metadata={"range": (0.0, 0.01)})
-    overrun_fault_streak: int = field(default=5, metadata={"range": (1, 100_000)})
-    stall_fault_s: float = field(default=0.5, metadata={"range": (1e-3, 60.0)})
-    warn_interval_s: float = field(default=1.0, metadata={"range": (0.0, 3600.0)})
-    rt_priority: int = field(default=80, metadata={"range": (0, 99)})
-    cpu_affinity: tuple[int, ...] = field(default=(), metadata={"range": (0, 4095)})
-    lock_memory: bool = True
-    freeze_gc: bool = True
-    gil_switch_interval_s: float = field(default=2e-4, metadata={"range": (1e-5, 0.1)})
-    housekeeping_interval_s: float = field(default=1.0, metadata={"range": (0.01, 60.0)})
-
-    def __post_init__(self) -> None:
-        if self.spin_margin_s >= self.period_s:
-            fail("spin_margin_s", f"{self.spin_margin_s!r} must be smaller than period_s={self.period_s!r}")
-        if self.stall_fault_s < 2 * self.period_s:
-            fail("stall_fault_s", f"{self.stall_fault_s!r} must be at least two periods ({2 * self.period_s!r})")
-        if len(set(self.cpu_affinity)) != len(self.cpu_affinity):
-            fail("cpu_affinity", f"{list(self.cpu_affinity)} lists a CPU twice")
-
-    @property
-    def period_ns(self) -> int:
-        return int(round(self.period_s * NS_PER_S))
-
-    @property
-    def spin_margin_ns(self) -> int:
-        return int(round(self.spin_margin_s * NS_PER_S))
-
-    @property
-    def stall_fault_ns(self) -> int:
-        return int(round(self.stall_fault_s * NS_PER_S))
-
-
 # --------------------------------------------------------------------------- clocks
 class Clock(Protocol):
     """What the pacer needs from time.  All values are integer nanoseconds.
@@ -270,172 +213,6 @@ class FakeClock:
 
     def stall_next_sleep(self, ns: int) -> None:
         self._pending_sleep_stall += int(ns)
-
-
-# --------------------------------------------------------------------------- histogram
-_SUB_BITS = 6                      # 64 sub-buckets per octave -> <= 1/64 relative width
-_SUB = 1 << _SUB_BITS              # 64
-_LINEAR = 2 * _SUB                 # values below 128 ns get 1 ns buckets
-_MAX_BITS = 31                     # values < 2**31 ns (~2.15 s) are bucketed exactly
-_N_BUCKETS = (_MAX_BITS - _SUB_BITS) * _SUB + _SUB  # index of the overflow bucket
-_SIZE = _N_BUCKETS + 1
-
-
-def _bucket_index(v: int) -> int:
-    if v < _LINEAR:
-        return v if v > 0 else 0
-    e = v.bit_length() - (_SUB_BITS + 1)
-    i = (e << _SUB_BITS) + (v >> e)
-    return i if i < _N_BUCKETS else _N_BUCKETS
-
-
-def _bucket_bounds(i: int) -> tuple[int, float]:
-    """``[lo, hi)`` of bucket ``i`` in ns (``hi`` is ``inf`` for the overflow)."""
-    if i >= _N_BUCKETS:
-        return 1 << _MAX_BITS, math.inf
-    if i < _LINEAR:
-        return i, i + 1
-    e = (i >> _SUB_BITS) - 1
-    m = i - (e << _SUB_BITS)
-    return m << e, (m + 1) << e
-
-
-_LOWER = [_bucket_bounds(i)[0] for i in range(_SIZE)]
-_UPPER = [_bucket_bounds(i)[1] for i in range(_SIZE)]
-
-#: Display bins (1-2-5 series, ns) used for text bars and the JSON ``bins``.
-DISPLAY_EDGES_NS: tuple[int, ...] = tuple(
-    m * 10**k for k in range(3, 9) for m in (1, 2, 5)
-) + (NS_PER_S,)
-_DISPLAY_MAP = [bisect.bisect_right(DISPLAY_EDGES_NS, lo) for lo in _LOWER]
-
-
-@dataclass(frozen=True)
-class HistogramSnapshot:
-    """An immutable copy of a :class:`Histogram` (made off the loop path)."""
-
-    counts: tuple[int, ...]
-    count: int
-    total_ns: int
-    max_ns: int
-    min_ns: int
-
-    def percentile(self, p: float) -> int | None:
-        """Upper bound (ns) of the bucket holding the ``p``-th percentile sample.
-
-        Conservative by at most one bucket width (~1.6 %), never above the
-        exact recorded maximum.  ``None`` when empty.
-        """
-        n = sum(self.counts)
-        if n == 0:
-            return None
-        rank = max(1, math.ceil(p / 100.0 * n))
-        cum = list(itertools.accumulate(self.counts))
-        i = bisect.bisect_left(cum, rank)
-        hi = _UPPER[i]
-        if hi == math.inf:
-            return self.max_ns
-        return min(int(hi) - 1, self.max_ns)  # largest value the bucket can hold
-
-    @property
-    def mean_ns(self) -> float | None:
-        return self.total_ns / self.count if self.count else None
-
-    def minus(self, older: "HistogramSnapshot") -> "HistogramSnapshot":
-        """Samples recorded since ``older`` (max/min are the window's bucket bounds)."""
-        counts = tuple(a - b for a, b in zip(self.counts, older.counts))
-        nz = [i for i, c in enumerate(counts) if c > 0]
-        if not nz:
-            return HistogramSnapshot(counts, 0, 0, 0, 0)
-        top = _UPPER[nz[-1]]
-        hi = self.max_ns if top == math.inf else min(self.max_ns, int(top) - 1)
-        lo = _LOWER[nz[0]]
-        return HistogramSnapshot(counts, self.count - older.count, self.total_ns - older.total_ns, hi, lo)
-
-    def bins(self) -> list[int]:
-        """Counts per display bin: ``[<1µs, 1-2µs, 2-5µs, ... 500ms-1s, >=1s]``."""
-        out = [0] * (len(DISPLAY_EDGES_NS) + 1)
-        for i, c in enumerate(self.counts):
-            if c:
-                out[_DISPLAY_MAP[i]] += c
-        return out
-
-    def stats_us(self) -> dict[str, Any]:
-        def us(v: int | None) -> float | None:
-            return None if v is None else round(v / 1000.0, 3)
-
-        return {
-            "count": self.count,
-            "p50": us(self.percentile(50)),
-            "p99": us(self.percentile(99)),
-            "p99_9": us(self.percentile(99.9)),
-            "max": us(self.max_ns) if self.count else None,
-            "mean": None if self.mean_ns is None else round(self.mean_ns / 1000.0, 3),
-        }
-
-
-class Histogram:
-    """Preallocated log-linear histogram of non-negative nanosecond values.
-
-    Buckets: 1 ns wide below 128 ns, then 64 per octave (width <= 1/64 of the
-    value) up to 2**31 ns (~2.15 s), plus one overflow bucket; 1665 ints.
-    ``record`` is O(1): a ``bit_length`` and a shift, no allocation other than
-    ints.  Negative values are clamped to 0.  Exact ``max``/``min``/``count``
-    and sum are kept beside the buckets.
-    """
-
-    __slots__ = ("_counts", "count", "total_ns", "max_ns", "min_ns")
-
-    def __init__(self) -> None:
-        self._counts = [0] * _SIZE
-        self.count = 0
-        self.total_ns = 0
-        self.max_ns = 0
-        self.min_ns = 0
-
-    def record(self, v: int) -> None:
-        """Loop path: add one sample (ns)."""
-        if v < _LINEAR:
-            if v < 0:
-                v = 0
-            i = v
-        else:
-            e = v.bit_length() - 7
-            i = (e << 6) + (v >> e)
-            if i > _N_BUCKETS:
-                i = _N_BUCKETS
-        self._counts[i] += 1
-        if self.count == 0 or v < self.min_ns:
-            self.min_ns = v
-        self.count += 1
-        self.total_ns += v
-        if v > self.max_ns:
-            self.max_ns = v
-
-    def snapshot(self) -> HistogramSnapshot:
-        # tuple(list) is one C call under the GIL: the buckets are consistent
-        # among themselves; count/total/max may be one sample apart (torn read).
-        counts = tuple(self._counts)
-        return HistogramSnapshot(counts, self.count, self.total_ns, self.max_ns, self.min_ns)
-
-    def reset(self) -> None:
-        counts = self._counts
-        for i in range(_SIZE):
-            counts[i] = 0
-        self.count = 0
-        self.total_ns = 0
-        self.max_ns = 0
-        self.min_ns = 0
-
-    def percentile(self, p: float) -> int | None:
-        return self.snapshot().percentile(p)
-
-    @property
-    def max(self) -> int:
-        return self.max_ns
-
-    def __len__(self) -> int:
-        return self.count
 
 
 # --------------------------------------------------------------------------- stats
@@ -757,135 +534,3 @@ class Pacer:
         self.fault = 0
         self.stats.faults = 0
         return True
-
-
-# --------------------------------------------------------------------------- housekeeping
-class Housekeeping:
-    """A background thread that calls ``callback(summary)`` every ``interval_s``.
-
-    ``summary`` comes from ``source()`` (e.g. ``stats.summary``) on this
-    thread — never from the loop.  The thread stores the first exception
-    raised by ``source`` or ``callback`` and stops; :meth:`check` re-raises it
-    in the caller (canopen ``Network.check()``).  Stopping the thread on error
-    is deliberate: a dead housekeeping thread stops feeding the systemd
-    watchdog, so the service is restarted instead of running unmonitored.
-
-    With ``demote_realtime`` the thread switches itself to SCHED_OTHER when it
-    inherited SCHED_FIFO/RR (e.g. from the unit's ``CPUSchedulingPolicy=``),
-    so that it never competes with the loop at real-time priority.
-    """
-
-    def __init__(
-        self,
-        source: Callable[[], dict[str, Any]],
-        callback: Callable[[dict[str, Any]], None],
-        interval_s: float = 1.0,
-        *,
-        demote_realtime: bool = True,
-        name: str = "arcnn-hil-housekeeping",
-    ):
-        if interval_s <= 0:
-            raise ValueError("interval_s must be positive")
-        self._source = source
-        self._callback = callback
-        self.interval_s = float(interval_s)
-        self._demote = demote_realtime
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._error: BaseException | None = None
-        self.ticks = 0
-        self.demoted: bool | None = None
-
-    def start(self) -> "Housekeeping":
-        self._thread.start()
-        return self
-
-    def _demote_self(self) -> None:
-        import os
-
-        try:
-            if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-                self.demoted = True
-            else:
-                self.demoted = False
-        except (AttributeError, OSError):
-            self.demoted = False
-
-    def _run(self) -> None:
-        try:
-            if self._demote:
-                self._demote_self()
-            while not self._stop.wait(self.interval_s):
-                self._callback(self._source())
-                self.ticks += 1
-        except BaseException as exc:  # stored for check(); the thread ends
-            self._error = exc
-
-    def stop(self, timeout: float | None = 5.0) -> None:
-        self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout)
-
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
-    def check(self) -> None:
-        """Re-raise the exception that stopped the thread, if any."""
-        if self._error is not None:
-            raise self._error
-
-    def __enter__(self) -> "Housekeeping":
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-
-class Throttle:
-    """Allow a message per key at most every ``interval_s`` (ros2_control's *_THROTTLE)."""
-
-    def __init__(self, interval_s: float, now: Callable[[], float] = time.monotonic):
-        self.interval_s = float(interval_s)
-        self._now = now
-        self._last: dict[str, float] = {}
-        self.suppressed: dict[str, int] = {}
-
-    def allow(self, key: str = "") -> bool:
-        t = self._now()
-        last = self._last.get(key)
-        if last is None or t - last >= self.interval_s:
-            self._last[key] = t
-            return True
-        self.suppressed[key] = self.suppressed.get(key, 0) + 1
-        return False
-
-
-def loop_warnings(prev: dict[str, Any] | None, cur: dict[str, Any]) -> list[tuple[str, str]]:
-    """``(key, message)`` warnings for what changed between two summaries.
-
-    For the housekeeping callback: pass each through a :class:`Throttle` keyed
-    by ``key`` and log it.  Keys: ``missed_own``, ``missed_stall``, ``fault``.
-    """
-    prev = prev or {}
-    out: list[tuple[str, str]] = []
-    d_own = cur["missed_own"] - prev.get("missed_own", 0)
-    d_stall = cur["missed_stall"] - prev.get("missed_stall", 0)
-    if d_own > 0:
-        out.append((
-            "missed_own",
-            f"loop overran its {cur['period_us']:.0f} µs period: {d_own} deadline(s) skipped "
-            f"(compute p99 {cur['compute_us']['p99']} µs, max {cur['compute_us']['max']} µs, "
-            f"streak {cur['own_overrun_streak']})",
-        ))
-    if d_stall > 0:
-        out.append((
-            "missed_stall",
-            f"machine stall: {d_stall} deadline(s) skipped in "
-            f"{cur['stall_events'] - prev.get('stall_events', 0)} stall(s); "
-            f"longest so far {cur['longest_stall_us'] / 1000.0:.2f} ms",
-        ))
-    if cur["faults"] and cur["faults"] != prev.get("faults"):
-        out.append(("fault", f"loop timing fault latched: {', '.join(cur['faults'])}"))
-    return out

@@ -1,12 +1,13 @@
 """The whole configuration tree and its only YAML reader, :func:`load_config`.
 
-Validated once at start-up (runtime.configschema): a bad value is reported
+Validated once at start-up (runtime.config.schema): a bad value is reported
 with its key path and allowed range, and every command exits non-zero before
 it touches a bus.
 """
 from __future__ import annotations
 
 import dataclasses
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,21 +16,20 @@ import yaml
 from drivers.bus import BusConfig
 from drivers.e2e import E2EConfig
 from drivers.layout import LayoutConfig
-from plant_emulator.model import PlantParams
-from plant_emulator.node import EmulatorConfig
-from plant_emulator.sensors import SensorConfig
-from runtime.configschema import ConfigError, build, fail
+from plant_emulator.config import EmulatorConfig, PlantParams, SensorConfig
+from runtime.config.schema import build, fail
+from runtime.config.sections import ControllerNodeConfig, LoopConfig
 from runtime.control.arcnn import ArcnnConfig
 from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
-from runtime.control.pid import PidConfig
-from runtime.control.velocity import VelocityConfig
-from runtime.node import ControllerNodeConfig
+from runtime.control.registry import REGISTRY
 from runtime.control.supervisor import SupervisorConfig
-from runtime.timing import LoopConfig
 from runtime.control.trajectories import TrajectoryConfig
+from runtime.control.velocity import VelocityConfig
+from runtime.errors import ConfigError
+from runtime.frames import LOGICAL_FRAMES
 
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent.parent
 CONFIG_DIR = PACKAGE_ROOT / "configs"
 if not CONFIG_DIR.is_dir():  # a non-editable install ships them as a package
     from arcnn_hil_configs import CONFIG_DIR
@@ -53,20 +53,25 @@ class SimConfig:
             fail("steady_start_s", f"must be below duration_s = {self.duration_s}")
 
 
-@dataclass(frozen=True)
-class ControllersConfig:
-    """All three controllers; ``arc_from_arcnn`` makes ARC = ARCNN minus its network."""
+def _arc_effective(self) -> ArcnnConfig:
+    """ARC's settings: ARCNN's minus the network when ``arc_from_arcnn``, else its own section."""
+    if self.arc_from_arcnn:
+        return dataclasses.replace(self.arcnn, network=NetworkConfig(channel="none"))
+    return self.arc
 
-    arcnn: ArcnnConfig = ArcnnConfig()
-    arc: ArcnnConfig = ArcnnConfig()
-    arc_from_arcnn: bool = True
-    pid: PidConfig = PidConfig()
-    velocity: VelocityConfig = VelocityConfig()
 
-    def arc_effective(self) -> ArcnnConfig:
-        if self.arc_from_arcnn:
-            return dataclasses.replace(self.arcnn, network=NetworkConfig(channel="none"))
-        return self.arc
+# One section per registered controller (runtime.control.registry), plus the
+# velocity source they share and ARC's link to ARCNN.
+ControllersConfig = dataclasses.make_dataclass(
+    "ControllersConfig",
+    [(name, spec.config_type, field(default_factory=spec.config_type)) for name, spec in REGISTRY.items()]
+    + [("arc_from_arcnn", bool, field(default=True)),
+       ("velocity", VelocityConfig, field(default_factory=VelocityConfig))],
+    frozen=True,
+    namespace={"arc_effective": _arc_effective,
+               "__doc__": "Every registered controller's section; ``arc_from_arcnn`` makes ARC = ARCNN "
+                          "minus its network.", "__module__": __name__},
+)
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,11 @@ class Config:
     source_path: str = ""
 
     def __post_init__(self) -> None:
+        for name in self.layout.can_ids:
+            if name not in LOGICAL_FRAMES:
+                close = difflib.get_close_matches(name, list(LOGICAL_FRAMES), n=1)
+                fail(f"layout.can_ids.{name}", "unknown frame" + (f"; did you mean {close[0]!r}?" if close
+                                                                  else f"; known: {sorted(LOGICAL_FRAMES)}"))
         if self.sim.transport == "bus" and self.loop.command_delay_cycles < 1:
             fail("loop.command_delay_cycles", "a CAN loop has at least one cycle of delay; "
                  "set sim.transport: direct for a delay-free idealised loop")

@@ -7,27 +7,16 @@ runs the controller (or holds the safe command) and sends the valve command.
 The same code runs in lockstep and in real time: how to wait for a frame is
 injected (``waiter.recv(link, deadline_ns)``), and so is time (the cycle's
 scheduled instant is passed in).  :class:`RealTimeWaiter` blocks on the link
-until the deadline; runtime/lockstep.py's waiter lets the emulator node run
+until the deadline; runtime/sim/lockstep.py's waiter lets the emulator node run
 instead (:class:`PeerWaiter`).  Nothing here branches on which one it is.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
-from drivers.ports import SensorInput, Transmitter
+from runtime.config.sections import ControllerNodeConfig
+from runtime.frames import SensorInput, Transmitter
 from runtime.control.supervisor import Fault, State, Supervisor
-
-
-@dataclass(frozen=True)
-class ControllerNodeConfig:
-    sync_master: bool = True
-    # Sensor frames of cycle k are awaited for this fraction of the period
-    # after SYNC went out, but never past ``gather_cap_fraction`` of the
-    # cycle: compute and send must still fit before the next deadline.
-    gather_deadline_fraction: float = field(default=0.6, metadata={"range_open": (0.0, 1.0)})
-    gather_cap_fraction: float = field(default=0.7, metadata={"range_open": (0.0, 1.0)})
-    status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
 
 
 class RealTimeWaiter:

@@ -2,7 +2,7 @@
 
 Simulated time advances one period per SYNC.  Both nodes are the very code
 that runs in real time; only the clock (:class:`SimClock`, which also stamps
-receipt) and the wait (:class:`runtime.node.PeerWaiter`: instead of blocking, let the
+receipt) and the wait (:class:`runtime.node.controller_node.PeerWaiter`: instead of blocking, let the
 other node handle what is queued for it) are injected.
 
 A cycle: the controller node sends SYNC k → (waiting for sensor frames) the
@@ -20,12 +20,13 @@ import os
 import time
 
 from drivers.bus import open_link
-from runtime.config import Config
-from runtime.configschema import ConfigError
-from runtime.node import ControllerNode, PeerWaiter
-from runtime.sim import ControlSide, Recorder, RunResult, compute_metrics
+from plant_emulator.node import build_emulator
 from runtime.control.supervisor import Supervisor
-from runtime.wiring import build_emulator, controller_rx_ids, emulator_rx_ids, layout_for
+from runtime.errors import ConfigError
+from runtime.frames import controller_rx_ids, emulator_rx_ids, layout_for
+from runtime.node.control_side import ControlSide
+from runtime.node.controller_node import ControllerNode, PeerWaiter
+from runtime.sim.direct import Recorder, RunResult, finish
 
 _channel_ids = itertools.count()
 
@@ -40,7 +41,7 @@ class SimClock:
         return self.t_ns
 
 
-def sim_supervisor_config(cfg: Config):
+def sim_supervisor_config(cfg):
     """A simulated run starts armed at t = 0 and only stops on divergence."""
     return dataclasses.replace(cfg.supervisor, auto_enable=True, arm_after_valid_cycles=1,
                                tracking_error_limit_m=cfg.sim.divergence_error_m,
@@ -52,7 +53,7 @@ def sim_supervisor_config(cfg: Config):
 class LockstepRig:
     """Both nodes on a fresh virtual channel, with a simulated clock."""
 
-    def __init__(self, cfg: Config, controller_name: str, case: int, supervisor_cfg=None,
+    def __init__(self, cfg, controller_name: str, case: int, supervisor_cfg=None,
                  emulator_cfg=None):
         if cfg.loop.command_delay_cycles < 1:
             raise ConfigError("loop.command_delay_cycles",
@@ -98,12 +99,12 @@ class LockstepRig:
         self.close()
 
 
-def simulate_over_bus(cfg: Config, controller_name: str, case: int) -> RunResult:
-    """Like :func:`runtime.sim.simulate`, with every sample and command crossing the bus."""
+def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
+    """Like :func:`runtime.sim.direct.simulate_direct`, with every sample and command crossing the bus."""
     wall0 = time.perf_counter()
     n = int(round(cfg.sim.duration_s / cfg.loop.period_s))
-    rec = Recorder(n)
     with LockstepRig(cfg, controller_name, case) as rig:
+        rec = Recorder(n, rig.control.controller)
         ts = cfg.loop.period_s
         limit_u = cfg.sim.divergence_command_v * 1e3
         for k in range(n):
@@ -112,8 +113,4 @@ def simulate_over_bus(cfg: Config, controller_name: str, case: int) -> RunResult
             rec.record(k * ts, y, v, p1, p2, rig.plant, rig.control, u)
             if not math.isfinite(u) or abs(u) > limit_u or rig.supervisor.fault:
                 break
-    result = RunResult(controller_name, case, "bus", rec.data[: rec.k] if rec.k == n else rec.data)
-    result.metrics = compute_metrics(result, cfg)
-    result.wall_time_s = time.perf_counter() - wall0
-    result.metrics["wall_time_s"] = result.wall_time_s
-    return result
+    return finish(rec.result(controller_name, case, "bus"), cfg, wall0)

@@ -1,7 +1,7 @@
 """``arcnn-hil latency-test``: qualify a machine for the 1 kHz loop.
 
 Like LinuxCNC's ``latency-test``: run the very pacer the daemon uses
-(:class:`runtime.timing.Pacer`, sleep-then-spin, same real-time set-up) at a
+(:class:`runtime.rt.pacer.Pacer`, sleep-then-spin, same real-time set-up) at a
 fixed rate for a while, optionally with synthetic per-cycle work, and report
 how late the thread wakes up.  Run it on the rig, with the rig's usual load,
 for minutes rather than seconds (worst cases are rare).
@@ -10,7 +10,7 @@ What is measured
 ----------------
 * **scheduling latency**: ``wake - deadline`` of cycles that actually slept
   until their deadline, excluding cycles attributed to a machine stall (see
-  :mod:`runtime.timing` for the attribution rule).  This is the number the
+  :mod:`runtime.rt.pacer` for the attribution rule).  This is the number the
   verdict uses.
 * **wake latency (all)** and **period jitter** ``|T - T0|`` (all cycles and
   without stall cycles), **compute time** of the synthetic work.
@@ -50,15 +50,12 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from runtime.configschema import ConfigError, build, to_dict
-from runtime.rtsetup import RtItem, format_items, realtime_applied, realtime_section
-from runtime.timing import (
-    DISPLAY_EDGES_NS,
-    Clock,
-    Housekeeping,
-    LoopConfig,
-    Pacer,
-)
+from runtime.app import EXIT_CHECK
+from runtime.config.schema import ConfigError, build, to_dict
+from runtime.rt.rtsetup import RtItem, format_items, realtime_applied, realtime_section
+from runtime.rt.histogram import DISPLAY_EDGES_NS
+from runtime.rt.housekeeping import Housekeeping
+from runtime.rt.pacer import Clock, LoopConfig, Pacer
 
 __all__ = ["run_latency_test", "format_report", "verdict", "register", "main", "REPORT_SCHEMA", "BANDS"]
 
@@ -97,7 +94,7 @@ def run_latency_test(
     ``progress(loop_summary)`` is called from a housekeeping thread.
 
     Keys: ``schema, test, realtime, loop, verdict`` — ``loop`` is
-    :meth:`runtime.timing.LoopStats.summary` with ``bins``.
+    :meth:`runtime.rt.pacer.LoopStats.summary` with ``bins``.
     """
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError("duration_s", f"{duration_s!r} must be a positive number")
@@ -184,7 +181,7 @@ def verdict(report: dict[str, Any]) -> dict[str, Any]:
         )
     elif loop["overruns_own"]:
         # No work: the cycle is a few µs of bookkeeping, so an "own" overrun is a
-        # stall that the hypervisor charged to the thread's CPU time (runtime.timing,
+        # stall that the hypervisor charged to the thread's CPU time (runtime.rt.pacer,
         # attribution limitation 3).  Reported, not excluded from anything.
         reasons.append(
             f"{loop['overruns_own']} cycle(s) looked like own overruns although there is no work "
@@ -321,7 +318,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         help="measure this machine's loop wake-up latency (qualify a rig)",
         description="Run the controller's pacer at a fixed rate and report wake-up latency, "
                     "period jitter, missed deadlines (own overrun vs machine stall) and a verdict. "
-                    "Exit status 0 for 'good'/'usable', 1 otherwise, 2 for bad arguments.",
+                    "Exit status 0 for 'good'/'usable', 4 (check failed) otherwise, 2 for bad arguments.",
     )
     p.add_argument("--rate-hz", type=float, default=1000.0, help="loop rate (default 1000)")
     p.add_argument("--duration-s", type=float, default=60.0, help="how long to run (default 60)")
@@ -376,4 +373,4 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         print(format_report(summary))
-    return 0 if summary["verdict"]["band"] in ("good", "usable") else 1
+    return 0 if summary["verdict"]["band"] in ("good", "usable") else EXIT_CHECK

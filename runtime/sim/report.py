@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.sim import SIGNALS, RunResult
+from runtime.sim.direct import RunResult
 
 # Keys of each run's JSON object; other tools read them, so only ever add.
 JSON_KEYS = ("controller", "case", "case_name", "transport", "steady_max_error_m", "rms_error_m",
@@ -61,15 +61,18 @@ def write_signals(result: RunResult, out_dir: Path) -> Path:
     path = out_dir / f"{result.controller}_case{result.case}.csv"
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(SIGNALS)
+        w.writerow(result.columns)
         # Every sample is kept; 20 s at 1 kHz is 20k rows.
         for row in result.signals:
             w.writerow([f"{x:.9g}" for x in row])
     return path
 
 
-def read_signals(path: Path) -> np.ndarray:
-    return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+def read_signals(path: Path) -> tuple[tuple[str, ...], np.ndarray]:
+    """The column names and the signal table of a file :func:`write_signals` wrote."""
+    with path.open() as fh:
+        columns = tuple(next(csv.reader(fh)))
+    return columns, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
 
 
 def write_figures(results: list[RunResult], out_dir: Path) -> list[Path]:
@@ -95,14 +98,14 @@ def write_figures(results: list[RunResult], out_dir: Path) -> list[Path]:
         written.append(_save(fig, out_dir / f"tracking_error_case{case}.png"))
         plt.close(fig)
 
-        adaptive = [r for r in runs if r.controller in ("arcnn", "arc")]
+        adaptive = [r for r in runs if r.has("theta1")]
         if adaptive:
             fig, axes = plt.subplots(5, 1, figsize=(8, 9), sharex=True)
             names = ("theta1", "theta2", "theta3", "theta4", "valve_gain_hat")
             labels = ("θ̂1 = B (N·s/m)", "θ̂2 = Af (N)", "θ̂3 = dn (N)", "θ̂4 = Ct (m⁵/(N·s))", "θ̂5 valve gain")
             for ax, n, lab in zip(axes, names, labels):
                 for r in adaptive:
-                    ax.plot(r.column("t"), r.column(n), color=colours[r.controller], lw=0.9, label=r.controller.upper())
+                    ax.plot(r.column("t"), r.column(n), color=colours.get(r.controller, "k"), lw=0.9, label=r.controller.upper())
                 ax.set_ylabel(lab, fontsize=8)
                 ax.grid(alpha=0.3)
             axes[0].legend(loc="lower right", fontsize=8)

@@ -1,0 +1,46 @@
+"""`arcnn-hil run`: emulator and controller in one process on the in-process bus, in real time."""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+
+from drivers.bus import check_bus_load, open_link
+from plant_emulator.node import build_emulator
+from runtime.app import EXIT_FAULT, EXIT_OK, load
+from runtime.frames import controller_rx_ids, emulator_rx_ids, frame_rates, layout_for
+from runtime.rt.daemon import ControlLoop, print_summary, setup_logging
+
+log = logging.getLogger("arcnn-hil")
+
+
+def cmd_run(args) -> int:
+    """Both nodes in one process on the in-process bus: an emulated rig without kernel support."""
+    setup_logging(args.verbose)
+    cfg = load(args)
+    channel = f"arcnn-run-{os.getpid()}"
+    bus = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
+    cfg = dataclasses.replace(cfg, bus=bus)
+    cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
+    case = args.case or cfg.emulator.case
+    layout = layout_for(cfg)
+    load_pct = check_bus_load(layout, bus, frame_rates(cfg, layout))
+    log.info("in-process bus %s, load %.1f %% of %d bit/s (limit %.0f %%)", channel, load_pct, bus.bitrate,
+             bus.bus_load_limit_pct)
+    emu_link = open_link(bus, rx_ids=emulator_rx_ids(layout))
+    emulator = build_emulator(cfg, case, emu_link, layout)
+    ctrl_link = open_link(bus, rx_ids=controller_rx_ids(layout))
+    # Both nodes in the loop thread: the emulator handles its frames while the
+    # controller waits for sensor data, so no thread wake-up (200-450 µs on a
+    # VM whose idle vCPU halts) sits between SYNC and the sensor frames.
+    loop = ControlLoop(cfg, args.controller, ctrl_link, layout, peers=[emulator])
+    loop.install_signals()
+    try:
+        summary = loop.run(args.duration_s)
+    finally:
+        ctrl_link.close()
+        emu_link.close()
+    summary["case"] = case
+    summary["controller"] = args.controller
+    print_summary(summary, args.json)
+    return EXIT_FAULT if args.fail_on_fault and summary["faults_latched"] else EXIT_OK
