@@ -3,10 +3,36 @@ from pathlib import Path
 
 import pytest
 
+from drivers.bus import live_links
 from runtime.config.tree import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Markers by what a test needs: ``netns`` (a private network namespace), ``vcan`` (SocketCAN)."""
+    for item in items:
+        if "namespace" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.netns)
+        if "socketcan" in item.nodeid.lower() or "vcan" in item.nodeid.lower():
+            item.add_marker(pytest.mark.vcan)
+
+
+@pytest.fixture(autouse=True)
+def no_link_left_open():
+    """Fail any test that leaves a CAN link (or a python-can virtual channel) open."""
+    from can.interfaces import virtual
+
+    before_links = set(map(id, live_links()))
+    before = set(virtual.channels)
+    yield
+    leaked = [link for link in live_links() if id(link) not in before_links and not link.closed]
+    leaked_channels = set(virtual.channels) - before
+    for link in leaked:
+        link.close()
+    if leaked or leaked_channels:
+        pytest.fail(f"test left links open: {leaked} / virtual channels {sorted(map(str, leaked_channels))}")
 
 
 @pytest.fixture(scope="module")

@@ -21,21 +21,6 @@ from drivers.e2e import OK, OK_SYNC, E2EChecker
 from runtime.frames import load_frames
 
 
-@pytest.fixture(autouse=True)
-def no_link_left_open():
-    """Fail a test that leaves a link (or a python-can virtual channel) open."""
-    from can.interfaces import virtual
-
-    before = set(virtual.channels)
-    yield
-    leaked = live_links()
-    leaked_channels = set(virtual.channels) - before
-    for link in leaked:
-        link.close()
-    if leaked or leaked_channels:
-        pytest.fail(f"test left links open: {leaked} / virtual channels {sorted(map(str, leaked_channels))}")
-
-
 def unique_channel() -> str:
     return f"arcnn-test-{uuid.uuid4().hex[:12]}"
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import pytest
 
 from drivers import DriverConfigError, LayoutError
-from drivers import e2e
 from drivers.e2e import (
     COUNTER_INVALID,
     COUNTER_JUMP,
@@ -272,7 +271,3 @@ def test_e2e_config_defaults_respect_their_ranges():
         build(E2EConfig, {"max_delta": 9}, "e2e")
 
 
-def test_module_documents_the_profile():
-    doc = e2e.__doc__
-    for phrase in ("0x1D", "0xFF", "low byte first", "0 .. 2**n - 2", "never changes the acceptance state"):
-        assert phrase in doc

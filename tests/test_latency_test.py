@@ -96,12 +96,29 @@ def test_bad_arguments():
 
 
 def test_progress_callback_runs_on_housekeeping_thread():
+    import threading
+
     seen = []
-    clock = FakeClock()
-    clock.on_sleep = lambda c, t: None
-    r = run_latency_test(1000, 0.05, clock=clock, progress=seen.append, progress_interval_s=0.001)
-    assert r["loop"]["cycles"] == 50  # progress may or may not have ticked: no timing assumption
-    assert all("cycles" in s for s in seen)
+    ticked = threading.Event()
+    loop_thread = threading.get_ident()
+    threads = []
+
+    def progress(s):
+        seen.append(s)
+        threads.append(threading.get_ident())
+        ticked.set()
+
+    # The loop's work waits (in real time) for the first progress tick, so
+    # the housekeeping thread is known to have run while the loop was going.
+    def work(cycle):
+        if cycle == 10:
+            assert ticked.wait(5.0), "no progress tick within 5 s"
+
+    r = run_latency_test(1000, 0.05, clock=FakeClock(), work=work, progress=progress,
+                         progress_interval_s=0.001)
+    assert r["loop"]["cycles"] == 50
+    assert seen and all(s["cycles"] <= 50 for s in seen)
+    assert loop_thread not in threads
 
 
 def test_short_real_run_structure_and_restore():
@@ -116,7 +133,7 @@ def test_short_real_run_structure_and_restore():
     loop = r["loop"]
     assert loop["cycles"] >= 1 and loop["cycles"] + loop["missed_total"] >= 200
     assert loop["wake_latency_us"]["count"] == loop["cycles"]
-    assert r["verdict"]["band"] in {"good", "usable", "poor", "unfit", "no-data"}
+    assert r["verdict"] == verdict(r)  # the band is the one the measured figures give
     assert "verdict:" in format_report(r)
     json.dumps(r)
 
