@@ -61,6 +61,7 @@ frames:
       fault_code: CST_FaultCode
       cycle_counter: CST_CycleCounter
       timing_us: CST_JitterP99
+      tracking_error_m: CST_TrackingError
     counter: CST_Counter
     crc: CST_CRC
     data_id: 0x1701

@@ -28,7 +28,7 @@ LOGICAL_FRAMES: dict[str, tuple[str, ...]] = {
     "position": ("position_m", "velocity_m_s"),
     "pressure": ("p1_pa", "p2_pa"),
     "valve": ("valve_command_v", "enable"),
-    "controller_status": ("state", "fault_code", "cycle_counter", "timing_us"),
+    "controller_status": ("state", "fault_code", "cycle_counter", "timing_us", "tracking_error_m"),
     "emulator_status": ("state", "command_age_ms", "cycle_counter"),
 }
 

@@ -192,7 +192,9 @@ def test_exact_values_survive(layout):
     vlv = layout["valve"]
     assert vlv.decode(vlv.encode((-9.999, 1), 0)) == pytest.approx((-9.999, 1.0), abs=1e-12)
     cst = layout["controller_status"]
-    assert cst.decode(cst.encode((3, 17, 65535, 250), 0)) == (3.0, 17.0, 65535.0, 250.0)
+    # jitter in 16 µs steps, tracking error in µm
+    assert cst.decode(cst.encode((3, 17, 65535, 256, 1.234e-3), 0)) == pytest.approx(
+        (3.0, 17.0, 65535.0, 256.0, 1.234e-3), abs=1e-12)
 
 
 def test_saturation_at_range_ends(layout):
@@ -208,7 +210,9 @@ def test_saturation_at_range_ends(layout):
     prs = load_frames()["pressure"]
     assert prs.decode(prs.encode((-5e5, 1e9), 0)) == (0.0, float(2**24 - 1))
     cst = load_frames()["controller_status"]
-    assert cst.decode(cst.encode((9, 300, 70000, -1), 0)) == (5.0, 255.0, 65535.0, 0.0)  # DBC [min|max] wins
+    # DBC [min|max] wins
+    assert cst.decode(cst.encode((9, 300, 70000, -1, 0.5), 0)) == pytest.approx((5.0, 255.0, 65535.0, 0.0, 0.065535))
+    assert cst.decode(cst.encode((3, 0, 1, 5000, -1.0), 0))[3:] == (4080.0, 0.0)
     pos = load_frames()["position"]
     assert pos.decode(pos.encode((1e300, -1e300), 0)) == pytest.approx((8.388607, -83.88608))
 

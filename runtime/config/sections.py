@@ -68,3 +68,34 @@ class ControllerNodeConfig:
     gather_deadline_fraction: float = field(default=0.6, metadata={"range_open": (0.0, 1.0)})
     gather_cap_fraction: float = field(default=0.7, metadata={"range_open": (0.0, 1.0)})
     status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """Run records (docs/records.md): where they go, the CAN log format, segments, retention.
+
+    ``dir`` empty: ``$STATE_DIRECTORY`` under systemd, else
+    ``$ARCNN_HIL_RECORD_DIR``, else ``./runs``; ``--record DIR`` overrides it,
+    ``--no-record`` (or ``enabled: false``) turns records off.  ``sim`` writes
+    records only with ``--out``.  A daemon starts a new segment when it is
+    armed again and every ``segment_minutes`` (0: only at arming), and keeps
+    everything under the base directory within ``retention_mb`` (0: no
+    limit), oldest record first.  The queues are rings of fixed slots between
+    the loop and the writer threads (powers of two); an overflow drops and is
+    counted, never blocks the loop.
+    """
+
+    enabled: bool = True
+    dir: str = ""
+    can_format: str = field(default="blf", metadata={"choices": ("blf", "asc", "log", "csv")})
+    segment_minutes: float = field(default=60.0, metadata={"range": (0.0, 1e6)})
+    retention_mb: float = field(default=2048.0, metadata={"range": (0.0, 1e9)})
+    signal_queue_rows: int = field(default=32768, metadata={"range": (64, 1 << 24)})
+    can_queue_frames: int = field(default=32768, metadata={"range": (64, 1 << 24)})
+    flush_interval_s: float = field(default=0.5, metadata={"range": (0.05, 10.0)})
+
+    def __post_init__(self) -> None:
+        for name in ("signal_queue_rows", "can_queue_frames"):
+            n = getattr(self, name)
+            if n & (n - 1):
+                fail(name, f"{n} is not a power of two (the ring indexes by mask)")

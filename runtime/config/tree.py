@@ -18,7 +18,7 @@ from drivers.e2e import E2EConfig
 from drivers.layout import LayoutConfig
 from plant_emulator.config import EmulatorConfig, PlantParams, SensorConfig
 from runtime.config.schema import build, fail
-from runtime.config.sections import ControllerNodeConfig, LoopConfig
+from runtime.config.sections import ControllerNodeConfig, LoopConfig, RecordConfig
 from runtime.control.arcnn import ArcnnConfig
 from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
@@ -90,6 +90,7 @@ class Config:
     emulator: EmulatorConfig = EmulatorConfig()
     node: ControllerNodeConfig = ControllerNodeConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    record: RecordConfig = RecordConfig()
     source_path: str = ""
 
     def __post_init__(self) -> None:

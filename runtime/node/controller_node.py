@@ -83,6 +83,7 @@ class ControllerNode:
         self.timing_us = 0  # published on the status frame; set by the housekeeping thread
         self.loop_fault = Fault.NONE  # set by the loop (pacer) before a cycle
         self.tracking_error_m = 0.0
+        self.status_error_max_m = 0.0  # largest |e| since the last status frame (sent on it)
         self.last_stepped_ns = 0
         self.gaps = 0  # controller steps that followed missed samples
         self.late_frames = 0  # sensor frames that arrived after their cycle's deadline
@@ -142,7 +143,11 @@ class ControllerNode:
                     ctrl.notice_gap(gap)
                 u = ctrl.step(t, sensors.position_m, sensors.velocity_m_s, sensors.p1_pa, sensors.p2_pa)
                 self.last_stepped_ns = t_ns
-                self.tracking_error_m = sensors.position_m - ctrl.controller.reference_position
+                e = self.tracking_error_m = sensors.position_m - ctrl.controller.reference_position
+                if e < 0.0:
+                    e = -e
+                if e > self.status_error_max_m:
+                    self.status_error_max_m = e
             else:
                 # No new sample this cycle: hold the last command (the supervisor
                 # times the sensors out if this goes on) and treat it as a gap.
@@ -159,8 +164,11 @@ class ControllerNode:
 
     def send_status(self) -> None:
         sup = self.supervisor
+        # The codec saturates the jitter and the error at their DBC ranges; a NaN error
+        # (a diverged controller) goes out as the codec's safe value.
         self.tx.send("controller_status", (int(sup.state), int(sup.fault), self.cycles & 0xFFFF,
-                                           min(self.timing_us, 0xFFFF)))
+                                           self.timing_us, self.status_error_max_m))
+        self.status_error_max_m = 0.0
 
     def send_safe(self) -> None:
         """The safe command, outside the cycle (stop, fault exit). Real-time safe."""
