@@ -217,6 +217,9 @@ class CanLink:
         self.rx_errors = 0
         self.last_tx_error: BaseException | None = None
         self.last_rx_error: BaseException | None = None
+        # Recorder of every counted frame (drivers.canlog.CanRecorder): None, or an
+        # object whose put(t_ns, can_id, data, is_rx) is real-time safe and never raises.
+        self.tap = None
         _live[id(self)] = self
 
     # -- loop path ----------------------------------------------------------------------
@@ -236,6 +239,8 @@ class CanLink:
             self.last_tx_error = exc
             return False
         self.tx_frames += 1
+        if self.tap is not None:
+            self.tap.put(self.clock_ns(), can_id, data, False)
         return True
 
     def recv(self, timeout_s: float) -> tuple[int, bytes, int] | None:
@@ -273,7 +278,10 @@ class CanLink:
                 self.rx_foreign += 1
             else:
                 self.rx_frames += 1
-                return msg.arbitration_id, bytes(msg.data), t_rx
+                data = bytes(msg.data)
+                if self.tap is not None:
+                    self.tap.put(t_rx, msg.arbitration_id, data, True)
+                return msg.arbitration_id, data, t_rx
             skipped += 1
             left = deadline - t_rx
             if left > 0:
