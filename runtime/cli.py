@@ -37,6 +37,11 @@ def _daemon_args(sp, controller=True):
     sp.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: run)")
     sp.add_argument("--json", action="store_true", help="print the summary at exit as JSON")
     sp.add_argument("--verbose", "-v", action="store_true")
+    rec = sp.add_mutually_exclusive_group()
+    rec.add_argument("--record", metavar="DIR", default=None,
+                     help="write the run record under DIR (default: record.dir, $STATE_DIRECTORY/records "
+                          "under systemd, else ./runs)")
+    rec.add_argument("--no-record", action="store_true", help="write no run record")
     if controller:
         sp.add_argument("--controller", default="arcnn", choices=CONTROLLERS)
         sp.add_argument("--fail-on-fault", action="store_true", help="exit 1 if any fault latched")
@@ -52,7 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controller", default="all", help=f"{', '.join(CONTROLLERS)}, all, or a comma list")
     s.add_argument("--case", default="all", help="1, 2, 3, 4, all, or a comma list")
     s.add_argument("--json", action="store_true", help="print a JSON list, one object per run")
-    s.add_argument("--out", default=None, help="write signals (CSV), summary.json and PNG figures here")
+    s.add_argument("--out", default=None, help="write one run record per run here (DIR/<controller>_case<N>/), "
+                   "summary.json and the report (figures, report.html)")
+    s.add_argument("--no-report", action="store_true", help="with --out: records only, no figures")
+    s.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     t = s.add_mutually_exclusive_group()
     t.add_argument("--direct", action="store_true", help="join plant and controller directly, bypassing the bus")
     t.add_argument("--bus", action="store_true", help="over the in-process CAN bus (the default unless "
@@ -61,10 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration-s", type=float, default=None, help="override sim.duration_s")
     s.set_defaults(func=_handler("runtime.sim.commands:cmd_sim"))
 
-    rp = sub.add_parser("report", help="table and figures again from a `sim --out` directory")
-    rp.add_argument("dir")
-    rp.add_argument("--json", action="store_true")
-    rp.add_argument("--no-figures", action="store_true")
+    rp = sub.add_parser("report", help="figures and one HTML page from a run record or a `sim --out` directory")
+    rp.add_argument("dir", help="a record, or a directory of records")
+    rp.add_argument("--out", default=None, help="write the figures and report.html here (default: DIR)")
+    rp.add_argument("--json", action="store_true", help="print the summary table as JSON")
+    rp.add_argument("--no-figures", action="store_true", help="the table only")
     rp.set_defaults(func=_handler("runtime.sim.commands:cmd_report"))
 
     c = _with_config(sub.add_parser("check-config", help="validate a configuration and exit"))
@@ -80,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
     r = _daemon_args(sub.add_parser("run", help="emulator and controller in one process, in-process bus, real time"))
     r.add_argument("--case", type=int, choices=(1, 2, 3, 4), default=None)
     r.set_defaults(func=_handler("runtime.rt.emulated:cmd_run"))
+
+    st = _with_config(sub.add_parser("status", help="live view of a running controller from its status frames"))
+    st.add_argument("--json", action="store_true", help="one JSON line a second (also when stdout is no terminal)")
+    st.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: until Ctrl-C)")
+    st.add_argument("--window-s", type=float, default=1.0, help="window of the cycle rate and the |e| maximum")
+    st.add_argument("--verbose", "-v", action="store_true")
+    st.set_defaults(func=_handler("runtime.rt.status:cmd_status"))
 
     from runtime.rt import latency_test  # standard library only: cheap
 

@@ -85,6 +85,7 @@ class ControllerNode:
         self.tracking_error_m = 0.0
         self.status_error_max_m = 0.0  # largest |e| since the last status frame (sent on it)
         self.last_stepped_ns = 0
+        self.stepped = False  # the controller ran in the last cycle (run records)
         self.gaps = 0  # controller steps that followed missed samples
         self.late_frames = 0  # sensor frames that arrived after their cycle's deadline
         self.seen_seq = (0, 0)
@@ -131,6 +132,7 @@ class ControllerNode:
         run = sup.evaluate(sensors, fresh_data, self.loop_fault, self.bus_fault())
         t = (t_ns - self.t0_ns) * 1e-9
         u = self.safe_command_v
+        self.stepped = False
         if run:
             ctrl = self.control
             if sup.just_armed:
@@ -143,6 +145,7 @@ class ControllerNode:
                     ctrl.notice_gap(gap)
                 u = ctrl.step(t, sensors.position_m, sensors.velocity_m_s, sensors.p1_pa, sensors.p2_pa)
                 self.last_stepped_ns = t_ns
+                self.stepped = True
                 e = self.tracking_error_m = sensors.position_m - ctrl.controller.reference_position
                 if e < 0.0:
                     e = -e

@@ -35,6 +35,7 @@ from runtime.control.supervisor import Fault, State, Supervisor
 from runtime.frames import controller_rx_ids, frame_rates, layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode, PeerWaiter, RealTimeWaiter
+from runtime.node.recorder import CycleRecorder, record_columns
 from runtime.rt.histogram import Histogram
 from runtime.rt.housekeeping import Housekeeping, Throttle, loop_warnings
 from runtime.rt.pacer import FAULT_OVERRUN_STREAK, FAULT_STALL, Pacer
@@ -74,6 +75,13 @@ class ControlLoop:
         self.last_logged_fault = Fault.NONE
         self.throttle = Throttle(cfg.loop.warn_interval_s)
         self.prev_loop_summary = None
+        self.recording = None  # runtime.rt.recording.LoopRecording, see record_to()
+        self.cycle_recorder = None
+
+    def record_to(self, recording, truth=None) -> None:
+        """Write one signal-log row per cycle into ``recording`` (before :meth:`run`)."""
+        self.recording = recording
+        self.cycle_recorder = CycleRecorder(self.node, recording, loop=True, truth=truth)
 
     # -- signals and requests (any thread; the loop reads flags) -----------------------
     def request_stop(self, *_):
@@ -105,6 +113,7 @@ class ControlLoop:
             "tx_failures": node.tx.failures,
             "latency_in_out_us": snap,
             "loop": loop,
+            **({"recording": self.recording.stats()} if self.recording is not None else {}),
         }
 
     def watchdog_view(self) -> dict:
@@ -129,6 +138,8 @@ class ControlLoop:
         summary = self.summary()
         loop, lat = summary["loop"], summary["latency_in_out_us"]
         self.node.timing_us = int(loop["period_jitter_us"]["p99"] or 0)
+        if self.recording is not None:
+            self.recording.tick(self.summary)
         for key, message in loop_warnings(self.prev_loop_summary, loop):
             if self.throttle.allow(key):
                 log.warning("%s", message)
@@ -154,6 +165,7 @@ class ControlLoop:
         now_ns = self.clock.now_ns
         max_cycles = int(round(duration_s / self.cfg.loop.period_s)) if duration_s else -1
         latency = self.latency
+        recording, rec = self.recording, self.cycle_recorder
         try:
             with realtime_section():
                 pacer.start()
@@ -161,17 +173,28 @@ class ControlLoop:
                 period_ns = pacer.period_ns
                 node.start(t0)
                 while not self.stop_requested and pacer.cycle != max_cycles:
-                    pacer.wait()
+                    late = pacer.wait()
                     f = pacer.fault
                     node.loop_fault = (Fault.OVERRUN_STREAK if f & FAULT_OVERRUN_STREAK else
                                        Fault.LOOP_STALL if f & FAULT_STALL else Fault.NONE)
                     pos_seq, prs_seq = node.sensors.position_seq, node.sensors.pressure_seq
                     was_armed = sup.armed
+                    if recording is not None:
+                        recording.before_cycle(sup)
                     # Cycles are numbered by deadline, so SYNC counts periods, missed ones too.
-                    node.cycle((pacer.deadline_ns - t0) // period_ns, pacer.deadline_ns)
+                    deadline = pacer.deadline_ns
+                    k = (deadline - t0) // period_ns
+                    node.cycle(k, deadline)
                     s = node.sensors
-                    if s.position_seq != pos_seq and s.pressure_seq != prs_seq:
-                        latency.record(now_ns() - max(s.position_rx_ns, s.pressure_rx_ns))
+                    fresh = s.position_seq != pos_seq and s.pressure_seq != prs_seq
+                    in_out = -1
+                    if fresh:
+                        now = now_ns()
+                        in_out = now - max(s.position_rx_ns, s.pressure_rx_ns)
+                        latency.record(in_out)
+                    if rec is not None:
+                        wake = deadline - pacer.missed * period_ns + late
+                        rec.put(k, deadline, fresh, node.loop_fault, late, now_ns() - wake, in_out)
                     if was_armed or sup.armed:  # the cycle that trips a fault counts too
                         self.armed_cycles += 1
                         e = abs(node.tracking_error_m)
@@ -239,11 +262,24 @@ def cmd_control(args) -> int:
         log.error("%s", exc)
         return EXIT_BUS
     loop = ControlLoop(cfg, args.controller, link, layout)
-    loop.install_signals()
+    recording = None
+    summary = None
     try:
+        from runtime.rt.recording import open_recording
+
+        columns, dtypes = record_columns(loop.control.controller, loop=True)
+        recording = open_recording(cfg, args, f"control-{args.controller}", columns, dtypes, link=link)
+        if recording is not None:
+            loop.record_to(recording)
+        loop.install_signals()
         summary = loop.run(args.duration_s)
+        summary["controller"] = args.controller
+        if recording is not None:
+            summary["record_path"] = str(recording.path)
     finally:
         link.close()
+        if recording is not None:
+            recording.close(summary)
     log.info("stopped: %s, fault %s", summary["state"], summary["fault"])
     print_summary(summary, args.json)
     logging.shutdown()

@@ -9,7 +9,9 @@ from drivers.bus import check_bus_load, open_link
 from plant_emulator.node import build_emulator
 from runtime.app import EXIT_FAULT, EXIT_OK, load
 from runtime.frames import controller_rx_ids, emulator_rx_ids, frame_rates, layout_for
+from runtime.node.recorder import emulator_truth, record_columns
 from runtime.rt.daemon import ControlLoop, print_summary, setup_logging
+from runtime.rt.recording import open_recording
 
 log = logging.getLogger("arcnn-hil")
 
@@ -34,13 +36,23 @@ def cmd_run(args) -> int:
     # controller waits for sensor data, so no thread wake-up (200-450 µs on a
     # VM whose idle vCPU halts) sits between SYNC and the sensor frames.
     loop = ControlLoop(cfg, args.controller, ctrl_link, layout, peers=[emulator])
-    loop.install_signals()
+    recording = None
+    summary = None
     try:
+        columns, dtypes = record_columns(loop.control.controller, loop=True, truth=True)
+        recording = open_recording(cfg, args, f"run-{args.controller}-case{case}", columns, dtypes, link=ctrl_link)
+        if recording is not None:
+            loop.record_to(recording, truth=emulator_truth(emulator))
+        loop.install_signals()
         summary = loop.run(args.duration_s)
+        summary["case"] = case
+        summary["controller"] = args.controller
+        if recording is not None:
+            summary["record_path"] = str(recording.path)
     finally:
         ctrl_link.close()
         emu_link.close()
-    summary["case"] = case
-    summary["controller"] = args.controller
+        if recording is not None:
+            recording.close(summary)
     print_summary(summary, args.json)
     return EXIT_FAULT if args.fail_on_fault and summary["faults_latched"] else EXIT_OK

@@ -9,7 +9,7 @@ from pathlib import Path
 from runtime.app import EXIT_CONFIG, EXIT_OK, load
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
-from runtime.sim.direct import CASES, RunResult
+from runtime.sim.direct import CASES
 from runtime.sim.runs import run_many
 
 
@@ -33,7 +33,8 @@ def parse_list(text: str, allowed: tuple, kind: type = str) -> list:
 def cmd_sim(args) -> int:
     import dataclasses
 
-    from runtime.sim.report import format_table, json_records, write_outputs
+    from runtime.sim.progress import Progress
+    from runtime.sim.report import format_table, json_records
 
     controllers = parse_list(args.controller, CONTROLLERS)
     cases = parse_list(args.case, CASES, int)
@@ -46,8 +47,15 @@ def cmd_sim(args) -> int:
     if transport == "bus" and cfg.loop.command_delay_cycles < 1:
         raise ConfigError("loop.command_delay_cycles", "is 0: no bus can close a loop without delay; "
                           "run this configuration with --direct")
+    # Records only with --out (the workers write them), wherever record.dir points otherwise.
+    out = Path(args.out) if args.out else None
+    cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, dir=str(out) if out else ""))
     runs = [(name, case) for case in cases for name in controllers]
-    results = run_many(cfg, runs, transport, args.jobs)
+    progress = Progress(len(runs), enabled=False if args.quiet else None)
+    try:
+        results = run_many(cfg, runs, transport, args.jobs, progress=progress)
+    finally:
+        progress.close()
     metrics = [r.metrics for r in results]
     if args.json:
         json.dump(json_records(metrics), sys.stdout, indent=2)
@@ -56,35 +64,52 @@ def cmd_sim(args) -> int:
         print(f"config {cfg.name} ({cfg.source_path}): Ts = {cfg.loop.period_s * 1e3:g} ms, "
               f"command delay {cfg.loop.command_delay_cycles} cycle(s), transport {transport}")
         print(format_table(metrics))
-    if args.out:
-        files = write_outputs(results, metrics, Path(args.out))
-        print(f"wrote {len(files)} files to {args.out}", file=sys.stderr)
+    if out is not None:
+        from runtime.recordio import write_json_atomic
+
+        write_json_atomic(out / "summary.json", json_records(metrics))
+        n_files = len(metrics)
+        if not args.no_report:
+            from runtime.sim.record_report import write_report
+
+            n_files += len(write_report(out)["files"])
+        print(f"wrote {len(metrics)} record(s) and {n_files - len(metrics)} report file(s) to {out}", file=sys.stderr)
     return EXIT_OK
 
 
 def cmd_report(args) -> int:
-    """Table and figures again from a `sim --out` directory (other tools wrote or changed it)."""
-    from runtime.sim.report import format_table, json_records, read_signals, write_figures
+    """Figures and one HTML page from a run record, or a directory of them (`sim --out`)."""
+    from runtime.sim.record_report import write_report
+    from runtime.sim.report import format_table, json_records
 
-    out = Path(args.dir)
+    path = Path(args.dir)
     try:
-        metrics = json.loads((out / "summary.json").read_text())
-    except (OSError, ValueError) as exc:
-        print(f"arcnn-hil report: {out}/summary.json: {exc}", file=sys.stderr)
+        rep = write_report(path, args.out, figures=not args.no_figures)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"arcnn-hil report: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    results = []
-    for m in metrics:
-        path = out / f"{m['controller']}_case{m['case']}.csv"
-        if path.exists():
-            columns, signals = read_signals(path)
-            results.append(RunResult(m["controller"], m["case"], m.get("transport", "?"), signals, m,
-                                     columns=columns))
+    recs = rep["records"]
+    sims = [r for r in recs if not r.real_time]
     if args.json:
-        json.dump(json_records(metrics), sys.stdout, indent=2)
+        if sims and len(sims) == len(recs):
+            # A `sim --out` directory: the list `sim --json` printed.
+            listing = path / "summary.json"
+            try:
+                data = json.loads(listing.read_text()) if listing.is_file() and len(recs) > 1 else None
+            except ValueError:
+                data = None
+            data = data if isinstance(data, list) else json_records([r.summary for r in sims])
+        else:
+            data = rep["metrics"]
+        json.dump(data, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        print(format_table(metrics))
-    if not args.no_figures and results:
-        files = write_figures(results, out)
-        print(f"wrote {len(files)} figures to {out}", file=sys.stderr)
+        if sims:
+            print(format_table([r.summary for r in sims]))
+        for m in rep["metrics"]:
+            if m["kind"] != "sim":
+                print(f"{m['record']}: {m['kind']}, {m['rows']} cycles, max |e| {m.get('max_error_m')}, "
+                      f"jitter p99 {m.get('jitter_p99_us')} µs, not recorded {m.get('record_dropped')}")
+    if rep["files"]:
+        print(f"wrote {len(rep['files'])} files to {args.out or path} (page: report.html)", file=sys.stderr)
     return EXIT_OK

@@ -102,7 +102,12 @@ def simulate_direct(cfg, controller_name: str, case: int) -> RunResult:
             delay.append(u)
             u = delay.popleft()
         plant.advance(u)
-    return finish(rec.result(controller_name, case, transport), cfg, wall0)
+    result = finish(rec.result(controller_name, case, transport), cfg, wall0)
+    if cfg.record.dir:  # `sim --out`: the run's record (runtime.sim.record)
+        from runtime.sim.record import write_direct_record
+
+        write_direct_record(cfg, result)
+    return result
 
 
 def finish(result: RunResult, cfg, wall0: float) -> RunResult:

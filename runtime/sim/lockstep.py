@@ -26,6 +26,7 @@ from runtime.errors import ConfigError
 from runtime.frames import controller_rx_ids, emulator_rx_ids, layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode, PeerWaiter
+from runtime.node.recorder import CycleRecorder, emulator_truth, record_columns
 from runtime.sim.direct import Recorder, RunResult, finish
 
 _channel_ids = itertools.count()
@@ -100,17 +101,37 @@ class LockstepRig:
 
 
 def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
-    """Like :func:`runtime.sim.direct.simulate_direct`, with every sample and command crossing the bus."""
+    """Like :func:`runtime.sim.direct.simulate_direct`, with every sample and command crossing the bus.
+
+    With ``cfg.record.dir`` set (``sim --out``) the run is also written as a
+    run record (runtime.sim.record): one signal-log row per node cycle and
+    the controller link's CAN log.
+    """
     wall0 = time.perf_counter()
     n = int(round(cfg.sim.duration_s / cfg.loop.period_s))
+    record = cycle_rec = None
     with LockstepRig(cfg, controller_name, case) as rig:
         rec = Recorder(n, rig.control.controller)
+        if cfg.record.dir:
+            from runtime.sim.record import SimRecording
+
+            columns, dtypes = record_columns(rig.control.controller, truth=True)
+            record = SimRecording(cfg, controller_name, case, "bus", columns, dtypes, n, link=rig.ctrl_link)
+            cycle_rec = CycleRecorder(rig.node, record, loop=False, truth=emulator_truth(rig.emulator))
         ts = cfg.loop.period_s
+        period_ns = rig.period_ns
+        sensors = rig.node.sensors
         limit_u = cfg.sim.divergence_command_v * 1e3
         for k in range(n):
+            pos_seq, prs_seq = sensors.position_seq, sensors.pressure_seq
             u = rig.step()
             y, v, p1, p2 = rig.emulator.sample_state
             rec.record(k * ts, y, v, p1, p2, rig.plant, rig.control, u)
+            if cycle_rec is not None:
+                cycle_rec.put(k, k * period_ns, sensors.position_seq != pos_seq and sensors.pressure_seq != prs_seq)
             if not math.isfinite(u) or abs(u) > limit_u or rig.supervisor.fault:
                 break
-    return finish(rec.result(controller_name, case, "bus"), cfg, wall0)
+    result = finish(rec.result(controller_name, case, "bus"), cfg, wall0)
+    if record is not None:
+        record.close(result.metrics)
+    return result

@@ -24,16 +24,25 @@ def _run_one(job):
     return simulate(cfg, name, case, transport=transport)
 
 
-def run_many(cfg, runs, transport: str, jobs: int | None):
-    """Independent runs, in worker processes when there is more than one core to use."""
+def run_many(cfg, runs, transport: str, jobs: int | None, progress=None):
+    """Independent runs, in worker processes when there is more than one core to use.
+
+    ``progress(done, total)`` is called after each run (runtime.sim.progress).
+    """
     jobs = jobs or min(len(runs), os.cpu_count() or 1)
     wall0 = time.perf_counter()
     work = [(cfg, name, case, transport) for name, case in runs]
+    tick = progress or (lambda done, total: None)
+    results = []
     if jobs <= 1 or len(runs) == 1:
-        results = [_run_one(w) for w in work]
+        for w in work:
+            results.append(_run_one(w))
+            tick(len(results), len(work))
     else:
         with ProcessPoolExecutor(jobs) as pool:
-            results = list(pool.map(_run_one, work))
+            for r in pool.map(_run_one, work):
+                results.append(r)
+                tick(len(results), len(work))
     print(f"  {len(runs)} run(s) over {transport} in {time.perf_counter() - wall0:.2f} s wall "
           f"({jobs} process(es))", file=sys.stderr)
     return results

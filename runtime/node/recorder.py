@@ -1,0 +1,152 @@
+"""One signal-log row per controller-node cycle: the columns of a run record and the row builder.
+
+The columns (docs/records.md), in this order:
+
+- node: ``t_ns`` (the cycle's scheduled instant, int ns of the loop clock:
+  CLOCK_MONOTONIC in real time, simulated time in lockstep), ``t`` (the
+  controller's time, s since the loop's first instant), ``cycle`` (the
+  cycle's number, counting missed deadlines), ``cycles`` (cycles the node ran,
+  its status-frame counter), ``state`` and ``fault`` (supervisor, after the
+  cycle), ``loop_fault`` (the pacer's fault handed to the cycle), ``fresh``
+  (both sensor frames arrived), ``stepped`` (the controller ran);
+- reference and its three derivatives (NaN while the controller does not run);
+- what the controller received: ``position_m, velocity_m_s, p1_pa, p2_pa``
+  (the tracking error is not stored: readers form ``position_m - reference_m``);
+- ``command_v``: the command sent (the safe command when not armed);
+- every signal the controller names (``Controller.signal_names``: z1–z3,
+  the estimates, the disturbance estimate, ...);
+- real-time loops: ``late_us`` (wake − deadline), ``compute_us`` (wake →
+  row), ``in_out_us`` (newest sensor frame in → row; NaN without fresh data);
+- emulated runs: the plant's truth, ``true_position_m`` ... ``disturbance_true``.
+
+Types are chosen for size (runtime.recordio): float64 where a value carries
+more than 24 bits (time, positions, the command, the reference), float32
+for the rest (pressures are whole pascals below 2^24: exact in float32).
+
+Floor 3: no I/O here.  The sink is anything with ``put(row) -> bool``
+(:class:`runtime.recordio.SignalWriter`); :meth:`CycleRecorder.put` is
+real-time safe (one tuple per cycle, no blocking).
+"""
+from __future__ import annotations
+
+import math
+
+NAN = math.nan
+
+NODE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("t_ns", "i8"), ("t", "f8"), ("cycle", "i8"), ("cycles", "i8"),
+    ("state", "u1"), ("fault", "u1"), ("loop_fault", "u1"), ("fresh", "u1"), ("stepped", "u1"),
+    ("reference_m", "f8"), ("reference_velocity_m_s", "f4"), ("reference_acceleration_m_s2", "f4"),
+    ("reference_jerk_m_s3", "f4"),
+    ("position_m", "f8"), ("velocity_m_s", "f4"), ("p1_pa", "f4"), ("p2_pa", "f4"),
+    ("command_v", "f8"),
+)
+LOOP_COLUMNS: tuple[tuple[str, str], ...] = (("late_us", "f4"), ("compute_us", "f4"), ("in_out_us", "f4"))
+TRUTH_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("true_position_m", "f8"), ("true_velocity_m_s", "f4"), ("true_p1_pa", "f4"), ("true_p2_pa", "f4"),
+    ("valve_input_v", "f4"), ("disturbance_true", "f4"),
+)
+#: Controller signals kept in float64 (the rest are float32: ~7 significant digits).
+F8_SIGNALS: frozenset[str] = frozenset()
+#: Not stored, derived by the reader: ``error_m = position_m - reference_m``,
+#: ``true_error_m = true_position_m - reference_m``.
+DERIVED = {"error_m": ("position_m", "reference_m"), "true_error_m": ("true_position_m", "reference_m")}
+
+UNITS = {
+    "t": "s", "t_ns": "ns", "reference_m": "m", "reference_velocity_m_s": "m/s",
+    "reference_acceleration_m_s2": "m/s²", "reference_jerk_m_s3": "m/s³", "position_m": "m",
+    "velocity_m_s": "m/s", "p1_pa": "Pa", "p2_pa": "Pa", "error_m": "m", "command_v": "V",
+    "late_us": "µs", "compute_us": "µs", "in_out_us": "µs", "true_position_m": "m", "true_velocity_m_s": "m/s",
+    "true_p1_pa": "Pa", "true_p2_pa": "Pa", "true_error_m": "m", "valve_input_v": "V",
+    "disturbance_true": "V", "z1": "m", "z2": "m/s", "z3": "N", "theta1": "N·s/m", "theta2": "N",
+    "theta3": "N", "theta4": "m⁵/(N·s)", "integral_v": "V",
+}
+
+
+def record_columns(controller, *, loop: bool = False, truth: bool = False) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(names, dtypes)`` of the signal log of a node driving ``controller``."""
+    cols = list(NODE_COLUMNS)
+    cols += [(n, "f8" if n in F8_SIGNALS else "f4") for n in controller.signal_names]
+    if loop:
+        cols += LOOP_COLUMNS
+    if truth:
+        cols += TRUTH_COLUMNS
+    names = tuple(c[0] for c in cols)
+    if len(set(names)) != len(names):
+        raise ValueError(f"controller signal names clash with the record's: {sorted(names)}")
+    return names, tuple(c[1] for c in cols)
+
+
+def emulator_truth(emulator):
+    """``truth()`` for :class:`CycleRecorder` from an emulator node sharing the process (duck-typed:
+    ``sample_state``, ``plant.axis.last_valve_input``, ``plant.case_fn``)."""
+    plant = emulator.plant
+    axis = plant.axis
+    case_fn = plant.case_fn
+
+    def truth():
+        y, v, p1, p2 = emulator.sample_state
+        return y, v, p1, p2, axis.last_valve_input, case_fn(0.0, y, v)
+
+    return truth
+
+
+class CycleRecorder:
+    """Builds the row of each cycle of ``node`` and puts it into ``sink``.
+
+    ``truth()``: the plant's true ``(y, ẏ, P1, P2, valve input, disturbance)``
+    at this cycle's sample (emulated runs), or None.
+    """
+
+    def __init__(self, node, sink=None, *, loop: bool = True, truth=None):
+        self.node = node
+        self.sink = sink
+        self.loop = loop
+        self.truth = truth
+        self.controller = node.control.controller
+        self.reference = getattr(self.controller, "reference", None)
+        self.columns, self.dtypes = record_columns(self.controller, loop=loop, truth=truth is not None)
+        self.rows = 0
+        self.dropped = 0
+
+    def row(self, k: int, t_ns: int, fresh: bool, loop_fault: int = 0, late_ns: int = 0, compute_ns: int = 0,
+            in_out_ns: int = -1) -> tuple:
+        node = self.node
+        s = node.sensors
+        sup = node.supervisor
+        c = self.controller
+        t = (t_ns - node.t0_ns) * 1e-9
+        stepped = node.stepped
+        y = s.position_m
+        if stepped:
+            ref = c.reference_position
+            r = self.reference
+            if r is not None:
+                _, rv, ra, rj = r.trajectory.eval(t - r.origin_s)
+            else:
+                rv = ra = rj = NAN
+        else:
+            ref = rv = ra = rj = NAN
+        row = (t_ns, t, k, node.cycles, int(sup.state), int(sup.fault), int(loop_fault), 1 if fresh else 0,
+               1 if stepped else 0, ref, rv, ra, rj, y, s.velocity_m_s, s.p1_pa, s.p2_pa, node.command_v,
+               *c.signal_values())
+        if self.loop:
+            row += (late_ns * 1e-3, compute_ns * 1e-3, in_out_ns * 1e-3 if in_out_ns >= 0 else NAN)
+        truth = self.truth
+        if truth is not None:
+            ty, tv, tp1, tp2, valve, dist = truth()
+            row += (ty, tv, tp1, tp2, valve, dist)
+        return row
+
+    def put(self, k: int, t_ns: int, fresh: bool, loop_fault: int = 0, late_ns: int = 0, compute_ns: int = 0,
+            in_out_ns: int = -1) -> bool:
+        """The row of the cycle just run, into the sink. Real-time safe (never blocks)."""
+        sink = self.sink
+        if sink is None:
+            return False
+        ok = sink.put(self.row(k, t_ns, fresh, loop_fault, late_ns, compute_ns, in_out_ns))
+        if ok:
+            self.rows += 1
+        else:
+            self.dropped += 1
+        return ok
