@@ -76,6 +76,20 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--no-figures", action="store_true", help="the table only")
     rp.set_defaults(func=_handler("runtime.sim.commands:cmd_report"))
 
+    rr = sub.add_parser("replay", help="a record's sensor frames through the controller node again; compare "
+                        "the commands (exit 0 match, 4 diverged)")
+    rr.add_argument("dir", help="a run record")
+    rr.add_argument("--controller", default=None, choices=CONTROLLERS, help="replay with another controller "
+                    "(default: the recorded one)")
+    rr.add_argument("--gain", action="append", metavar="KEY=VALUE", help="change a configuration value, "
+                    "e.g. controllers.arcnn.k1=300 (repeatable)")
+    rr.add_argument("--set", action="append", metavar="KEY=VALUE", help="the same as --gain, for any key")
+    rr.add_argument("--atol-v", type=float, default=None, help="absolute command tolerance (V); default: "
+                    "bit-exact for lockstep records, 1e-9 for real-time ones")
+    rr.add_argument("--rtol", type=float, default=None, help="relative command tolerance (default 1e-9 real time)")
+    rr.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    rr.set_defaults(func=_handler("runtime.sim.replay:cmd_replay"))
+
     c = _with_config(sub.add_parser("check-config", help="validate a configuration and exit"))
     c.add_argument("--json", action="store_true", help="print the validated configuration")
     c.set_defaults(func=_handler("runtime.app:cmd_check_config"))

@@ -9,19 +9,24 @@ The columns (docs/records.md), in this order:
   its status-frame counter), ``state`` and ``fault`` (supervisor, after the
   cycle), ``loop_fault`` (the pacer's fault handed to the cycle), ``fresh``
   (both sensor frames arrived), ``stepped`` (the controller ran);
-- reference and its three derivatives (NaN while the controller does not run);
-- what the controller received: ``position_m, velocity_m_s, p1_pa, p2_pa``
-  (the tracking error is not stored: readers form ``position_m - reference_m``);
+- the tracking error ``error_m`` (position − reference) and the reference's
+  three derivatives (NaN while the controller does not run); the reference
+  itself is ``position_m - error_m`` (:data:`DERIVED`);
+- what the controller received: ``position_m, velocity_m_s, p1_pa, p2_pa``;
 - ``command_v``: the command sent (the safe command when not armed);
 - every signal the controller names (``Controller.signal_names``: z1–z3,
   the estimates, the disturbance estimate, ...);
 - real-time loops: ``late_us`` (wake − deadline), ``compute_us`` (wake →
   row), ``in_out_us`` (newest sensor frame in → row; NaN without fresh data);
-- emulated runs: the plant's truth, ``true_position_m`` ... ``disturbance_true``.
+- emulated runs: the plant's truth: ``sensor_error_m`` (measured − true
+  position; ``true_position_m`` is derived), ``true_velocity_m_s``,
+  ``true_p1_pa``, ``true_p2_pa``, ``valve_input_v`` (after the case's
+  disturbance), ``disturbance_true`` (its additive part, V).
 
 Types are chosen for size (runtime.recordio): float64 where a value carries
-more than 24 bits (time, positions, the command, the reference), float32
-for the rest (pressures are whole pascals below 2^24: exact in float32).
+more than 24 bits (time, the position, the command: replay compares it bit
+for bit), float32 for the rest (pressures are whole pascals below 2^24:
+exact in float32).
 
 Floor 3: no I/O here.  The sink is anything with ``put(row) -> bool``
 (:class:`runtime.recordio.SignalWriter`); :meth:`CycleRecorder.put` is
@@ -36,21 +41,29 @@ NAN = math.nan
 NODE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("t_ns", "i8"), ("t", "f8"), ("cycle", "i8"), ("cycles", "i8"),
     ("state", "u1"), ("fault", "u1"), ("loop_fault", "u1"), ("fresh", "u1"), ("stepped", "u1"),
-    ("reference_m", "f8"), ("reference_velocity_m_s", "f4"), ("reference_acceleration_m_s2", "f4"),
+    ("error_m", "f4"), ("reference_velocity_m_s", "f4"), ("reference_acceleration_m_s2", "f4"),
     ("reference_jerk_m_s3", "f4"),
     ("position_m", "f8"), ("velocity_m_s", "f4"), ("p1_pa", "f4"), ("p2_pa", "f4"),
     ("command_v", "f8"),
 )
 LOOP_COLUMNS: tuple[tuple[str, str], ...] = (("late_us", "f4"), ("compute_us", "f4"), ("in_out_us", "f4"))
 TRUTH_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("true_position_m", "f8"), ("true_velocity_m_s", "f4"), ("true_p1_pa", "f4"), ("true_p2_pa", "f4"),
+    ("sensor_error_m", "f4"), ("true_velocity_m_s", "f4"), ("true_p1_pa", "f4"), ("true_p2_pa", "f4"),
     ("valve_input_v", "f4"), ("disturbance_true", "f4"),
 )
 #: Controller signals kept in float64 (the rest are float32: ~7 significant digits).
 F8_SIGNALS: frozenset[str] = frozenset()
-#: Not stored, derived by the reader: ``error_m = position_m - reference_m``,
-#: ``true_error_m = true_position_m - reference_m``.
-DERIVED = {"error_m": ("position_m", "reference_m"), "true_error_m": ("true_position_m", "reference_m")}
+#: Controller signals not stored because a stored column is the same number: z1 = x1 − x1d
+#: (spec §4) is ``error_m``.
+SAME_AS = {"z1": "error_m"}
+#: Columns the reader forms (``a - b``) instead of storing them: small differences
+#: compress far better than the float64 values they are taken from, at no loss
+#: that matters (float32 keeps 7 digits of a micrometre-sized difference).
+DERIVED = {
+    "reference_m": ("position_m", "error_m"),
+    "true_position_m": ("position_m", "sensor_error_m"),
+    "true_error_m": ("error_m", "sensor_error_m"),
+}
 
 UNITS = {
     "t": "s", "t_ns": "ns", "reference_m": "m", "reference_velocity_m_s": "m/s",
@@ -66,7 +79,7 @@ UNITS = {
 def record_columns(controller, *, loop: bool = False, truth: bool = False) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """``(names, dtypes)`` of the signal log of a node driving ``controller``."""
     cols = list(NODE_COLUMNS)
-    cols += [(n, "f8" if n in F8_SIGNALS else "f4") for n in controller.signal_names]
+    cols += [(n, "f8" if n in F8_SIGNALS else "f4") for n in controller.signal_names if n not in SAME_AS]
     if loop:
         cols += LOOP_COLUMNS
     if truth:
@@ -106,6 +119,12 @@ class CycleRecorder:
         self.controller = node.control.controller
         self.reference = getattr(self.controller, "reference", None)
         self.columns, self.dtypes = record_columns(self.controller, loop=loop, truth=truth is not None)
+        names = tuple(self.controller.signal_names)
+        # signal_values() minus the ones stored under another name (SAME_AS): a slice when leading.
+        skip = [i for i, n in enumerate(names) if n in SAME_AS]
+        if skip and skip != list(range(len(skip))):
+            raise ValueError(f"{names}: signals stored elsewhere ({sorted(SAME_AS)}) must come first")
+        self._skip = len(skip)
         self.rows = 0
         self.dropped = 0
 
@@ -119,23 +138,25 @@ class CycleRecorder:
         stepped = node.stepped
         y = s.position_m
         if stepped:
-            ref = c.reference_position
+            e = y - c.reference_position
             r = self.reference
             if r is not None:
                 _, rv, ra, rj = r.trajectory.eval(t - r.origin_s)
             else:
                 rv = ra = rj = NAN
         else:
-            ref = rv = ra = rj = NAN
+            e = rv = ra = rj = NAN
+        sv = c.signal_values()
+        if self._skip:
+            sv = sv[self._skip:]
         row = (t_ns, t, k, node.cycles, int(sup.state), int(sup.fault), int(loop_fault), 1 if fresh else 0,
-               1 if stepped else 0, ref, rv, ra, rj, y, s.velocity_m_s, s.p1_pa, s.p2_pa, node.command_v,
-               *c.signal_values())
+               1 if stepped else 0, e, rv, ra, rj, y, s.velocity_m_s, s.p1_pa, s.p2_pa, node.command_v, *sv)
         if self.loop:
             row += (late_ns * 1e-3, compute_ns * 1e-3, in_out_ns * 1e-3 if in_out_ns >= 0 else NAN)
         truth = self.truth
         if truth is not None:
             ty, tv, tp1, tp2, valve, dist = truth()
-            row += (ty, tv, tp1, tp2, valve, dist)
+            row += (y - ty, tv, tp1, tp2, valve, dist)
         return row
 
     def put(self, k: int, t_ns: int, fresh: bool, loop_fault: int = 0, late_ns: int = 0, compute_ns: int = 0,

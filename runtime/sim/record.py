@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.node.recorder import DERIVED
+from runtime.node.recorder import DERIVED, SAME_AS
 
 SIGNALS_NAME = "signals.npy.xz"
 CAN_NAMES = ("can.blf", "can.asc", "can.log", "can.csv")
@@ -168,7 +168,11 @@ class Record:
     # -- columns ---------------------------------------------------------------------
 
     def has(self, name: str) -> bool:
-        return name in self.columns or (name in DERIVED and all(c in self.columns for c in DERIVED[name]))
+        if name in self.columns:
+            return True
+        if name in SAME_AS:
+            return self.has(SAME_AS[name])
+        return name in DERIVED and all(self.has(c) for c in DERIVED[name])
 
     def column(self, name: str) -> np.ndarray:
         """A column as float64 (``t_ns`` as int64); derived columns computed."""
@@ -178,6 +182,8 @@ class Record:
         if name in self.columns:
             raw = self.data[name]
             got = raw.astype(np.int64) if name == "t_ns" else raw.astype(np.float64)
+        elif name in SAME_AS and self.has(name):
+            got = self.column(SAME_AS[name])
         elif name in DERIVED and self.has(name):
             a, b = DERIVED[name]
             got = self.column(a) - self.column(b)
@@ -268,11 +274,13 @@ def write_direct_record(cfg, result) -> Path:
     rec = SimRecording(cfg, result.controller, result.case, "direct", columns, dtypes, n)
     period_ns = int(round(cfg.loop.period_s * 1e9))
     col = result.column
-    t, ref, u = col("t"), col("reference_m"), col("command_v")
-    truth = [col(c) for c in ("position_m", "velocity_m_s", "p1_pa", "p2_pa", "valve_input_v", "disturbance_true")]
-    own = [col(c) for c in ctrl.signal_names]
+    # The direct loop keeps the truth only: position_m is the true position there
+    # (sensor_error_m 0), the other measurements NaN.
+    t, err, y, u = col("t"), col("error_m"), col("position_m"), col("command_v")
+    truth = [col(c) for c in ("velocity_m_s", "p1_pa", "p2_pa", "valve_input_v", "disturbance_true")]
+    own = [col(c) for c in ctrl.signal_names if c not in SAME_AS]
     nan = math.nan
     for k in range(n):
-        rec.put((k * period_ns, float(t[k]), k, k + 1, 3, 0, 0, 1, 1, float(ref[k]), nan, nan, nan, nan, nan, nan,
-                 nan, float(u[k]), *(float(c[k]) for c in own), *(float(c[k]) for c in truth)))
+        rec.put((k * period_ns, float(t[k]), k, k + 1, 3, 0, 0, 1, 1, float(err[k]), nan, nan, nan, float(y[k]), nan,
+                 nan, nan, float(u[k]), *(float(c[k]) for c in own), 0.0, *(float(c[k]) for c in truth)))
     return rec.close(result.metrics)

@@ -1,0 +1,403 @@
+"""`arcnn-hil replay DIR`: a record's sensor frames through the controller node again, offline.
+
+The record's CAN log is a tape of what the controller node's link did, in
+order: frames received (the sensor frames, each with its receipt stamp) and
+frames sent (SYNC, valve command, status).  :class:`ReplayLink` plays it
+back under the very :class:`~runtime.node.controller_node.ControllerNode`
+the rig ran: ``recv`` hands out the next frame while the tape's next event
+is a receipt and says "nothing more" (``None``: the recorded wait ended
+there) as soon as it is a send; ``send`` checks the sent frame against the
+tape's.  Each cycle runs at its scheduled instant from the signal log
+(``t_ns``), with the loop fault the pacer handed it.  What comes out is
+compared with what the rig sent: the command as a float (the signal log's
+``command_v``, float64) and the valve frame's bytes.
+
+Supervision.  A lockstep record replays with the simulator's supervisor
+(runtime.sim.lockstep.sim_supervisor_config), which sees exactly the inputs
+it saw.  A real-time record's supervisor decided on things that do not
+replay (wall-clock ages, the pacer's overruns, the bus state), so its
+decisions are taken from the record, cycle by cycle (``state``,
+``stepped``): the node still gathers, checks, runs the controller and
+encodes; arming resets the controller where the rig's did.
+
+Verdicts:
+
+* lockstep: the commands must be equal bit for bit (``==`` on float64) and
+  every valve frame byte for byte;
+* real time: ``|Δu| <= 1e-9 V + 1e-9·|u|``.  The same code on the same
+  inputs is deterministic, so on the recording machine this replays exactly
+  too; the tolerance is for a record replayed on another machine, whose
+  libm may round ``exp``/``atan``/``sqrt`` differently in the last bit.
+  Replay is open loop (the measurements do not depend on the replayed
+  command), so such differences only travel through the estimators' stable
+  filters and stay near 1e-12 relative; 1 nV is six decades below the valve
+  frame's 1 mV step and far below any change that means something.  A
+  valve frame may then differ by one LSB where the command sits on a
+  rounding boundary; such frames are counted, not failed.
+
+A segment that begins mid-run (cut on time, reason ``interval``) is replayed
+from the segment holding the last arming, following the records' links.
+
+Exit code 0 when the replay matches, 4 (EXIT_CHECK) when it diverges, 2
+when the record cannot be replayed (no CAN log: a direct-transport run).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from runtime.app import EXIT_CHECK, EXIT_CONFIG, EXIT_OK
+from runtime.control.supervisor import Fault, State, Supervisor
+from runtime.errors import ConfigError
+from runtime.frames import layout_for
+from runtime.node.control_side import ControlSide
+from runtime.node.controller_node import ControllerNode
+from runtime.sim.record import Record, is_record
+
+RT_ATOL_V = 1e-9
+RT_RTOL = 1e-9
+
+
+class ReplayError(Exception):
+    """The record cannot be replayed (said why)."""
+
+
+# --------------------------------------------------------------------------------------
+# Link, waiter, supervisor
+
+
+class ReplayLink:
+    """The link contract (send/recv/drain/clock_ns) over a recorded tape of one node's frames.
+
+    ``tape``: ``(is_rx, can_id, data, t_rx_ns)`` in the order the rig's link
+    saw them.  ``rx_stamp``: None to use the tape's stamps, or a callable
+    giving the stamp of a receipt now (lockstep: the cycle's instant).
+    """
+
+    def __init__(self, tape, valve_id: int, rx_stamp=None):
+        self.tape = tape
+        self.pos = 0
+        self.now_ns = 0
+        self.valve_id = valve_id
+        self.rx_stamp = rx_stamp
+        self.bus_off = False
+        self.closed = False
+        self.sent = []  # this cycle's sends: (can_id, data, recorded data or None)
+        self.misaligned = []  # (tape position, what was sent, what the tape holds)
+        self.tx_frames = self.rx_frames = 0
+
+    def clock_ns(self) -> int:
+        return self.now_ns
+
+    def recv(self, timeout_s: float = 0.0):
+        if self.pos < len(self.tape):
+            is_rx, can_id, data, t_rx = self.tape[self.pos]
+            if is_rx:
+                self.pos += 1
+                self.rx_frames += 1
+                return can_id, data, (self.rx_stamp() if self.rx_stamp is not None else t_rx)
+        return None
+
+    def drain(self, handler, max_frames: int) -> int:
+        n = 0
+        while n < max_frames:
+            frame = self.recv(0.0)
+            if frame is None:
+                break
+            handler(*frame)
+            n += 1
+        return n
+
+    def send(self, can_id: int, data: bytes, timeout_s: float | None = None) -> bool:
+        self.tx_frames += 1
+        if self.pos < len(self.tape):
+            is_rx, rid, rdata, _ = self.tape[self.pos]
+            if not is_rx and rid == can_id:
+                self.pos += 1
+                self.sent.append((can_id, data, rdata))
+                return True
+            # An rx frame here was received by the rig before this send: the
+            # replayed node stopped listening earlier than the rig's did.
+            self.misaligned.append((self.pos, can_id, (is_rx, rid)))
+        else:
+            self.misaligned.append((self.pos, can_id, None))
+        self.sent.append((can_id, data, None))
+        return True
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class ReplayWaiter:
+    """The recorded wait: whatever the tape holds before the next send, then nothing."""
+
+    def recv(self, link, deadline_ns: int):
+        return link.recv(0.0)
+
+
+class RecordedSupervisor:
+    """The supervisor's decisions as the record holds them (real-time records; see the module doc)."""
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.state = State.WAIT_SENSORS
+        self.fault = Fault.NONE
+        self.just_armed = False
+        self.faults_latched = 0
+        self._prev = State.WAIT_SENSORS
+        self._row = (State.WAIT_SENSORS, Fault.NONE, False)
+
+    def set_row(self, state: int, fault: int, stepped: bool) -> None:
+        self._row = (State(state), Fault(fault), stepped)
+
+    @property
+    def armed(self) -> bool:
+        return self.state == State.ARMED
+
+    def evaluate(self, sensors, fresh_data, loop_fault=Fault.NONE, bus_fault=Fault.NONE) -> bool:
+        state, fault, stepped = self._row
+        run = state == State.ARMED or (stepped and state == State.FAULT)
+        self.just_armed = run and self._prev != State.ARMED
+        self._prev = State.ARMED if run else state
+        self.state = State.ARMED if run else state
+        self.fault = fault if not run else Fault.NONE
+        return run
+
+    def check_output(self, command_v: float, tracking_error_m: float) -> bool:
+        state, fault, _ = self._row
+        if state == State.FAULT and self.state == State.ARMED:
+            self.state, self.fault = state, fault
+            self._prev = state
+            self.faults_latched += 1
+            return False
+        return True
+
+    def request_reset(self) -> None: ...
+
+    def request_enable(self, on: bool = True) -> None: ...
+
+    def stop(self) -> None:
+        self.state = State.STOPPING
+
+
+# --------------------------------------------------------------------------------------
+# Loading
+
+
+def segment_chain(path: Path) -> list[Record]:
+    """The record at ``path``, preceded by the segments back to its last arming when it was cut on time."""
+    rec = Record(path)
+    chain = [rec]
+    while chain[0].meta.get("reason") == "interval":
+        prev = chain[0].previous()
+        if prev is None or not is_record(prev):
+            raise ReplayError(f"{chain[0].path.name} begins mid-run (segment cut on time) and the segment "
+                              f"before it, {prev.name if prev else '?'}, is not there (retention?): the "
+                              "controller's state at its start cannot be rebuilt")
+        chain.insert(0, Record(prev))
+    return chain
+
+
+def apply_overrides(cfg, overrides: list[str]):
+    """``KEY=VALUE`` (dotted key path, YAML value) applied through the schema: validated as a file would be."""
+    if not overrides:
+        return cfg
+    import yaml
+
+    from runtime.config.schema import build, to_dict
+    from runtime.config.tree import Config
+
+    data = to_dict(cfg)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(item, "expected KEY=VALUE, e.g. controllers.arcnn.k1=300")
+        node = data
+        parts = key.split(".")
+        for i, part in enumerate(parts[:-1]):
+            if not isinstance(node, dict) or part not in node:
+                raise ConfigError(".".join(parts[: i + 1]), "no such section")
+            node = node[part]
+        if not isinstance(node, dict) or parts[-1] not in node:
+            raise ConfigError(key, "no such key")
+        node[parts[-1]] = yaml.safe_load(text)
+    return build(Config, data)
+
+
+def _tape(chain: list[Record]) -> tuple[list, int]:
+    tape = []
+    dropped = 0
+    for rec in chain:
+        log = rec.frames()
+        if log is None:
+            raise ReplayError(f"{rec.path.name}: no CAN log (a direct-transport run has no frames to replay)")
+        if log.torn:
+            dropped += 1
+        off = rec.can_epoch_offset_ns or 0
+        for f in log.frames:
+            # Epoch seconds back to the link's clock; a float epoch keeps about 0.24 µs.
+            tape.append((bool(f.is_rx), f.can_id, bytes(f.data), int(round(f.timestamp * 1e6)) * 1000 - off))
+        rd = rec.summary.get("recording", {}) or {}
+        dropped += int(rd.get("frames_dropped", 0) or 0)
+    return tape, dropped
+
+
+# --------------------------------------------------------------------------------------
+# The replay
+
+
+def replay(path: str | Path, *, controller: str | None = None, overrides: list[str] | None = None,
+           atol_v: float | None = None, rtol: float | None = None, keep: int = 10) -> dict:
+    """Replay the record at ``path``; returns the verdict as plain data (see the module doc)."""
+    chain = segment_chain(Path(path))
+    first = chain[0]
+    cfg = first.config
+    if cfg is None:
+        raise ReplayError(f"{first.path}/config.yaml: {first.config_error}")
+    cfg = apply_overrides(cfg, overrides or [])
+    name = controller or first.controller
+    if not name:
+        raise ReplayError(f"{first.path}: the summary names no controller; pass --controller")
+    lockstep = not first.real_time
+    exact = lockstep and atol_v is None and rtol is None
+    atol = 0.0 if exact else (RT_ATOL_V if atol_v is None else atol_v)
+    rtol = 0.0 if exact else (RT_RTOL if rtol is None else rtol)
+
+    cols = ("t_ns", "t", "cycle", "cycles", "state", "fault", "loop_fault", "stepped", "command_v")
+    rows = {c: np.concatenate([r.data[c] for r in chain]) for c in cols}
+    n = len(rows["t_ns"])
+    if n == 0:
+        raise ReplayError(f"{first.path}: the signal log is empty")
+    tape, frames_missing = _tape(chain)
+
+    layout = layout_for(cfg)
+    valve = layout["valve"]
+    control = ControlSide(cfg, name)
+    if lockstep:
+        from runtime.sim.lockstep import sim_supervisor_config
+
+        sup = Supervisor(sim_supervisor_config(cfg), cfg.loop.period_s)
+    else:
+        sup = RecordedSupervisor(cfg.supervisor)
+    link = ReplayLink(tape, valve.can_id, rx_stamp=(lambda: link.now_ns) if lockstep else None)
+    node = ControllerNode(control, link, layout, cfg.node, cfg.loop.period_s, sup, ReplayWaiter(), e2e=cfg.e2e,
+                          safe_command_v=cfg.supervisor.safe_command_v)
+    t_ns, t = rows["t_ns"], rows["t"]
+    node.start(int(t_ns[0]) - int(round(float(t[0]) * 1e9)))
+    node.cycles = int(rows["cycles"][0]) - 1
+    # Alive counters continue from the rig's: the frames' E2E bytes then match too.
+    for fname, codec in node.tx.codecs.items():
+        if codec.counter_modulo:
+            for is_rx, cid, data, _ in tape:
+                if not is_rx and cid == codec.can_id:
+                    node.tx.counters[fname] = codec.decode_counter(data)
+                    break
+
+    recorded_u = rows["command_v"]
+    diverged = []
+    frame_diffs = 0
+    max_du = 0.0
+    replayed = np.empty(n)
+    for i in range(n):
+        k = int(rows["cycle"][i])
+        now = int(t_ns[i])
+        link.now_ns = now
+        link.sent.clear()
+        node.loop_fault = Fault(int(rows["loop_fault"][i]))
+        if not lockstep:
+            sup.set_row(int(rows["state"][i]), int(rows["fault"][i]), bool(rows["stepped"][i]))
+        u = node.cycle(k, now)
+        replayed[i] = u
+        r = float(recorded_u[i])
+        same = (u == r) or (math.isnan(u) and math.isnan(r))
+        du = abs(u - r) if not same else 0.0
+        if not same and not (du <= atol + rtol * abs(r)):
+            if len(diverged) < keep:
+                diverged.append({"row": i, "cycle": k, "t_s": float(t[i]), "recorded_v": r, "replayed_v": u,
+                                 "delta_v": u - r})
+            else:
+                diverged.append(None)
+        if du > max_du or math.isnan(du):
+            max_du = du
+        for cid, data, rdata in link.sent:
+            if cid == valve.can_id and rdata is not None and data != rdata:
+                frame_diffs += 1
+    n_div = len(diverged)
+    diverged = [d for d in diverged if d is not None]
+    bad_frames = frame_diffs if exact else 0
+    ok = n_div == 0 and not link.misaligned and bad_frames == 0
+    result = {
+        "record": str(Path(path)),
+        "segments": [r.path.name for r in chain],
+        "kind": "lockstep" if lockstep else "real-time",
+        "controller": name,
+        "overrides": list(overrides or []),
+        "cycles": n,
+        "match": ok,
+        "exact": exact,
+        "tolerance_v": None if exact else {"atol": atol, "rtol": rtol},
+        "divergent_cycles": n_div,
+        "first_divergence": diverged[0] if diverged else None,
+        "divergences": diverged,
+        "max_abs_delta_v": max_du,
+        "bit_identical_cycles": int(np.sum((replayed == recorded_u) | (np.isnan(replayed) & np.isnan(recorded_u)))),
+        "valve_frames_differing": frame_diffs,
+        "tape_misaligned": len(link.misaligned),
+        "first_misalignment": list(link.misaligned[0][:2]) if link.misaligned else None,
+        "frames_not_recorded": frames_missing,
+        "tape_frames_left": len(tape) - link.pos,
+    }
+    return result
+
+
+def format_result(res: dict) -> list[str]:
+    tol = "bit for bit" if res["exact"] else (f"|Δu| <= {res['tolerance_v']['atol']:g} V + "
+                                               f"{res['tolerance_v']['rtol']:g}·|u|")
+    lines = [f"replay {res['record']} ({res['kind']}, {res['controller']}"
+             + (f", {' '.join(res['overrides'])}" if res["overrides"] else "") + f"): {res['cycles']} cycles, "
+             f"compared {tol}"]
+    if res["match"]:
+        lines.append(f"MATCH: {res['bit_identical_cycles']}/{res['cycles']} commands bit-identical, "
+                     f"max |Δu| {res['max_abs_delta_v']:.3g} V, valve frames differing {res['valve_frames_differing']}")
+    else:
+        d = res["first_divergence"]
+        if d is not None:
+            lines.append(f"DIVERGED at cycle {d['cycle']} (row {d['row']}, t = {d['t_s']:.6f} s): recorded "
+                         f"{d['recorded_v']!r} V, replayed {d['replayed_v']!r} V (Δ {d['delta_v']:.3e} V); "
+                         f"{res['divergent_cycles']} of {res['cycles']} cycles differ, max |Δu| "
+                         f"{res['max_abs_delta_v']:.3g} V")
+        if res["valve_frames_differing"] and res["exact"]:
+            lines.append(f"{res['valve_frames_differing']} valve frame(s) differ byte for byte")
+        if res["tape_misaligned"]:
+            lines.append(f"the replayed node's frames left the recorded sequence {res['tape_misaligned']} time(s), "
+                         f"first at tape position {res['first_misalignment']}")
+    if res["frames_not_recorded"]:
+        lines.append(f"note: {res['frames_not_recorded']} frame(s) were not recorded (queue overflow or a torn log)")
+    return lines
+
+
+def cmd_replay(args) -> int:
+    path = Path(args.dir)
+    if not is_record(path):
+        print(f"arcnn-hil replay: {path}: not a run record (signals.npy.xz and summary.json)", file=sys.stderr)
+        return EXIT_CONFIG
+    overrides = list(args.gain or []) + list(args.set or [])
+    try:
+        res = replay(path, controller=args.controller, overrides=overrides, atol_v=args.atol_v, rtol=args.rtol)
+    except ReplayError as exc:
+        print(f"arcnn-hil replay: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    if args.json:
+        json.dump(res, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print("\n".join(format_result(res)))
+    return EXIT_OK if res["match"] else EXIT_CHECK
+
+
+__all__ = ["ReplayLink", "ReplayWaiter", "RecordedSupervisor", "replay", "apply_overrides", "cmd_replay",
+           "ReplayError"]
