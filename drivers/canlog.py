@@ -67,10 +67,20 @@ format      direction    channel        notes
                                         direction (read back as Rx)
 ==========  ===========  =============  =======================================
 
-Crash safety (SIGKILL; measured by ``tests/test_canlog.py``)
--------------------------------------------------------------
+Cost (benchmarks/bench_record.py, 2-core VM shared with other jobs)
+-------------------------------------------------------------------
+``put`` 0.32 µs; a virtual-bus send + recv with a tap on both links 0.8 µs
+more than without (8.9 -> 9.7 µs).  The writer thread holds the GIL for
+2.7-6 µs a frame (BLF 3.2-6.0, ASC 3.9-6.0, candump/CSV 2.7-3.9, over two
+runs): at 4000 frames/s that is 1-2.4 % of a core the loop thread may wait
+for, each wait bounded by the switch interval the RT set-up sets (200 µs).
+
+Crash safety (SIGKILL; tested by ``tests/test_canlog.py``)
+----------------------------------------------------------
 Everything the writer thread flushed is in the kernel and survives the
-process: frames older than ``poll_s + flush_interval_s`` (0.6 s) read back.
+process: frames older than ``poll_s + flush_interval_s`` (0.6 s) read back;
+over 10 kills at 1 kHz the newest surviving frame was at most 0.47 s old
+(median 0.17 s), in every format.
 BLF is compressed in containers and python-can's ``BLFWriter`` buffers up to
 128 KiB before writing one and writes its header (start time, object count,
 file size) only at ``stop()``; :class:`_BlfWriter` closes a container at every
@@ -116,6 +126,13 @@ _FLAG_RX = 1
 _FLAG_VOID = 0x80  # put() could not pack the frame
 # The kernel must see whole messages only: the file buffer holds several flushes' worth.
 _FILE_BUFFER = 4 << 20
+
+
+def _prefault(buf: bytearray) -> None:
+    """Touch every page now: a large bytearray is mapped lazily, and the first lap of the
+    ring would take a page fault per 4 KiB on the loop path (without mlockall)."""
+    for i in range(0, len(buf), 4096):
+        buf[i] = 0
 
 
 def measure_epoch_offset_ns(clock_ns: Callable[[], int] = time.monotonic_ns, samples: int = 7) -> int:
@@ -220,6 +237,9 @@ class CanRecorder:
         if not 0.0 < flush_interval_s <= 10.0 or not 0.0 <= fsync_interval_s <= 3600.0 or not 0.0 < poll_s <= flush_interval_s:
             raise ValueError("CAN log: need 0 < poll_s <= flush_interval_s <= 10 s and 0 <= fsync_interval_s")
         self.channel = str(channel).replace(" ", "_") or "can0"
+        # BLF and ASC store a channel number: converted once here, not per message by python-can
+        self._msg_channel = (can.util.channel2int(self.channel) if self.format in (".blf", ".asc")
+                             else self.channel)
         self.fd = bool(fd)
         self.slot_bytes = 64 if fd else 8
         self.capacity = capacity
@@ -233,6 +253,7 @@ class CanRecorder:
         self._rs = self._rec.size
         self._pack = self._rec.pack_into
         self._ring = bytearray(capacity * self._rs)
+        _prefault(self._ring)
         self._mask = capacity - 1
         self._cap = capacity
         self._seq = itertools.count(1)
@@ -256,6 +277,7 @@ class CanRecorder:
             self._fh = open(self.path, "w", encoding="ascii", newline="\n", buffering=_FILE_BUFFER)  # noqa: SIM115
         self._writer: can.io.generic.MessageWriter | None = None
         self._stop = threading.Event()
+        self._wake = threading.Event()  # set by stop and flush requests: no waiting for the poll
         self._flush_request = threading.Event()
         self._flush_done = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"canlog-{self.path.name}", daemon=True)
@@ -317,7 +339,7 @@ class CanRecorder:
         unpack = self._rec.unpack_from
         ring, mask, rs = self._ring, self._mask, self._rs
         off = self.epoch_offset_ns
-        fd, slot, channel = self.fd, self.slot_bytes, self.channel
+        fd, slot, channel = self.fd, self.slot_bytes, self._msg_channel
         Message = can.Message
         while True:
             e = self._tail
@@ -367,7 +389,9 @@ class CanRecorder:
         last_fsync = mono()
         try:
             while True:
-                stopping = self._stop.wait(self.poll_s)
+                self._wake.wait(self.poll_s)
+                self._wake.clear()
+                stopping = self._stop.is_set()
                 self._drain()
                 now = mono()
                 requested = self._flush_request.is_set()
@@ -396,6 +420,7 @@ class CanRecorder:
             return False
         self._flush_done.clear()
         self._flush_request.set()
+        self._wake.set()
         return self._flush_done.wait(timeout_s) and self.error is None
 
     def check(self) -> None:
@@ -411,6 +436,7 @@ class CanRecorder:
         self.closed = True
         if self._thread.is_alive():
             self._stop.set()
+            self._wake.set()
             self._thread.join(timeout_s)
             if self._thread.is_alive():
                 self.error = self.error or TimeoutError(f"writer thread still busy after {timeout_s} s")
@@ -426,7 +452,7 @@ class CanRecorder:
             self._fh.flush()
             os.fsync(self._fh.fileno())
             self._writer.stop()  # BLF: final header; ASC: end marker; closes the file
-        except (OSError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001 - reported in stats()/check(), like the thread's
             if self.error is None:
                 self.error = exc
         finally:

@@ -59,6 +59,10 @@ stream, written with one ``os.write`` (lzma releases the GIL while it
 compresses).  A full ring drops the row and counts it; nothing blocks the
 producer.  Crash safety: after SIGKILL, rows older than ``poll_s +
 flush_interval_s`` (0.6 s) plus the compression time are in the file.
+Over 10 kills at 1 kHz the newest row read back was at most 0.45 s old
+(``read_records``; 0.51 s through ``np.load``).  ``put`` costs 0.47-0.75 µs
+for 19 columns, 0.53-0.75 µs for 26; compression 11-17 µs a row, with the
+GIL released (benchmarks/bench_record.py).
 ``fsync`` runs at most every ``fsync_interval_s`` (1 s); after a power loss the
 header may count rows the disk does not have -- then ``np.load`` fails and
 :func:`read_records` still reads what is there.
@@ -214,6 +218,8 @@ class SignalWriter:
         self.capacity_rows = capacity_rows
         self._mask = capacity_rows - 1
         self._ring = bytearray(capacity_rows * self.row_bytes)
+        for i in range(0, len(self._ring), 4096):  # map every page now, not on the loop's first lap
+            self._ring[i] = 0
         self._head = 0
         self._tail = 0
         self.flush_interval_s = flush_interval_s
@@ -237,6 +243,7 @@ class SignalWriter:
         first = _stored_xz(self._npy_header(0))
         self._write(first)
         self._stop = threading.Event()
+        self._wake = threading.Event()  # set by stop and flush requests: no waiting for the poll
         self._flush_request = threading.Event()
         self._flush_done = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"signals-{self.path.name}", daemon=True)
@@ -347,7 +354,9 @@ class SignalWriter:
         last_fsync = mono()
         try:
             while True:
-                stopping = self._stop.wait(self.poll_s)
+                self._wake.wait(self.poll_s)
+                self._wake.clear()
+                stopping = self._stop.is_set()
                 now = mono()
                 requested = self._flush_request.is_set()
                 if stopping:
@@ -376,6 +385,7 @@ class SignalWriter:
             return False
         self._flush_done.clear()
         self._flush_request.set()
+        self._wake.set()
         return self._flush_done.wait(timeout_s) and self.error is None
 
     def check(self) -> None:
@@ -389,6 +399,7 @@ class SignalWriter:
         self.closed = True
         if self._thread.is_alive():
             self._stop.set()
+            self._wake.set()
             self._thread.join(timeout_s)
             if self._thread.is_alive():
                 self.error = self.error or TimeoutError(f"writer thread still busy after {timeout_s} s")

@@ -19,6 +19,17 @@ a complete record with the same layout (its own copy of ``config.yaml``), so
 ``summary.json["record"]`` links them (``session``, ``segment``, ``reason``,
 ``previous``).
 
+In a daemon (housekeeping thread, not the loop)::
+
+    rec = RecordDir.create(default_base("runs"), "control", config=cfg_dict, version=__version__)
+    ...                                   # open the writers on rec's paths
+    if armed_edge or rec.rotation_due(segment_interval_s):
+        ...                               # close the writers
+        rec = rec.rotate("arming" if armed_edge else "interval", **segment_summary)
+        ...                               # open the writers on the new paths
+        for r in enforce_retention(rec.base, max_total_bytes, keep=[rec.path]):
+            log.info("retention: removed %s (%d bytes)", r.path, r.bytes)
+
 Retention.  :func:`enforce_retention` removes whole records, oldest first,
 until the total size of everything under the base directory is within the
 limit, and returns what it removed for the journal.  It only ever removes
@@ -47,6 +58,7 @@ from runtime.recordio import Summary
 __all__ = [
     "RecordDir",
     "Removed",
+    "default_base",
     "record_dirs",
     "dir_size",
     "enforce_retention",
@@ -229,6 +241,16 @@ class RecordDir:
         self.summary.update(record={"next": nxt.path.name})
         self.close(**summary)
         return nxt
+
+
+def default_base(fallback: str | os.PathLike = "runs", env: Mapping[str, str] = os.environ) -> Path:
+    """Where records go: ``$STATE_DIRECTORY/records`` under systemd (``StateDirectory=``), else ``fallback``.
+
+    systemd may list several state directories separated by ``:``; the first is used.
+    """
+    state = env.get("STATE_DIRECTORY", "")
+    first = state.split(":")[0]
+    return Path(first) / "records" if first else Path(fallback)
 
 
 # --------------------------------------------------------------------------------------

@@ -96,6 +96,25 @@ def test_fd_frames_round_trip(tmp_path, ext):
     assert [(m.arbitration_id, bytes(m.data), m.is_fd) for m in back] == [(c, d, True) for _, c, d, _ in frames]
 
 
+@pytest.mark.parametrize("ext", FORMATS)
+def test_complete_log_after_every_flush(tmp_path, ext):
+    """While the recorder runs, each flush leaves a file python-can reads in full (BLF: header rewritten)."""
+    path = tmp_path / f"live{ext}"
+    frames = sample_frames(300, time.monotonic_ns())
+    rec = CanRecorder(path, flush_interval_s=5.0, poll_s=1.0)  # only the explicit flushes below
+    try:
+        for part in (frames[:100], frames[100:300]):
+            for f in part:
+                rec.put(*f)
+            assert rec.flush()
+            n = frames.index(part[-1]) + 1
+            back = log_reader(path)
+            assert [bytes(m.data) for m in back] == [d for _, _, d, _ in frames[:n]]
+            assert abs(back[0].timestamp - (frames[0][0] + rec.epoch_offset_ns) * 1e-9) < 1.5e-6
+    finally:
+        rec.close()
+
+
 def test_empty_recording_is_a_valid_log(tmp_path):
     for ext in FORMATS:
         path = tmp_path / f"empty{ext}"

@@ -4,12 +4,13 @@ from __future__ import annotations
 import datetime
 import json
 import time
+from pathlib import Path
 
 import pytest
 
 from runtime.config import load_config
 from runtime.configschema import to_dict
-from runtime.records import RecordDir, dir_size, enforce_retention, record_dirs
+from runtime.records import RecordDir, default_base, dir_size, enforce_retention, record_dirs
 
 from conftest import CONFIGS
 
@@ -105,3 +106,9 @@ def test_record_dirs_order_is_by_the_time_in_the_name(tmp_path):
     (early.path / "touched").write_text("x")  # a newer mtime does not make it younger
     assert record_dirs(tmp_path) == [early.path, late.path]
     assert record_dirs(tmp_path / "missing") == []
+
+
+def test_default_base_is_the_systemd_state_directory():
+    assert default_base("runs", env={}) == Path("runs")
+    assert default_base("runs", env={"STATE_DIRECTORY": "/var/lib/arcnn-hil:/var/lib/other"}) == \
+        Path("/var/lib/arcnn-hil/records")
