@@ -61,7 +61,10 @@ format      direction    channel        notes
                                         name (``arcnn0`` -> 0); Vector tools
 ``.asc``    Tx/Rx        number         as BLF; read back with
                                         ``relative_timestamp=False`` for epoch
-                                        times (python-can defaults to relative)
+                                        times (python-can defaults to relative);
+                                        the start is a local-time date line, so
+                                        read in another time zone the epoch
+                                        times shift by the difference
 ``.log``    T/R          name           candump ``-L``; can-utils read it
 ``.csv``    --           --             python-can's CSV: no channel, no
                                         direction (read back as Rx)
