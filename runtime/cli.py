@@ -38,10 +38,17 @@ def _parse_list(text: str, allowed: tuple, kind: type = str) -> list:
     return items
 
 
+def add_set_argument(sp) -> None:
+    """``--set KEY=VALUE`` (repeatable) beside every ``--config``; checked when the config is loaded."""
+    sp.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override one value of the configuration, e.g. --set plant.mass_kg=60 "
+                         "(dotted key, YAML value; repeatable, applied in order after the file)")
+
+
 def _load(args):
     from runtime.config import load_config
 
-    return load_config(args.config)
+    return load_config(args.config, sets=getattr(args, "sets", None) or ())
 
 
 def cmd_sim(args) -> int:
@@ -152,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     def with_config(sp):
         sp.add_argument("--config", "-c", default=None,
                         help="YAML configuration (default: configs/emulated-rig.yaml)")
+        add_set_argument(sp)
         return sp
 
     s = with_config(sub.add_parser("sim", help="closed loop in simulated time, table of results"))

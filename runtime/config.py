@@ -7,10 +7,9 @@ it touches a bus.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import yaml
 
 from drivers.bus import BusConfig
 from drivers.e2e import E2EConfig
@@ -25,6 +24,7 @@ from runtime.node import ControllerNodeConfig
 from runtime.supervisor import SupervisorConfig
 from runtime.timing import LoopConfig
 from runtime.trajectories import TrajectoryConfig
+from runtime.yamlsafe import apply_sets, read_config_mapping
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 CONFIG_DIR = PACKAGE_ROOT / "configs"
@@ -90,21 +90,16 @@ class Config:
                  "set sim.transport: direct for a delay-free idealised loop")
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None."""
+def load_config(path: str | Path | None = None, sets: Iterable[str] = ()) -> Config:
+    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None.
+
+    The file (and its ``extends:`` bases) goes through the hardened reader
+    (:mod:`runtime.yamlsafe`), then each ``KEY=VALUE`` of ``sets`` (``--set``)
+    is applied, and the result is validated as a whole: a ``--set`` value is
+    checked like the same value in the file.  Every error is a
+    :class:`ConfigError` with a one-line text.
+    """
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError("", f"cannot read config {path}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError("", f"{path}: not valid YAML: {exc}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError("", f"{path}: top level must be a mapping")
-    data = dict(data)
+    data = apply_sets(read_config_mapping(path), sets)
     data["source_path"] = str(path)
     return build(Config, data)

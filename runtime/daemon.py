@@ -346,8 +346,11 @@ def cmd_run(args) -> int:
 
 
 def register(sub) -> None:
+    from runtime.cli import add_set_argument
+
     def common(sp, controller=True):
         sp.add_argument("--config", "-c", default=None, help="YAML configuration")
+        add_set_argument(sp)
         sp.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: run)")
         sp.add_argument("--json", action="store_true", help="print the summary at exit as JSON")
         sp.add_argument("--verbose", "-v", action="store_true")
