@@ -98,3 +98,51 @@ def test_sim_json_is_stable_and_out_writes_signals_and_figures(tmp_path):
 def test_sim_rejects_unknown_controller(capsys):
     assert main(["sim", "--controller", "lqr"]) == EXIT_CONFIG
     assert "lqr" in capsys.readouterr().err
+
+
+# --set and extends: through load_config, typed and validated like the file
+
+
+def test_set_overrides_are_typed_and_validated_like_the_file():
+    rig = CONFIGS / "emulated-rig.yaml"
+    cfg = load_config(rig, sets=["plant.mass_kg=60", "controllers.arcnn.network.grid=[[-1, 0, 1], [-1, 1]]",
+                                 "trajectory.kind=sines"])
+    assert cfg.plant.mass_kg == 60.0 and isinstance(cfg.plant.mass_kg, float)
+    assert cfg.controllers.arcnn.network.grid == ((-1.0, 0.0, 1.0), (-1.0, 1.0))
+    assert cfg.trajectory.kind == "sines"
+    assert cfg.controllers.arcnn.k1 == load_config(rig).controllers.arcnn.k1
+    with pytest.raises(ConfigError) as info:
+        load_config(rig, sets=["plant.mass_kg=-60"])
+    assert info.value.key_path == "plant.mass_kg" and "allowed (0.0, 100000.0)" in str(info.value)
+    with pytest.raises(ConfigError) as info:
+        load_config(rig, sets=["controllers.arcnn.netwrk.width=1"])
+    assert info.value.key_path == "controllers.arcnn.netwrk" and "did you mean 'network'" in str(info.value)
+
+
+def test_an_overlay_is_the_base_plus_its_changes(tmp_path):
+    overlay = tmp_path / "heavy.yaml"
+    overlay.write_text(f"extends: {CONFIGS / 'emulated-rig.yaml'}\nname: heavy\nplant:\n  mass_kg: 60.0\n")
+    base, cfg = load_config(CONFIGS / "emulated-rig.yaml"), load_config(overlay)
+    assert cfg.name == "heavy" and cfg.plant.mass_kg == 60.0
+    # Everything else is the base's, sections merged key by key.
+    assert cfg.plant.valve_input_limit_v == base.plant.valve_input_limit_v == 10.0
+    assert cfg.controllers == base.controllers and cfg.sim == base.sim
+    assert cfg.source_path == str(overlay)
+
+
+def test_cli_set_and_extends_errors_are_one_line_with_the_key_path(tmp_path, capsys):
+    overlay = tmp_path / "o.yaml"
+    overlay.write_text(f"extends: {CONFIGS / 'emulated-rig.yaml'}\n")
+    assert main(["check-config", "--config", str(overlay), "--set", "plant.mass_kg=60",
+                 "--set", "loop.period_s=2.0e-3"]) == 0
+    assert "OK" in capsys.readouterr().out
+    # Inside a value the file gives: refused by the reader; inside a default: by the schema.
+    assert main(["check-config", "--config", str(overlay), "--set", "plant.valve_input_limit_v.x=1"]) == EXIT_CONFIG
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1
+    assert "plant.valve_input_limit_v.x: cannot set inside plant.valve_input_limit_v: it is a number" in err[0]
+    assert main(["check-config", "--config", str(overlay), "--set", "plant.mass_kg.x=1"]) == EXIT_CONFIG
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "plant.mass_kg: expected a number, got {'x': 1}" in err[0]
+    assert main(["check-config", "--config", str(overlay), "--json", "--set", "plant.mass_kg=60"]) == 0
+    assert json.loads(capsys.readouterr().out)["plant"]["mass_kg"] == 60.0

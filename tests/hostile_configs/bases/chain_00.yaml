@@ -1,0 +1,2 @@
+extends: chain_01.yaml
+name: chain-0

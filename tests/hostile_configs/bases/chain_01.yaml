@@ -1,0 +1,2 @@
+extends: chain_02.yaml
+name: chain-1

@@ -1,0 +1,2 @@
+extends: chain_03.yaml
+name: chain-2

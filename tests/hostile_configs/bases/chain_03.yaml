@@ -1,0 +1,2 @@
+extends: chain_04.yaml
+name: chain-3

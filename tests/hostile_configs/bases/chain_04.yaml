@@ -1,0 +1,2 @@
+extends: chain_05.yaml
+name: chain-4

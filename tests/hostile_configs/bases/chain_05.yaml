@@ -1,0 +1,2 @@
+extends: chain_06.yaml
+name: chain-5

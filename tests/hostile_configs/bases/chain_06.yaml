@@ -1,0 +1,2 @@
+extends: chain_07.yaml
+name: chain-6

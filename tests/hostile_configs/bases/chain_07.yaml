@@ -1,0 +1,2 @@
+extends: chain_08.yaml
+name: chain-7

@@ -1,0 +1,2 @@
+extends: chain_09.yaml
+name: chain-8

@@ -1,0 +1,2 @@
+extends: ../../../configs/emulated-rig.yaml
+name: chain-9

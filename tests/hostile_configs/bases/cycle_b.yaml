@@ -1,0 +1,2 @@
+extends: ../extends_cycle_a.yaml
+name: cycle-b

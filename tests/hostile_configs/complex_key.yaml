@@ -1,0 +1,4 @@
+name: rig
+plant:
+  ? [mass_kg, area1_m2]
+  : 40.0

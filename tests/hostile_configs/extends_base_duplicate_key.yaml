@@ -1,0 +1,2 @@
+extends: bases/duplicate.yaml
+name: rig

@@ -1,0 +1,2 @@
+extends: bases/syntax_error.yaml
+name: rig

@@ -1,0 +1,2 @@
+extends: bases/cycle_b.yaml
+name: cycle-a

@@ -1,0 +1,2 @@
+extends: /dev/zero
+name: rig

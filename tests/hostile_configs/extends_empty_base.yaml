@@ -1,0 +1,2 @@
+extends: [../../configs/emulated-rig.yaml, bases/empty.yaml]
+name: rig

@@ -1,0 +1,2 @@
+extends: bases/no-such-file.yaml
+name: rig

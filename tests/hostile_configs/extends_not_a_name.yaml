@@ -1,0 +1,2 @@
+extends: {file: base.yaml}
+name: rig

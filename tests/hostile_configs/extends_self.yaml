@@ -1,0 +1,2 @@
+extends: extends_self.yaml
+name: self

@@ -1,0 +1,2 @@
+name: rig
+plant: !include other.yaml

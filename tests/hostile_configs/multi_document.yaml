@@ -1,0 +1,3 @@
+name: rig
+---
+name: other

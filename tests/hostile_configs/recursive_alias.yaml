@@ -1,0 +1,4 @@
+name: rig
+plant: &p
+  mass_kg: 40.0
+  self: *p

@@ -1,0 +1,2 @@
+name: rig
+trajectory: &t [1, 2, *t]

@@ -1,0 +1,3 @@
+name: rig
+plant:
+  mass_kg: 40.0: 50.0

@@ -1,0 +1,3 @@
+name: rig
+plant:
+  mass_kg: *mass
