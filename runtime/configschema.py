@@ -239,7 +239,9 @@ def build(cls: type[T], data: Mapping[str, Any] | None, path: str = "", *, _dept
         if key not in fields:
             short = _short_key(key)
             close = difflib.get_close_matches(short, list(fields), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else f"; known keys: {', '.join(sorted(fields))}"
+            known = sorted(fields)
+            more = f" and {len(known) - 10} more" if len(known) > 12 else ""
+            hint = f"; did you mean {close[0]!r}?" if close else f"; known keys: {', '.join(known[:10] if more else known)}{more}"
             fail(_join(path, short), f"unknown key{hint}")
     kwargs = {}
     for name, f in fields.items():
