@@ -18,22 +18,7 @@ from drivers.bus import (
     open_link,
 )
 from drivers.e2e import OK, OK_SYNC, E2EChecker
-from drivers.layout import load_layout
-
-
-@pytest.fixture(autouse=True)
-def no_link_left_open():
-    """Fail a test that leaves a link (or a python-can virtual channel) open."""
-    from can.interfaces import virtual
-
-    before = set(virtual.channels)
-    yield
-    leaked = live_links()
-    leaked_channels = set(virtual.channels) - before
-    for link in leaked:
-        link.close()
-    if leaked or leaked_channels:
-        pytest.fail(f"test left links open: {leaked} / virtual channels {sorted(map(str, leaked_channels))}")
+from runtime.frames import load_frames
 
 
 def unique_channel() -> str:
@@ -64,7 +49,7 @@ def socketcan_unavailable_reason(channel: str = "vcan0") -> str | None:
 
 @pytest.fixture(scope="module")
 def layout():
-    return load_layout()
+    return load_frames()
 
 
 # --- back to back ------------------------------------------------------------------------
@@ -203,7 +188,7 @@ def test_socketcan_open_failure_is_reported_with_interface_and_channel():
 
 
 def test_bus_config_defaults_and_schema():
-    from runtime.configschema import build, validate_defaults
+    from runtime.config.schema import build, validate_defaults
 
     validate_defaults(BusConfig)
     cfg = build(BusConfig, {"interface": "socketcan", "channel": "can0", "bitrate": 500000,

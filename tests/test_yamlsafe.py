@@ -10,10 +10,10 @@ from typing import Optional
 import pytest
 import yaml
 
-from runtime import yamlsafe
 from runtime.cli import build_parser, main
-from runtime.configschema import ConfigError, build, excerpt, validate_defaults
-from runtime.yamlsafe import (
+from runtime.config import yamlsafe
+from runtime.config.schema import ConfigError, build, excerpt, validate_defaults
+from runtime.config.yamlsafe import (
     ConfigFileError,
     Limits,
     apply_sets,
@@ -491,10 +491,10 @@ def test_config_error_text_is_one_short_line():
     assert "\n" not in str(err) and len(str(err)) < 260
 
 
-def test_reader_module_depends_only_on_configschema_error():
+def test_reader_module_depends_only_on_the_config_error():
     source = Path(yamlsafe.__file__).read_text()
     imports = set(re.findall(r"^\s*(?:from|import) (\S+)", source, re.M))
     project = {m for m in imports if m.split(".")[0] in ("runtime", "drivers", "plant_emulator")}
-    assert project == {"runtime.configschema"}
-    assert "from runtime.configschema import ConfigError\n" in source
+    assert project == {"runtime.errors"}
+    assert "from runtime.errors import ConfigError\n" in source
 

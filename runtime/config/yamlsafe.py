@@ -16,7 +16,7 @@ What is refused, and why it is refused *before* the cost is paid:
   A UTF-8 byte-order mark at the start is accepted and dropped (editors on
   Windows write one); a UTF-16/32 one is refused with its own message;
 * nesting deeper than ``max_depth`` (32) levels, counted while composing, so
-  neither PyYAML nor :func:`runtime.configschema.build` ever recurses deeply;
+  neither PyYAML nor :func:`runtime.config.schema.build` ever recurses deeply;
 * duplicate keys (YAML says a key is unique; PyYAML silently keeps the last),
   with the line of the first occurrence; keys must be scalars;
 * aliases beyond ``max_aliases`` (100), aliases to the node that contains them
@@ -45,7 +45,7 @@ given to ``--config`` (and then ``configs/``), as without overlays.
 
 :func:`apply_sets` applies ``--set KEY=VALUE`` items (dotted key paths, values
 parsed by the same safe loader, so ``60`` is an int and ``[0, 1]`` a list).
-Keys are not checked here: :func:`runtime.configschema.build` refuses unknown
+Keys are not checked here: :func:`runtime.config.schema.build` refuses unknown
 ones with a did-you-mean and the full dotted key path.
 """
 from __future__ import annotations
@@ -64,7 +64,7 @@ from yaml.events import AliasEvent, MappingEndEvent, SequenceEndEvent
 from yaml.nodes import MappingNode, ScalarNode, SequenceNode
 from yaml.resolver import Resolver
 
-from runtime.configschema import ConfigError
+from runtime.errors import ConfigError
 
 try:  # libyaml scans and parses; composing stays in Python, where the limits live.
     from yaml._yaml import CParser as _Parser
@@ -564,7 +564,7 @@ def apply_sets(mapping: Mapping, sets: Iterable[str] = ()) -> dict:
     """``mapping`` with each ``KEY=VALUE`` of ``sets`` applied in order (a new dict; the input is not changed).
 
     Missing intermediate sections are created; a null section counts as empty
-    (as in :func:`runtime.configschema.build`); setting inside anything else
+    (as in :func:`runtime.config.schema.build`); setting inside anything else
     (a number, a list) is refused with the key path.
     """
     result = dict(mapping)

@@ -42,11 +42,12 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from runtime.errors import ConfigError, fail  # noqa: F401 - re-exported
+
 T = TypeVar("T")
 
 EXCERPT_CHARS = 60
 MAX_NESTING = 64
-_MESSAGE_CHARS = 240
 
 _repr = reprlib.Repr()
 _repr.maxlevel, _repr.maxlist, _repr.maxtuple, _repr.maxdict = 3, 6, 6, 4
@@ -74,20 +75,6 @@ def _short_key(key: Any) -> str:
     if isinstance(key, str) and key.isprintable() and " " not in key:
         return key if len(key) <= 40 else key[:39] + "…"
     return excerpt(key, 40)
-
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range."""
-
-    def __init__(self, key_path: str, message: str):
-        self.key_path = key_path
-        # One line and short whatever a caller formatted into it.
-        self.message = message = _short_text(str(message))
-        super().__init__(f"{key_path}: {message}" if key_path else message)
-
-
-def fail(key_path: str, message: str) -> typing.NoReturn:
-    raise ConfigError(key_path, message)
 
 
 def _join(path: str, key: str) -> str:
@@ -259,13 +246,8 @@ def build(cls: type[T], data: Mapping[str, Any] | None, path: str = "", *, _dept
         # Sections of drivers/ and plant_emulator/ raise their own ValueError
         # subclasses carrying ``key_path`` (they must not import runtime/).
         if hasattr(exc, "key_path"):
-            raise ConfigError(_join(path, exc.key_path), _short_text(getattr(exc, "message", str(exc)))) from None
-        raise ConfigError(path, _short_text(str(exc))) from None
-
-
-def _short_text(text: str) -> str:
-    text = " ".join(text.split())
-    return text if len(text) <= _MESSAGE_CHARS else text[: _MESSAGE_CHARS - 1] + "…"
+            raise ConfigError(_join(path, exc.key_path), getattr(exc, "message", str(exc))) from None
+        raise ConfigError(path, str(exc)) from None
 
 
 def validate_defaults(cls: type) -> None:
