@@ -103,8 +103,15 @@ def _key_pattern(key: str) -> re.Pattern:
     return re.compile(r"(^|\s)" + re.escape(key) + r"([.\[][^\s]*)?: ")
 
 
+@pytest.fixture(params=[L.__name__ for L in yamlsafe.LOADERS])
+def loader(request, monkeypatch):
+    """Each parser PyYAML offers here: libyaml's and the pure-Python one (a rig's PyYAML may lack libyaml)."""
+    monkeypatch.setattr(yamlsafe, "_Loader", getattr(yamlsafe, request.param))
+    return request.param
+
+
 @pytest.mark.parametrize("entry", ENTRIES)
-def test_hostile_config(entry, tmp_path, capsys, monkeypatch):
+def test_hostile_config(entry, loader, tmp_path, capsys, monkeypatch):
     cleanup = None
     if "generate" in entry:
         made = GENERATORS[entry["generate"]](tmp_path)
@@ -153,7 +160,7 @@ def test_every_corpus_file_has_an_expectation():
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("*.yaml")))
-def test_shipped_configs_read_as_safe_load_reads_them(name):
+def test_shipped_configs_read_as_safe_load_reads_them(name, loader):
     path = CONFIGS / name
     assert read_config_mapping(path) == yaml.safe_load(path.read_text(encoding="utf-8"))
 
@@ -170,7 +177,7 @@ def test_aliases_within_the_budget_expand_as_in_pyyaml():
     assert parse_text(text, "t") == yaml.safe_load(text)
 
 
-def test_billion_laughs_is_refused_early_in_little_memory():
+def test_billion_laughs_is_refused_early_in_little_memory(loader):
     path = CORPUS / "billion_laughs.yaml"
     tracemalloc.start()
     try:
@@ -393,7 +400,7 @@ def test_set_reaches_the_loader_of_every_subcommand(command, capsys):
 
 
 # --------------------------------------------------------------------------------------
-# configschema: excerpts, max_items, sorted_unique, nesting
+# runtime.config.schema: excerpts, max_items, sorted_unique, nesting
 
 
 def _shared_tree(levels=9, width=10):

@@ -66,16 +66,14 @@ from yaml.resolver import Resolver
 
 from runtime.errors import ConfigError
 
-try:  # libyaml scans and parses; composing stays in Python, where the limits live.
-    from yaml._yaml import CParser as _Parser
+from yaml.parser import Parser
+from yaml.reader import Reader
+from yaml.scanner import Scanner
 
-    _C_PARSER = True
-except ImportError:  # pragma: no cover - PyYAML built without libyaml
-    from yaml.parser import Parser as _Parser
-    from yaml.reader import Reader as _Reader
-    from yaml.scanner import Scanner as _Scanner
-
-    _C_PARSER = False
+try:  # libyaml scans and parses (4x faster); composing stays in Python, where the limits live.
+    from yaml._yaml import CParser
+except ImportError:  # PyYAML built without libyaml: the pure-Python parser, same limits
+    CParser = None
 
 MAX_BYTES = 1 << 20
 MAX_DEPTH = 32
@@ -291,24 +289,35 @@ _BoundedConstructor.add_constructor("tag:yaml.org,2002:int", _BoundedConstructor
 _BoundedConstructor.add_constructor("tag:yaml.org,2002:float", _BoundedConstructor.construct_yaml_float)
 
 
-if _C_PARSER:
-    class _Loader(_BoundedComposer, _Parser, _BoundedConstructor, Resolver):
+class _PyLoader(Reader, Scanner, Parser, _BoundedComposer, _BoundedConstructor, Resolver):
+    c_parser = False
+
+    def __init__(self, text: str, limits: Limits, base_path: list[str]):
+        Reader.__init__(self, text)
+        Scanner.__init__(self)
+        Parser.__init__(self)
+        Composer.__init__(self)
+        _BoundedConstructor.__init__(self)
+        Resolver.__init__(self)
+        self._init_limits(limits, base_path)
+
+
+if CParser is not None:
+    class _CLoader(_BoundedComposer, CParser, _BoundedConstructor, Resolver):
+        c_parser = True
+
         def __init__(self, text: str, limits: Limits, base_path: list[str]):
-            _Parser.__init__(self, text)
+            CParser.__init__(self, text)
             Composer.__init__(self)
             _BoundedConstructor.__init__(self)
             Resolver.__init__(self)
             self._init_limits(limits, base_path)
-else:  # pragma: no cover
-    class _Loader(_Reader, _Scanner, _Parser, _BoundedComposer, _BoundedConstructor, Resolver):
-        def __init__(self, text: str, limits: Limits, base_path: list[str]):
-            _Reader.__init__(self, text)
-            _Scanner.__init__(self)
-            _Parser.__init__(self)
-            Composer.__init__(self)
-            _BoundedConstructor.__init__(self)
-            Resolver.__init__(self)
-            self._init_limits(limits, base_path)
+
+    _Loader: type = _CLoader
+else:  # pragma: no cover - depends on how PyYAML was built
+    _CLoader = None
+    _Loader = _PyLoader
+LOADERS = tuple(cls for cls in (_CLoader, _PyLoader) if cls is not None)
 
 
 _EMPTY = object()
@@ -320,7 +329,7 @@ def _offset_to_line_col(data: bytes, offset: int) -> tuple[int, int]:
     return line, offset - (data.rfind(b"\n", 0, offset) + 1) + 1
 
 
-def _yaml_error(exc: yaml.YAMLError, name: str, text: str) -> ConfigFileError:
+def _yaml_error(exc: yaml.YAMLError, name: str, text: str, c_parser: bool) -> ConfigFileError:
     if isinstance(exc, yaml.MarkedYAMLError):
         mark = exc.problem_mark or exc.context_mark
         problem = exc.problem or exc.context or "not valid YAML"
@@ -330,7 +339,7 @@ def _yaml_error(exc: yaml.YAMLError, name: str, text: str) -> ConfigFileError:
         return ConfigFileError(_where(name, mark), "", problem)
     if isinstance(exc, yaml.reader.ReaderError):
         # The C reader counts bytes of the UTF-8 text, the Python one characters.
-        offset = exc.position if _C_PARSER else len(text[: exc.position].encode())
+        offset = exc.position if c_parser else len(text[: exc.position].encode())
         line, col = _offset_to_line_col(text.encode(), offset)
         char = exc.character
         what = f"#x{char:04x}" if isinstance(char, int) else excerpt(char, 12)
@@ -338,14 +347,19 @@ def _yaml_error(exc: yaml.YAMLError, name: str, text: str) -> ConfigFileError:
     return ConfigFileError(name, "", f"not valid YAML: {exc}")
 
 
-def parse_text(text: str, name: str, limits: Limits = Limits(), *, base_path: Iterable[str] = ()) -> Any:
+def parse_text(text: str, name: str, limits: Limits = Limits(), *, base_path: Iterable[str] = (),
+               loader: type | None = None) -> Any:
     """One YAML document of ``text`` under ``limits``; :data:`_EMPTY` for no document at all.
 
     ``base_path``: the key path the document will sit under (a ``--set``
     value), for the depth limit and for the key paths in messages.
+    ``loader``: one of :data:`LOADERS` (default: libyaml's parser if PyYAML has it).
     """
-    loader = _Loader(text, limits, [_key_text(p) for p in base_path])
+    loader_cls = loader or _Loader
+    loader = None
     try:
+        # The pure-Python reader checks every character when it is made.
+        loader = loader_cls(text, limits, [_key_text(p) for p in base_path])
         node = loader.get_single_node()
         if node is None:
             return _EMPTY
@@ -353,11 +367,12 @@ def parse_text(text: str, name: str, limits: Limits = Limits(), *, base_path: It
     except _Refused as exc:
         raise ConfigFileError(_where(name, exc.mark), exc.key_path, exc.message) from None
     except yaml.YAMLError as exc:
-        raise _yaml_error(exc, name, text) from None
+        raise _yaml_error(exc, name, text, loader_cls.c_parser) from None
     except RecursionError:  # cannot happen under max_depth; a traceback must not either
         raise ConfigFileError(name, "", "nested too deeply") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 # --------------------------------------------------------------------------------------

@@ -137,11 +137,11 @@
 # --- YAML syntax: one line FILE:LINE:COL: problem ------------------------------
 - file: syntax_unclosed_flow.yaml
   exit: 2
-  message: "did not find expected ',' or ']'"
+  message: "expected ',' or ']'"
   where: "syntax_unclosed_flow.yaml:4:"
 - file: syntax_bad_indent.yaml
   exit: 2
-  message: "did not find expected key"
+  message: "(while parsing a block mapping at line 1)"
   where: "syntax_bad_indent.yaml:4:"
 - file: syntax_mapping_in_scalar.yaml
   exit: 2
@@ -221,7 +221,7 @@
   message: "is a directory"
 - file: extends_base_syntax_error.yaml
   exit: 2
-  message: "did not find expected ',' or ']'"
+  message: "expected ',' or ']'"
   where: "bases/syntax_error.yaml:3:"
 - file: extends_empty_base.yaml
   exit: 2
@@ -271,7 +271,7 @@
 - file: set_target.yaml
   args: [--set, "plant.mass_kg=[1,"]
   exit: 2
-  message: "did not find expected node content"
+  message: "node content"
 - file: set_target.yaml
   args: [--set, "plant.mas_kg=60"]
   exit: 2
