@@ -62,15 +62,14 @@ from yaml.composer import Composer
 from yaml.constructor import SafeConstructor
 from yaml.events import AliasEvent, MappingEndEvent, SequenceEndEvent
 from yaml.nodes import MappingNode, ScalarNode, SequenceNode
+from yaml.parser import Parser
+from yaml.reader import Reader
 from yaml.resolver import Resolver
+from yaml.scanner import Scanner
 
 from runtime.errors import ConfigError
 
-from yaml.parser import Parser
-from yaml.reader import Reader
-from yaml.scanner import Scanner
-
-try:  # libyaml scans and parses (4x faster); composing stays in Python, where the limits live.
+try:  # libyaml scans and parses; composing stays in Python, where the limits live.
     from yaml._yaml import CParser
 except ImportError:  # PyYAML built without libyaml: the pure-Python parser, same limits
     CParser = None
