@@ -186,10 +186,10 @@ def test_billion_laughs_is_refused_early_in_little_memory(loader):
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    # Refused at the first level over 10^5 values (lol5, line 8 of 13): the
+    # Refused at the first level over 2·10^4 values (lol4, line 7 of 13): the
     # rest of the file is never composed.  Measured peak 67 KiB (the read
-    # buffer and a few thousand nodes).
-    assert ":8:" in str(info.value) and "lol5" in str(info.value)
+    # buffer and a few hundred nodes).
+    assert ":7:" in str(info.value) and "lol4" in str(info.value)
     assert peak < 134 << 10, peak
 
 

@@ -21,8 +21,9 @@ What is refused, and why it is refused *before* the cost is paid:
   with the line of the first occurrence; keys must be scalars;
 * aliases beyond ``max_aliases`` (100), aliases to the node that contains them
   (recursive structures), and documents whose size *with aliases expanded* is
-  over ``max_nodes`` (100 000): a "billion laughs" file is refused after
-  composing its first few kilobytes, and no expanded value is ever printed;
+  over ``max_nodes`` (20 000; the shipped configurations have 110 to 150): a
+  "billion laughs" file is refused after composing its first few kilobytes,
+  and no expanded value is ever printed;
 * merge keys (``<<: *base``): refused with a pointer to ``extends:``, which is
   this project's way to share settings (their override rules and a merge of
   merges are not worth the surprises);
@@ -76,7 +77,7 @@ except ImportError:  # PyYAML built without libyaml: the pure-Python parser, sam
 
 MAX_BYTES = 1 << 20
 MAX_DEPTH = 32
-MAX_NODES = 100_000
+MAX_NODES = 20_000
 MAX_ALIASES = 100
 MAX_EXTENDS = 8
 MAX_FILES = 32

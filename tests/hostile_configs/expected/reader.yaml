@@ -79,15 +79,15 @@
 # --- aliases -------------------------------------------------------------------
 - file: billion_laughs.yaml
   exit: 2
-  message: "expands to more than 100000 values"
-  key: lol5
+  message: "expands to more than 20000 values"
+  key: lol4
 - file: billion_laughs_in_value.yaml
   exit: 2
-  message: "expands to more than 100000 values"
-  key: "name[5]"
+  message: "expands to more than 20000 values"
+  key: "name[4]"
 - file: billion_laughs_mappings.yaml
   exit: 2
-  message: "expands to more than 100000 values"
+  message: "expands to more than 20000 values"
 - file: recursive_alias.yaml
   exit: 2
   message: "recursive structure"
