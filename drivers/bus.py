@@ -13,6 +13,12 @@ Per-interface arguments (python-can 4.6; checked in its source):
   a deep copy into each receiver's queue and, with a bounded queue
   (``kwargs: {rx_queue_size: N}``), blocks up to the timeout and then raises
   — hence the mandatory send timeout.
+* ``arcnn_inproc`` (:mod:`drivers.inproc`, our own, registered through the
+  ``can.interface`` entry point): treated like ``virtual`` (no bitrate, FD
+  as ``protocol``, same ``rx_queue_size`` kwarg).  Its python-can filters
+  act on delivery, but it is not in :data:`KERNEL_FILTERING`: the link's
+  frozenset lookup is cheaper than python-can filter dicts, and in lockstep
+  nearly every frame is wanted.
 * ``udp_multicast``: no bitrate; ``fd`` defaults to **True** there, so it is
   always passed explicitly; ``receive_own_messages=True`` raises
   ``NotImplementedError`` (refused in :class:`BusConfig`); a bus receives its
@@ -47,6 +53,7 @@ from typing import Any
 import can
 
 from drivers import BusLoadError, BusOpenError, DriverConfigError, LayoutError
+from drivers.inproc import INPROC_INTERFACE
 
 __all__ = [
     "BusConfig",
@@ -57,13 +64,17 @@ __all__ = [
     "check_bus_load",
     "live_links",
     "INTERFACES",
+    "INPROC_INTERFACE",
 ]
 
-#: Interface names python-can knows (``can.interfaces.VALID_INTERFACES``).
+#: Interface names python-can knows (``can.interfaces.VALID_INTERFACES``); includes
+#: ``arcnn_inproc`` once this package is installed (its entry point is read there).
 INTERFACES: tuple[str, ...] = tuple(sorted(can.interfaces.VALID_INTERFACES))
 
 # Interfaces whose constructor ignores (or has no) bitrate argument.
-_NO_BITRATE = frozenset({"virtual", "udp_multicast", "socketcan"})
+_NO_BITRATE = frozenset({"virtual", INPROC_INTERFACE, "udp_multicast", "socketcan"})
+# In-process interfaces: FD is a ``protocol`` argument, there is no ``fd``.
+_IN_PROCESS = frozenset({"virtual", INPROC_INTERFACE})
 # Frames recv() skips after its deadline before giving up (bounds a flood of foreign IDs).
 _MAX_SKIP = 256
 _RESERVED_KWARGS = frozenset({
@@ -129,7 +140,7 @@ def _bus_kwargs(cfg: BusConfig, can_filters: list | None) -> dict[str, Any]:
     }
     if can_filters is not None:
         kw["can_filters"] = can_filters
-    if cfg.interface == "virtual":
+    if cfg.interface in _IN_PROCESS:
         if cfg.fd:
             kw["protocol"] = can.CanProtocol.CAN_FD
     else:

@@ -1,4 +1,4 @@
-"""CanLink over python-can (drivers/bus.py): virtual back to back, socketcan on vcan0, bus load."""
+"""CanLink over python-can (drivers/bus.py): virtual and arcnn_inproc back to back, socketcan on vcan0, bus load."""
 from __future__ import annotations
 
 import socket
@@ -23,13 +23,15 @@ from drivers.layout import load_layout
 
 @pytest.fixture(autouse=True)
 def no_link_left_open():
-    """Fail a test that leaves a link (or a python-can virtual channel) open."""
+    """Fail a test that leaves a link (or a virtual / arcnn_inproc channel) open."""
     from can.interfaces import virtual
 
-    before = set(virtual.channels)
+    from drivers import inproc
+
+    before = set(virtual.channels) | set(inproc.channels)
     yield
     leaked = live_links()
-    leaked_channels = set(virtual.channels) - before
+    leaked_channels = (set(virtual.channels) | set(inproc.channels)) - before
     for link in leaked:
         link.close()
     if leaked or leaked_channels:
@@ -134,14 +136,16 @@ class BackToBackVirtual:
             assert seen == [(0x100 + i, bytes([i])) for i in range(5)]
 
 
-class TestBackToBackVirtual(BackToBackVirtual):
+class InProcessBackToBack(BackToBackVirtual):
+    """The back-to-back tests plus those only in-process interfaces can run."""
+
     def test_send_timeout_is_honoured(self):
         ch = unique_channel()
-        with open_link(BusConfig(channel=ch)) as tx, \
-                open_link(BusConfig(channel=ch, kwargs={"rx_queue_size": 1})) as rx:
+        with open_link(BusConfig(interface=self.INTERFACE, channel=ch)) as tx, \
+                open_link(BusConfig(interface=self.INTERFACE, channel=ch, kwargs={"rx_queue_size": 1})) as rx:
             assert tx.send(0x100, b"\x00", timeout_s=0.05)  # fills rx's queue
             t0 = time.monotonic()
-            assert tx.send(0x100, b"\x01", timeout_s=0.05) is False  # VirtualBus blocks, then raises
+            assert tx.send(0x100, b"\x01", timeout_s=0.05) is False  # the bus blocks, then raises
             elapsed = time.monotonic() - t0
             assert 0.04 <= elapsed < 0.5
             assert tx.tx_errors == 1 and tx.tx_frames == 1
@@ -153,9 +157,9 @@ class TestBackToBackVirtual(BackToBackVirtual):
 
     def test_error_and_remote_frames_are_skipped_and_counted(self):
         ch = unique_channel()
-        raw = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+        raw = can.Bus(interface=self.INTERFACE, channel=ch, ignore_config=True)
         try:
-            with open_link(BusConfig(channel=ch)) as rx:
+            with open_link(BusConfig(interface=self.INTERFACE, channel=ch)) as rx:
                 raw.send(can.Message(is_error_frame=True, arbitration_id=0x20000004, is_extended_id=True))
                 raw.send(can.Message(arbitration_id=0x181, is_remote_frame=True, is_extended_id=False))
                 raw.send(can.Message(arbitration_id=0x181, is_extended_id=True, data=b"\x01"))
@@ -166,17 +170,27 @@ class TestBackToBackVirtual(BackToBackVirtual):
             raw.shutdown()
 
     def test_send_and_recv_on_a_closed_link_do_not_raise(self):
-        link = open_link(BusConfig(channel=unique_channel()))
+        link = open_link(BusConfig(interface=self.INTERFACE, channel=unique_channel()))
         link.close()
         link.close()  # idempotent
         assert link.send(0x100, b"") is False and link.tx_errors == 1
         assert link.recv(0.01) is None and link.rx_errors == 1
 
     def test_the_leak_fixture_sees_open_links(self):
-        link = open_link(BusConfig(channel=unique_channel()))
+        link = open_link(BusConfig(interface=self.INTERFACE, channel=unique_channel()))
         assert link in live_links()
         link.close()
         assert link not in live_links()
+
+
+class TestBackToBackVirtual(InProcessBackToBack):
+    INTERFACE = "virtual"
+
+
+class TestBackToBackInproc(InProcessBackToBack):
+    """The same node-level tests on our own in-process bus (drivers/inproc.py)."""
+
+    INTERFACE = "arcnn_inproc"
 
 
 class TestBackToBackSocketcan(BackToBackVirtual):
@@ -250,12 +264,18 @@ def test_args_passed_to_python_can(monkeypatch):
     with pytest.raises(BusOpenError):
         open_link(BusConfig(interface="socketcan", channel="x"), rx_ids=[0x181])
     assert seen["can_filters"] == [{"can_id": 0x181, "can_mask": 0x7FF, "extended": False}]
-    for interface in ("virtual", "udp_multicast", "socketcan"):
+    for interface in ("virtual", "arcnn_inproc", "udp_multicast", "socketcan"):
         seen.clear()
         with pytest.raises(BusOpenError):
             open_link(BusConfig(interface=interface, channel="x"))
         assert "bitrate" not in seen and "data_bitrate" not in seen
-        assert ("fd" in seen) == (interface != "virtual")  # udp_multicast defaults to fd=True otherwise
+        # udp_multicast defaults to fd=True otherwise; the in-process buses take FD as protocol
+        assert ("fd" in seen) == (interface not in ("virtual", "arcnn_inproc"))
+    for interface in ("virtual", "arcnn_inproc"):
+        seen.clear()
+        with pytest.raises(BusOpenError):
+            open_link(BusConfig(interface=interface, channel="x", fd=True))
+        assert seen["protocol"] is can.CanProtocol.CAN_FD and "fd" not in seen
 
 
 def test_open_failures_become_bus_open_error():
@@ -297,11 +317,13 @@ def test_bus_load_above_the_limit_is_refused(layout):
     assert check_bus_load(layout, BusConfig(bitrate=500_000, bus_load_limit_pct=90)) == pytest.approx(86.54)
 
 
-def test_drain_reads_past_foreign_frames():
+@pytest.mark.parametrize("interface", ["virtual", "arcnn_inproc"])
+def test_drain_reads_past_foreign_frames(interface):
     """python-can's software filter makes recv(0) return None at a filtered frame;
     the link must keep reading the wanted frames queued behind it."""
     ch = unique_channel()
-    with open_link(BusConfig(channel=ch)) as tx, open_link(BusConfig(channel=ch), rx_ids=[0x181, 0x182]) as rx:
+    cfg = BusConfig(interface=interface, channel=ch)
+    with open_link(cfg) as tx, open_link(cfg, rx_ids=[0x181, 0x182]) as rx:
         for can_id in (0x701, 0x181, 0x702, 0x701, 0x182):
             assert tx.send(can_id, bytes(8))
         got = []

@@ -1,0 +1,347 @@
+"""``arcnn_inproc``: a project-owned in-process CAN bus, a python-can interface.
+
+Registered through the ``can.interface`` entry point (pyproject.toml), so
+``can.Bus(interface="arcnn_inproc", channel="x")`` opens it like any other
+interface and ``can.interfaces.VALID_INTERFACES`` lists it once the package is
+installed (``pip install -e .``).
+
+Semantics are those of python-can's ``virtual`` for what this project uses:
+
+* channels are names (any hashable) within one process; every *other* bus on
+  the channel receives each frame sent, the sender only with
+  ``receive_own_messages=True`` (its echo has ``is_rx=False``);
+* ``rx_queue_size`` 0 (default) is an unbounded receive queue; N > 0 bounds it,
+  and :meth:`InProcessBus.send` then waits up to ``timeout`` for room and
+  raises :class:`can.CanOperationError` (as ``VirtualBus`` does) if some
+  receiver still had none.  The frame is delivered to the others all the same;
+* each receiver gets its own :class:`can.Message` with its own ``bytearray``
+  copy of the data; ``channel`` is the channel name;
+* a closed bus raises :class:`can.CanOperationError` on send and recv.
+
+What it does differently, and why (the lockstep simulation sends 4 and reads
+8 frames a cycle through this path; VirtualBus spends ~40 µs a cycle on it):
+
+* **No ``copy.deepcopy``.**  The per-receiver copy is built slot by slot on
+  ``Message.__new__`` (about 0.3 µs against 4 µs).
+* **No exception for an empty poll.**  The receive queue is a
+  ``collections.deque``; ``recv(0)`` on an empty queue is two attribute loads
+  and returns None.  ``queue.Queue.get`` raises and catches ``queue.Empty``.
+* **No clock on the fast path.**  ``recv`` is overridden: ``BusABC.recv``
+  calls ``time.time()`` on every call, and again after a filtered-out frame.
+  Here ``time.monotonic()`` is read only when a call has to wait (timeout > 0
+  and the queue empty, or a bounded queue full).  The receive timestamp is the
+  *sender's* ``Message.timestamp`` (``preserve_timestamps=True``, the default;
+  ``VirtualBus`` overwrites it with ``time.time()`` unless asked not to).
+  ``preserve_timestamps=False`` stamps each send with ``timestamp_clock()``
+  (default ``time.time``, i.e. virtual's behaviour) for users who want a
+  receipt time in the message; this project stamps receipt in
+  ``drivers.bus.CanLink`` with its own (possibly simulated) clock instead.
+* **Filters act on delivery**, like kernel or adapter filters: a frame that
+  matches none of a receiver's ``can_filters`` is never queued for it (the
+  sender's thread tests it), so it takes no queue room and ``recv(0)`` returns
+  the next *wanted* frame instead of None.  Frames already queued when
+  :meth:`~can.BusABC.set_filters` changes the filters stay queued (as in a
+  socket buffer).  Match rule as ``BusABC._matches_filters``.
+* **Sends never block forever.**  ``timeout=None`` on a full bounded queue
+  waits at most ``max_send_timeout`` (default 1 s), then raises.  The timeout
+  is one deadline for the whole send, not one per receiver as in VirtualBus.
+* ``recv`` does not log each frame at python-can's level 9.
+
+Threads: one sending and one reading thread per bus (several buses of a
+channel may send from their own threads at once).  The wake-up protocol
+without a lock on the fast path is explained in :meth:`InProcessBus.send`.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Hashable
+from typing import Any
+
+from can import CanOperationError, Message
+from can.bus import BusABC, CanProtocol
+
+__all__ = ["INPROC_INTERFACE", "InProcessBus", "channels"]
+
+#: The python-can interface name (``[project.entry-points."can.interface"]``).
+INPROC_INTERFACE = "arcnn_inproc"
+
+_new_message = Message.__new__
+_monotonic = time.monotonic
+
+
+class _Channel:
+    """The buses on one channel name; ``members`` is replaced, never mutated,
+    so a sender iterates a snapshot without taking a lock."""
+
+    __slots__ = ("name", "members")
+
+    def __init__(self, name: Hashable):
+        self.name = name
+        self.members: tuple[InProcessBus, ...] = ()
+
+
+#: Open channels by name (tests look here to see that shutdown left nothing behind).
+channels: dict[Hashable, _Channel] = {}
+_channels_lock = threading.Lock()
+
+
+def _compile_filters(filters) -> tuple[tuple[int, int, bool | None], ...] | None:
+    """``can_filters`` dicts -> ``(can_id & mask, mask, extended or None)`` tuples; None accepts all."""
+    if not filters:
+        return None
+    return tuple(
+        (int(f["can_id"]) & int(f["can_mask"]), int(f["can_mask"]), f.get("extended"))
+        for f in filters
+    )
+
+
+def _accepts(accept: tuple[tuple[int, int, bool | None], ...], can_id: int, extended: bool) -> bool:
+    for masked_id, mask, ext in accept:
+        if (ext is None or ext == extended) and can_id & mask == masked_id:
+            return True
+    return False
+
+
+class InProcessBus(BusABC):
+    """A CAN bus between threads of one process (interface ``arcnn_inproc``).
+
+    :param channel: any hashable; buses with equal channels see each other's frames.
+    :param receive_own_messages: also queue this bus's own frames (``is_rx=False``).
+    :param rx_queue_size: 0 unbounded; N > 0: at most N frames wait, senders wait then raise.
+    :param preserve_timestamps: True (default): the receiver sees the sent
+        message's ``timestamp``; False: ``timestamp_clock()`` at send.
+    :param timestamp_clock: the clock for ``preserve_timestamps=False`` (seconds).
+    :param max_send_timeout: the longest any send waits for room (also for ``timeout=None``).
+    :param protocol: reported by :attr:`protocol`; ``fd=True`` means ``CanProtocol.CAN_FD``.
+        Like ``virtual``, the bus carries classic and FD frames either way.
+    :param can_filters: python-can filters, applied on delivery (see the module doc).
+    :param kwargs: other interfaces' arguments (``bitrate``, ...) are accepted and ignored, as by ``virtual``.
+    """
+
+    def __init__(
+        self,
+        channel: Hashable = "channel-0",
+        can_filters=None,
+        receive_own_messages: bool = False,
+        rx_queue_size: int = 0,
+        preserve_timestamps: bool = True,
+        timestamp_clock: Callable[[], float] = time.time,
+        max_send_timeout: float = 1.0,
+        protocol: CanProtocol = CanProtocol.CAN_20,
+        fd: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        rx_queue_size = int(rx_queue_size)
+        if rx_queue_size < 0:
+            raise ValueError(f"rx_queue_size must be >= 0, got {rx_queue_size}")
+        if not max_send_timeout > 0:
+            raise ValueError(f"max_send_timeout must be > 0 s, got {max_send_timeout}")
+        self.channel_id = channel
+        self.channel_info = f"In-process bus channel {channel!r}"
+        self.receive_own_messages = bool(receive_own_messages)
+        self.preserve_timestamps = bool(preserve_timestamps)
+        self._timestamp_clock = timestamp_clock
+        self.max_send_timeout = float(max_send_timeout)
+        self._can_protocol = CanProtocol.CAN_FD if fd and protocol is CanProtocol.CAN_20 else protocol
+        self._maxlen = rx_queue_size
+        self._queue: deque[Message] = deque()
+        self._lock = threading.Lock()
+        self._not_empty = threading.Condition(self._lock)
+        self._not_full = threading.Condition(self._lock)
+        self._rx_waiting = False  # the reader is (about to be) in _not_empty.wait
+        self._tx_waiting = 0      # senders in _not_full.wait
+        self._accept: tuple | None = None
+        self._open = False
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+        with _channels_lock:
+            ch = channels.get(channel)
+            if ch is None:
+                ch = channels[channel] = _Channel(channel)
+            ch.members = (*ch.members, self)
+        self._channel = ch
+        self._open = True
+
+    # -- filters ------------------------------------------------------------------------
+
+    def _apply_filters(self, filters) -> None:
+        # One attribute assignment: a sender on another thread sees the old or the new tuple.
+        self._accept = _compile_filters(filters)
+
+    # -- send ---------------------------------------------------------------------------
+
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        """Queue a copy of ``msg`` for every other bus on the channel (and this one if
+        ``receive_own_messages``).
+
+        Unbounded queues: append, then wake the reader only if it said it is
+        waiting.  The reader sets ``_rx_waiting`` under its lock *before* it
+        looks at the queue a last time, so either it sees the frame or we see
+        the flag; when we see it, taking the lock waits until the reader is
+        inside ``wait`` (which releases the lock), so the notify is not lost.
+
+        Bounded queues: the capacity check and append are under the receiver's
+        lock (several senders); if full, wait for room until one deadline for
+        the whole send (``timeout``, None = ``max_send_timeout``, capped by it),
+        then raise :class:`can.CanOperationError` naming how many receivers
+        missed the frame.
+        """
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        timestamp = msg.timestamp if self.preserve_timestamps else self._timestamp_clock()
+        can_id = msg.arbitration_id
+        extended = msg.is_extended_id
+        data = msg.data
+        name = self.channel_id
+        deadline = None
+        missed = 0
+        for rx in self._channel.members:
+            if rx is self:
+                if not self.receive_own_messages:
+                    continue
+                is_rx = False
+            else:
+                is_rx = True
+            accept = rx._accept
+            if accept is not None and not _accepts(accept, can_id, extended):
+                continue
+            copy = _new_message(Message)
+            copy.timestamp = timestamp
+            copy.arbitration_id = can_id
+            copy.is_extended_id = extended
+            copy.is_remote_frame = msg.is_remote_frame
+            copy.is_error_frame = msg.is_error_frame
+            copy.channel = name
+            copy.dlc = msg.dlc
+            copy.data = bytearray(data)
+            copy.is_fd = msg.is_fd
+            copy.is_rx = is_rx
+            copy.bitrate_switch = msg.bitrate_switch
+            copy.error_state_indicator = msg.error_state_indicator
+            if not rx._maxlen:
+                rx._queue.append(copy)
+                if rx._rx_waiting:
+                    rx._wake_reader()
+            elif not rx._offer(copy):
+                if deadline is None:
+                    wait = self.max_send_timeout if timeout is None else min(max(timeout, 0.0), self.max_send_timeout)
+                    deadline = _monotonic() + wait
+                if not rx._put_before(copy, deadline):
+                    missed += 1
+        if missed:
+            raise CanOperationError(
+                f"Could not send message to {missed} recipient(s) on channel {name!r}: receive queue full")
+
+    def _wake_reader(self) -> None:
+        with self._lock:
+            self._not_empty.notify()
+
+    def _offer(self, msg: Message) -> bool:
+        """Append to this (bounded) queue if there is room; never waits."""
+        with self._lock:
+            if len(self._queue) >= self._maxlen:
+                return False
+            self._queue.append(msg)
+            if self._rx_waiting:
+                self._not_empty.notify()
+            return True
+
+    def _put_before(self, msg: Message, deadline: float) -> bool:
+        """Wait until ``deadline`` (monotonic s) for room in this bounded queue; True if queued.
+
+        A receiver shut down meanwhile counts as delivered (it left the bus).
+        """
+        q = self._queue
+        with self._lock:
+            self._tx_waiting += 1  # before the re-check: see recv
+            try:
+                while len(q) >= self._maxlen and self._open:
+                    left = deadline - _monotonic()
+                    if left <= 0:
+                        return False
+                    self._not_full.wait(left)
+            finally:
+                self._tx_waiting -= 1
+            if self._open:
+                q.append(msg)
+                if self._rx_waiting:
+                    self._not_empty.notify()
+            return True
+
+    # -- receive ------------------------------------------------------------------------
+
+    def recv(self, timeout: float | None = None) -> Message | None:
+        """The next queued frame, or None after ``timeout`` s (0 polls; None waits for ever).
+
+        Overrides ``BusABC.recv``: filters were applied on delivery, so there is
+        nothing to skip, and no clock is read unless the call has to wait.
+        Raises :class:`can.CanOperationError` on a closed bus.
+        """
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        q = self._queue
+        if q:
+            msg = q.popleft()  # one reader: the queue cannot have emptied since the test
+            if self._tx_waiting:
+                self._wake_senders()
+            return msg
+        if timeout is not None and timeout <= 0:
+            return None
+        return self._wait_recv(timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        # The BusABC hook, for callers that use it directly; recv does not go through it.
+        return self.recv(timeout), True
+
+    def _wake_senders(self) -> None:
+        with self._lock:
+            self._not_full.notify_all()
+
+    def _wait_recv(self, timeout: float | None) -> Message | None:
+        q = self._queue
+        with self._lock:
+            self._rx_waiting = True  # before the last look at the queue: see send
+            try:
+                if not q:
+                    end = None if timeout is None else _monotonic() + timeout
+                    while not q and self._open:
+                        if end is None:
+                            self._not_empty.wait()
+                        else:
+                            left = end - _monotonic()
+                            if left <= 0:
+                                return None
+                            self._not_empty.wait(left)
+            finally:
+                self._rx_waiting = False
+            if not self._open:
+                raise CanOperationError("Bus closed while waiting to receive")
+            msg = q.popleft()
+            if self._tx_waiting:
+                self._not_full.notify_all()
+            return msg
+
+    # -- life cycle ---------------------------------------------------------------------
+
+    def shutdown(self) -> None:
+        """Leave the channel (dropping it when it is empty) and wake waiting threads; idempotent."""
+        super().shutdown()
+        if not self._open:
+            return
+        with _channels_lock:
+            ch = self._channel
+            ch.members = tuple(b for b in ch.members if b is not self)
+            if not ch.members and channels.get(ch.name) is ch:
+                del channels[ch.name]
+        with self._lock:
+            self._open = False
+            self._not_empty.notify_all()
+            self._not_full.notify_all()
+
+    @staticmethod
+    def _detect_available_configs() -> list[dict[str, Any]]:
+        """The channels open now (there is no hardware to find)."""
+        with _channels_lock:
+            names = list(channels)
+        return [{"interface": INPROC_INTERFACE, "channel": name} for name in names]
