@@ -19,6 +19,14 @@ EPILOG = ("Exit codes: 0 ok, 1 fault latched (--fail-on-fault), 2 usage/config, 
           "4 check failed, 130 interrupted.")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Usage errors in one line on stderr (``arcnn-hil sim: error: ...``), exit 2; ``--help`` as usual."""
+
+    def error(self, message: str):
+        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message.splitlines()[0] if message else 'bad arguments'}"
+                               f" (see {self.prog} --help)\n")
+
+
 def _handler(target: str):
     """``"module:function"``, imported on use."""
     def run(args):
@@ -49,9 +57,9 @@ def _daemon_args(sp, controller=True):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="arcnn-hil", description=__doc__.split("\n")[0],
+    p = OneLineParser(prog="arcnn-hil", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     s = _with_config(sub.add_parser("sim", help="closed loop in simulated time, table of results"))
     s.add_argument("--controller", default="all", help=f"{', '.join(CONTROLLERS)}, all, or a comma list")
