@@ -38,7 +38,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from drivers.canlog import FORMATS, CanRecorder, read_frames  # noqa: E402
-from runtime.recordio import SignalWriter, read_records  # noqa: E402
+from runtime.record.reader import read_records  # noqa: E402
+from runtime.record.signals import SignalWriter  # noqa: E402
 
 
 def ns_per_call(fn, number: int, repeat: int) -> float:
@@ -201,10 +202,11 @@ def bench_writers(tmp: Path, n: int) -> None:
         print(f"| CAN `{ext}` | {n} | {n / dt:,.0f} frames/s | {dt / n * 1e6:.1f} | {size / n:.1f} |")
     import numpy as np
 
-    from runtime.config import load_config
-    from runtime.sim import SIGNALS, simulate
+    from runtime.config.tree import load_config
+    from runtime.sim.runs import simulate
 
-    sig = simulate(load_config(ROOT / "configs" / "emulated-rig.yaml"), "arcnn", 1, "direct").signals
+    run = simulate(load_config(ROOT / "configs" / "emulated-rig.yaml"), "arcnn", 1, "direct")
+    sig, SIGNALS = run.signals, tuple(run.columns)
     rows = sig.tolist()
     w = SignalWriter(tmp / "w.npy.xz", SIGNALS, {"t": "f8", "position_m": "f8"} | {c: "f4" for c in SIGNALS[2:]},
                      capacity_rows=1 << 15, max_block_rows=500, start=False)
@@ -226,8 +228,8 @@ def bench_sizes() -> None:
 
     import numpy as np
 
-    from runtime.config import load_config
-    from runtime.sim import SIGNALS, simulate
+    from runtime.config.tree import load_config
+    from runtime.sim.runs import simulate
 
     print("## Signal log size against today's CSV (`sim --out`, '%.9g'), 20 000 rows each\n")
     print("| run | CSV B/row | npy.xz B/row (t, position f8) | ratio | all-f8 ratio |")
@@ -237,7 +239,8 @@ def bench_sizes() -> None:
     with tempfile.TemporaryDirectory() as d:
         for ctl in ("arcnn", "arc", "pid"):
             for case in (1, 2, 3, 4):
-                sig = simulate(cfg, ctl, case, "direct").signals
+                run = simulate(cfg, ctl, case, "direct")
+                sig, SIGNALS = run.signals, tuple(run.columns)
                 buf = io.StringIO()
                 buf.write(",".join(SIGNALS) + "\r\n")
                 for row in sig:
@@ -261,7 +264,7 @@ def bench_sizes() -> None:
 _KILL_CHILD = r"""
 import sys, time, math
 from drivers.canlog import CanRecorder
-from runtime.recordio import SignalWriter
+from runtime.record.signals import SignalWriter
 out = sys.argv[1]
 recs = [CanRecorder(f"{out}/kill{ext}") for ext in (".blf", ".asc", ".log", ".csv")]
 w = SignalWriter(f"{out}/kill.npy.xz", ["k", "t"], ["i8", "f8"])

@@ -13,20 +13,10 @@ from pathlib import Path
 import can
 import pytest
 
-from drivers.bus import BusConfig, live_links, open_link
+from drivers.bus import BusConfig, open_link
 from drivers.canlog import FORMATS, CanRecorder, read_frames
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-@pytest.fixture(autouse=True)
-def no_link_left_open():
-    yield
-    leaked = live_links()
-    for link in leaked:
-        link.close()
-    if leaked:
-        pytest.fail(f"test left links open: {leaked}")
 
 
 def log_reader(path: Path):

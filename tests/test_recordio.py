@@ -1,4 +1,4 @@
-"""Signal log (runtime/recordio.py): round trip, numpy one-liner, size, bounded ring, SIGKILL; summary.json."""
+"""Signal log (runtime/record/signals.py, reader.py): round trip, numpy one-liner, size, bounded ring, SIGKILL; summary.json."""
 from __future__ import annotations
 
 import csv
@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.recordio import SignalWriter, Summary, read_records, read_signals, write_json_atomic
+from runtime.record.reader import read_records, read_signals
+from runtime.record.signals import SignalWriter, Summary, write_json_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -124,21 +125,22 @@ def old_csv(path: Path, columns, rows) -> int:
 
 @pytest.fixture(scope="module")
 def sim_runs(rig_cfg):
-    from runtime.sim import SIGNALS, simulate
+    from runtime.sim.runs import simulate
 
-    return SIGNALS, {(c, k): simulate(rig_cfg, c, k, "direct").signals for c, k in (("arcnn", 1), ("pid", 3))}
+    runs = {(c, k): simulate(rig_cfg, c, k, "direct") for c, k in (("arcnn", 1), ("pid", 3))}
+    return {key: (tuple(r.columns), r.signals) for key, r in runs.items()}
 
 
-# t and position float64, the rest float32 -- the wiring's choice (runtime/recordio.py doc)
+# t and position float64, the rest float32 -- the wiring's choice (runtime/record/signals.py doc)
 def sim_dtypes(columns):
     return {c: ("f8" if c in ("t", "position_m") else "f4") for c in columns}
 
 
-@pytest.mark.parametrize("run", [("arcnn", 1), ("pid", 3)])  # typical, and the worst of the 12 measured
+# typical (measured 0.166), and the worst of the 12 runs (0.239: PID's CSV has fewer, shorter columns)
+@pytest.mark.parametrize("run", [("arcnn", 1), ("pid", 3)])
 def test_size_at_most_a_quarter_of_the_csv(tmp_path, sim_runs, run):
-    columns, runs = sim_runs
-    signals = runs[run]
-    assert signals.shape == (20_000, 19)
+    columns, signals = sim_runs[run]
+    assert signals.shape[0] == 20_000 and "position_m" in columns and "p1_pa" in columns
     csv_bytes = old_csv(tmp_path / "old.csv", columns, signals)
     path = tmp_path / "signals.npy.xz"
     # blocks of 500 rows: what a 1 kHz loop gives the writer in a 0.5 s flush interval
@@ -150,8 +152,8 @@ def test_size_at_most_a_quarter_of_the_csv(tmp_path, sim_runs, run):
     ratio = path.stat().st_size / csv_bytes
     assert ratio <= 0.25, f"{run}: {ratio:.3f} of the CSV's {csv_bytes} bytes"
     back = np.load(lzma.open(path))
-    assert np.array_equal(back["position_m"], signals[:, 1])
-    assert np.array_equal(back["p1_pa"], signals[:, 5].astype(np.float32))
+    assert np.array_equal(back["position_m"], signals[:, columns.index("position_m")])
+    assert np.array_equal(back["p1_pa"], signals[:, columns.index("p1_pa")].astype(np.float32))
 
 
 # --------------------------------------------------------------------------------------
@@ -240,7 +242,7 @@ def test_column_checks():
 
 _CHILD = r"""
 import sys, time, math
-from runtime.recordio import SignalWriter
+from runtime.record.signals import SignalWriter
 w = SignalWriter(sys.argv[1], ["k", "t", "y"], ["i8", "f8", "f4"])
 print("ready", flush=True)
 k = 0

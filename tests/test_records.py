@@ -1,4 +1,4 @@
-"""Record directories (runtime/records.py): layout, config.yaml, segments, retention."""
+"""Record directories (runtime/record/dirs.py): layout, config.yaml, segments, retention."""
 from __future__ import annotations
 
 import datetime
@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from runtime.config import load_config
-from runtime.configschema import to_dict
-from runtime.records import RecordDir, default_base, dir_size, enforce_retention, record_dirs
+from runtime.config.schema import to_dict
+from runtime.config.tree import load_config
+from runtime.record.dirs import RecordDir, default_base, dir_size, enforce_retention, record_dirs
 
 from conftest import CONFIGS
 

@@ -4,12 +4,12 @@ Layout of a record (``runs/2026-12-16T15-30-00_control/``)::
 
     config.yaml       the resolved configuration; first line "# arcnn-hil <version> ..."
     can.blf           every frame sent and received (drivers.canlog; .asc/.log/.csv by choice)
-    signals.npy.xz    one row per cycle (runtime.recordio)
+    signals.npy.xz    one row per cycle (runtime.record.signals)
     summary.json      metrics and loop statistics; "record": what this folder is
 
 Pure file-system logic: no writers are opened here -- the caller opens a
 :class:`~drivers.canlog.CanRecorder` on :attr:`RecordDir.can_log_path` and a
-:class:`~runtime.recordio.SignalWriter` on :attr:`RecordDir.signal_log_path`.
+:class:`~runtime.record.signals.SignalWriter` on :attr:`RecordDir.signal_log_path`.
 
 Segments.  A daemon that runs for weeks writes a sequence of records of one
 *session*: a new one at each arming and every N minutes
@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from runtime.recordio import Summary
+from runtime.record.signals import Summary
 
 __all__ = [
     "RecordDir",

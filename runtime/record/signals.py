@@ -1,7 +1,7 @@
 """Per-cycle signal log (``signals.npy.xz``) and the record's ``summary.json``.
 
-Standard library only on the writing side (the real-time daemon loads no
-numpy); numpy is imported by the readers only.
+Standard library only (the real-time daemon loads no numpy); the numpy
+readers are in :mod:`runtime.record.reader`.
 
 The file
 --------
@@ -20,8 +20,8 @@ file.  Reading it takes one line::
     pd.DataFrame(np.load(lzma.open("signals.npy.xz")))
     xz -dc signals.npy.xz > signals.npy            # then np.load("signals.npy")
 
-and :func:`read_signals` gives ``(columns, 2-D float64 array)`` like the
-``sim --out`` CSV reader did.
+and :func:`runtime.record.reader.read_signals` gives ``(columns, 2-D float64
+array)`` like the ``sim --out`` CSV reader did.
 
 Stream 0 is stored, not compressed, so the row count in its header can be
 rewritten in place: after each block is written the header is updated to the
@@ -29,7 +29,8 @@ rows written so far.  Stream 0 has check type *none* (no checksum over its
 data), so this needs no other change; the row streams carry a CRC32.  The
 one-liner therefore reads a file that is still being written, or whose writer
 was killed, up to the last block written (numpy stops after the header's row
-count, before any torn last stream); :func:`read_records` reads every stream
+count, before any torn last stream); :func:`~runtime.record.reader.read_records`
+reads every stream
 that is complete and passes its CRC -- also rows past the header count -- and
 drops a torn (or corrupt) rest.
 
@@ -37,16 +38,22 @@ Size
 ----
 The delta filter subtracts each byte from the same byte of the previous row,
 which turns the slowly moving sign/exponent/high-mantissa bytes into zeros;
-LZMA2 (preset 1, ``lc=0 lp=2 pb=2`` for 4-byte fields) codes the rest.  On
-the 12 runs of ``sim`` with the emulated-rig configuration (20 000 rows of the
-19 ``sim --out`` columns), with ``t`` and ``position_m`` float64 and the rest
-float32, this is 0.175-0.225 of the size of the ``%.9g`` CSV (benchmarks/
-bench_record.py; tests/test_recordio.py checks it).  What costs is noise in
-low mantissa bits: a smooth float64 signal still costs ~6 bytes a row, a
-float32 one ~2-3.  Measured alternatives: gzip members of the CSV text 0.29-0.37
-(``%.7g`` for float32 columns .. ``%.9g``); an NPY with float32 columns
-uncompressed 0.33-0.40; gzip of the rows 0.30; byte-shuffled integer-delta
-blocks + zlib/xz 0.15-0.19, but nothing but our own reader could read those.
+LZMA2 (preset 1 in normal mode, BT4 match finder, ``nice_len=16``, ``lc=0
+lp=2 pb=2`` for 4-byte fields: preset 6's ratio at preset 1's cost) codes the
+rest.  On the 12 runs of ``sim`` with the emulated-rig configuration (20 000
+rows each; 19 columns for ARCNN/ARC, 12 for PID, whose CSV is smaller), with
+``t`` and ``position_m`` float64 and the rest float32, this is 0.163-0.239 of
+the size of the ``%.9g`` CSV (median 0.168; PID case 3 is the largest), in
+blocks of 500 rows as a 1 kHz loop gives them (benchmarks/bench_record.py;
+tests/test_recordio.py checks ARCNN case 1 and PID case 3).  Everything
+float64 would be 0.40-0.49.  What costs is noise in the low mantissa bits: a
+float64 signal costs ~6 bytes a row even when smooth, a float32 one 2-3;
+``position_m`` as float32 too (0.06 µm resolution at 0.7 m, below a 1 µm
+sensor) brings PID case 3 to ~0.22.  Measured alternatives: gzip members of
+the CSV text 0.29-0.37 (``%.7g`` for float32 columns .. ``%.9g``); an NPY with
+float32 columns, uncompressed, 0.33-0.40; gzip of the rows 0.30;
+byte-shuffled integer-delta blocks + zlib/xz 0.15-0.19, but only our own
+reader could read those.
 The delta filter takes rows up to 256 bytes (xz's limit); wider rows are
 written without it (larger files).
 
@@ -61,11 +68,11 @@ producer.  Crash safety: after SIGKILL, rows older than ``poll_s +
 flush_interval_s`` (0.6 s) plus the compression time are in the file.
 Over 10 kills at 1 kHz the newest row read back was at most 0.45 s old
 (``read_records``; 0.51 s through ``np.load``).  ``put`` costs 0.47-0.75 µs
-for 19 columns, 0.53-0.75 µs for 26; compression 11-17 µs a row, with the
+for 19 columns, 0.53-0.75 µs for 26; compression 11-18 µs a row, with the
 GIL released (benchmarks/bench_record.py).
 ``fsync`` runs at most every ``fsync_interval_s`` (1 s); after a power loss the
 header may count rows the disk does not have -- then ``np.load`` fails and
-:func:`read_records` still reads what is there.
+``read_records`` still reads what is there.
 
 ``Summary`` / :func:`write_json_atomic` write ``summary.json`` through a
 temporary file and ``os.replace``: a reader never sees half a file.
@@ -81,17 +88,17 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 __all__ = [
     "SignalWriter",
-    "SignalLog",
-    "read_records",
-    "read_signals",
     "DTYPES",
+    "SIGNALS_SUFFIX",
     "Summary",
     "write_json_atomic",
 ]
+
+SIGNALS_SUFFIX = ".npy.xz"
 
 #: Column types: NPY type code -> (struct code, NPY descr).
 DTYPES: dict[str, tuple[str, str]] = {
@@ -103,7 +110,7 @@ DTYPES: dict[str, tuple[str, str]] = {
 _ALIASES = {"float64": "f8", "float32": "f4", "int64": "i8", "int32": "i4", "int16": "i2", "int8": "i1",
             "uint64": "u8", "uint32": "u4", "uint16": "u2", "uint8": "u1", "bool": "b1", "?": "b1"}
 
-_XZ_MAGIC = b"\xfd7zXZ\x00"
+XZ_MAGIC = b"\xfd7zXZ\x00"
 _STREAM_FLAGS = b"\x00\x00"  # check type: none
 _NPY_OFFSET = 12 + 12 + 3  # stream header + block header + LZMA2 chunk header
 _MAX_HEADER = 10_000  # np.load refuses longer NPY headers by default
@@ -133,7 +140,7 @@ def _stored_xz(payload: bytes) -> bytes:
     """
     if not 0 < len(payload) <= 65536:
         raise ValueError("stored xz payload must be 1..65536 bytes")
-    head = _XZ_MAGIC + _STREAM_FLAGS + _crc(_STREAM_FLAGS)
+    head = XZ_MAGIC + _STREAM_FLAGS + _crc(_STREAM_FLAGS)
     # block header: size (12 bytes -> 2), flags (1 filter, no sizes), LZMA2 id, 1 property byte
     # (dictionary 4 KiB: nothing is compressed), padding, CRC32
     block_header = bytes([2, 0x00, 0x21, 0x01, 0x00, 0, 0, 0])
@@ -226,7 +233,9 @@ class SignalWriter:
         self.fsync_interval_s = fsync_interval_s
         self.poll_s = poll_s
         self.max_block_rows = max(1, min(max_block_rows, capacity_rows))
-        lzma2 = {"id": lzma.FILTER_LZMA2, "preset": preset, "lc": 0, "lp": 2, "pb": 2}
+        # Normal mode with a short nice_len: preset 6's ratio at about preset 1's cost (measured).
+        lzma2 = {"id": lzma.FILTER_LZMA2, "preset": preset, "lc": 0, "lp": 2, "pb": 2,
+                 "mode": lzma.MODE_NORMAL, "mf": lzma.MF_BT4, "nice_len": 16}
         self._filters = ([{"id": lzma.FILTER_DELTA, "dist": self.row_bytes}, lzma2]
                          if self.row_bytes <= 256 else [lzma2])
         self.dropped = 0
@@ -439,71 +448,6 @@ class SignalWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-# --------------------------------------------------------------------------------------
-# Reading (numpy)
-
-
-class SignalLog(NamedTuple):
-    records: Any  # numpy structured array, one field per column
-    header_rows: int  # rows the NPY header counts (what np.load(lzma.open(...)) returns)
-    torn_bytes: int  # bytes after the last complete stream (killed writer, corruption): not read
-
-
-def read_records(path: str | os.PathLike) -> SignalLog:
-    """Every complete row of a signal log, also past the header's count and before a torn end."""
-    import io
-
-    import numpy as np
-
-    raw = Path(path).read_bytes()
-    if not raw.startswith(_XZ_MAGIC):
-        raise ValueError(f"{path}: not a signal log (no xz stream)")
-    dec = lzma.LZMADecompressor(format=lzma.FORMAT_XZ)
-    head = dec.decompress(raw)
-    if not dec.eof:
-        raise ValueError(f"{path}: NPY header stream is incomplete")
-    fh = io.BytesIO(head)
-    version = np.lib.format.read_magic(fh)
-    if version != (1, 0):
-        raise ValueError(f"{path}: NPY version {version}, expected (1, 0)")
-    shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
-    rest = dec.unused_data
-    chunks = []
-    torn = 0
-    while rest:
-        stripped = rest.lstrip(b"\x00")  # xz stream padding
-        if not stripped:
-            break
-        dec = lzma.LZMADecompressor(format=lzma.FORMAT_XZ)
-        try:
-            out = dec.decompress(stripped)
-        except lzma.LZMAError:
-            torn = len(stripped)
-            break
-        if not dec.eof:
-            torn = len(stripped)
-            break
-        chunks.append(out)
-        rest = dec.unused_data
-    body = b"".join(chunks)
-    n = len(body) // dtype.itemsize
-    records = np.frombuffer(body, dtype=dtype, count=n).copy()
-    return SignalLog(records, int(shape[0]) if shape else 0, torn)
-
-
-def read_signals(path: str | os.PathLike):
-    """``(columns, array)``: the column names and an ``(n_rows, n_columns)`` float64 array."""
-    import numpy as np
-
-    log = read_records(path)
-    rec = log.records
-    names = rec.dtype.names
-    out = np.empty((len(rec), len(names)), dtype=np.float64)
-    for j, name in enumerate(names):
-        out[:, j] = rec[name]
-    return names, out
 
 
 # --------------------------------------------------------------------------------------
