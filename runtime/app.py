@@ -19,10 +19,10 @@ EXIT_INTERRUPTED = 130
 
 
 def load(args):
-    """The validated configuration named by ``args.config`` (None: the default file)."""
+    """The validated configuration named by ``args.config`` (None: the default file) and ``--set`` items."""
     from runtime.config.tree import load_config
 
-    return load_config(args.config)
+    return load_config(args.config, sets=getattr(args, "sets", None) or ())
 
 
 def cmd_check_config(args) -> int:

@@ -21,18 +21,20 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(autouse=True)
 def no_link_left_open():
-    """Fail any test that leaves a CAN link (or a python-can virtual channel) open."""
+    """Fail any test that leaves a CAN link (or a virtual / arcnn_inproc channel) open."""
     from can.interfaces import virtual
 
+    from drivers import inproc
+
     before_links = set(map(id, live_links()))
-    before = set(virtual.channels)
+    before = set(virtual.channels) | set(inproc.channels)
     yield
     leaked = [link for link in live_links() if id(link) not in before_links and not link.closed]
-    leaked_channels = set(virtual.channels) - before
+    leaked_channels = (set(virtual.channels) | set(inproc.channels)) - before
     for link in leaked:
         link.close()
     if leaked or leaked_channels:
-        pytest.fail(f"test left links open: {leaked} / virtual channels {sorted(map(str, leaked_channels))}")
+        pytest.fail(f"test left links open: {leaked} / in-process channels {sorted(map(str, leaked_channels))}")
 
 
 @pytest.fixture(scope="module")

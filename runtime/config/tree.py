@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import yaml
 
 from drivers.bus import BusConfig
 from drivers.e2e import E2EConfig
@@ -19,6 +18,7 @@ from drivers.layout import LayoutConfig
 from plant_emulator.config import EmulatorConfig, PlantParams, SensorConfig
 from runtime.config.schema import build, fail
 from runtime.config.sections import ControllerNodeConfig, LoopConfig, RecordConfig
+from runtime.config.yamlsafe import apply_sets, read_config_mapping
 from runtime.control.arcnn import ArcnnConfig
 from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
@@ -26,7 +26,6 @@ from runtime.control.registry import REGISTRY
 from runtime.control.supervisor import SupervisorConfig
 from runtime.control.trajectories import TrajectoryConfig
 from runtime.control.velocity import VelocityConfig
-from runtime.errors import ConfigError
 from runtime.frames import LOGICAL_FRAMES
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent.parent
@@ -104,21 +103,16 @@ class Config:
                  "set sim.transport: direct for a delay-free idealised loop")
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None."""
+def load_config(path: str | Path | None = None, sets: Iterable[str] = ()) -> Config:
+    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None.
+
+    The file (and its ``extends:`` bases) goes through the hardened reader
+    (:mod:`runtime.config.yamlsafe`), then each ``KEY=VALUE`` of ``sets``
+    (``--set``) is applied, and the result is validated as a whole: a
+    ``--set`` value is checked like the same value in the file.  Every error
+    is a :class:`~runtime.errors.ConfigError` with a one-line text.
+    """
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError("", f"cannot read config {path}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError("", f"{path}: not valid YAML: {exc}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError("", f"{path}: top level must be a mapping")
-    data = dict(data)
+    data = apply_sets(read_config_mapping(path), sets)
     data["source_path"] = str(path)
     return build(Config, data)

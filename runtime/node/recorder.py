@@ -23,13 +23,13 @@ The columns (docs/records.md), in this order:
   ``true_p1_pa``, ``true_p2_pa``, ``valve_input_v`` (after the case's
   disturbance), ``disturbance_true`` (its additive part, V).
 
-Types are chosen for size (runtime.recordio): float64 where a value carries
+Types are chosen for size (runtime.record.signals): float64 where a value carries
 more than 24 bits (time, the position, the command: replay compares it bit
 for bit), float32 for the rest (pressures are whole pascals below 2^24:
 exact in float32).
 
 Floor 3: no I/O here.  The sink is anything with ``put(row) -> bool``
-(:class:`runtime.recordio.SignalWriter`); :meth:`CycleRecorder.put` is
+(:class:`runtime.record.signals.SignalWriter`); :meth:`CycleRecorder.put` is
 real-time safe (one tuple per cycle, no blocking).
 """
 from __future__ import annotations

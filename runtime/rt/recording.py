@@ -1,7 +1,7 @@
 """Run records of the real-time daemons (`run`, `control`, `plant`): set-up, segments, retention.
 
 A :class:`LoopRecording` owns the record folder of the segment being written
-(runtime.records.RecordDir), its signal log writer (runtime.recordio) and the
+(runtime.record.dirs.RecordDir), its signal log writer (runtime.record.signals) and the
 CAN log tap on the node's link (drivers.canlog).  Who does what:
 
 - the loop thread calls :meth:`LoopRecording.put` once per cycle (one
@@ -35,8 +35,8 @@ from pathlib import Path
 from drivers.canlog import CanRecorder
 from runtime.config.snapshot import copy_layout_files, program_version, record_config
 from runtime.control.supervisor import State
-from runtime.records import RecordDir, dir_size, enforce_retention
-from runtime.recordio import SignalWriter
+from runtime.record.dirs import RecordDir, dir_size, enforce_retention
+from runtime.record.signals import SignalWriter
 
 log = logging.getLogger("arcnn-hil")
 

@@ -65,7 +65,7 @@ def cmd_sim(args) -> int:
               f"command delay {cfg.loop.command_delay_cycles} cycle(s), transport {transport}")
         print(format_table(metrics))
     if out is not None:
-        from runtime.recordio import write_json_atomic
+        from runtime.record.signals import write_json_atomic
 
         write_json_atomic(out / "summary.json", json_records(metrics))
         n_files = len(metrics)

@@ -47,8 +47,8 @@ class SimRecording:
     def __init__(self, cfg, controller: str, case: int, transport: str, columns, dtypes, n_rows: int,
                  link=None, frames_per_row: int = 5):
         from runtime.config.snapshot import copy_layout_files, program_version, record_config
-        from runtime.records import RecordDir
-        from runtime.recordio import SignalWriter
+        from runtime.record.dirs import RecordDir
+        from runtime.record.signals import SignalWriter
 
         out = Path(cfg.record.dir)
         name = sim_record_name(controller, case)
@@ -103,7 +103,7 @@ class Record:
     """One record read back: signals, summary, configuration, CAN log."""
 
     def __init__(self, path: str | Path):
-        from runtime.recordio import read_records
+        from runtime.record.reader import read_records
 
         self.path = Path(path)
         try:

@@ -52,7 +52,6 @@ import numpy as np
 
 from runtime.app import EXIT_CHECK, EXIT_CONFIG, EXIT_OK
 from runtime.control.supervisor import Fault, State, Supervisor
-from runtime.errors import ConfigError
 from runtime.frames import layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode
@@ -202,32 +201,6 @@ def segment_chain(path: Path) -> list[Record]:
     return chain
 
 
-def apply_overrides(cfg, overrides: list[str]):
-    """``KEY=VALUE`` (dotted key path, YAML value) applied through the schema: validated as a file would be."""
-    if not overrides:
-        return cfg
-    import yaml
-
-    from runtime.config.schema import build, to_dict
-    from runtime.config.tree import Config
-
-    data = to_dict(cfg)
-    for item in overrides:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(item, "expected KEY=VALUE, e.g. controllers.arcnn.k1=300")
-        node = data
-        parts = key.split(".")
-        for i, part in enumerate(parts[:-1]):
-            if not isinstance(node, dict) or part not in node:
-                raise ConfigError(".".join(parts[: i + 1]), "no such section")
-            node = node[part]
-        if not isinstance(node, dict) or parts[-1] not in node:
-            raise ConfigError(key, "no such key")
-        node[parts[-1]] = yaml.safe_load(text)
-    return build(Config, data)
-
-
 def _tape(chain: list[Record]) -> tuple[list, int]:
     tape = []
     dropped = 0
@@ -258,7 +231,11 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     cfg = first.config
     if cfg is None:
         raise ReplayError(f"{first.path}/config.yaml: {first.config_error}")
-    cfg = apply_overrides(cfg, overrides or [])
+    if overrides:
+        # The record's configuration with KEY=VALUE applied, validated as a file would be (--set).
+        from runtime.config.tree import load_config
+
+        cfg = load_config(first.path / "config.yaml", sets=overrides)
     name = controller or first.controller
     if not name:
         raise ReplayError(f"{first.path}: the summary names no controller; pass --controller")
@@ -399,5 +376,5 @@ def cmd_replay(args) -> int:
     return EXIT_OK if res["match"] else EXIT_CHECK
 
 
-__all__ = ["ReplayLink", "ReplayWaiter", "RecordedSupervisor", "replay", "apply_overrides", "cmd_replay",
+__all__ = ["ReplayLink", "ReplayWaiter", "RecordedSupervisor", "replay", "cmd_replay",
            "ReplayError"]

@@ -4,12 +4,12 @@ Layout of a record (``runs/2026-12-16T15-30-00_control/``)::
 
     config.yaml       the resolved configuration; first line "# arcnn-hil <version> ..."
     can.blf           every frame sent and received (drivers.canlog; .asc/.log/.csv by choice)
-    signals.npy.xz    one row per cycle (runtime.recordio)
+    signals.npy.xz    one row per cycle (runtime.record.signals)
     summary.json      metrics and loop statistics; "record": what this folder is
 
 Pure file-system logic: no writers are opened here -- the caller opens a
 :class:`~drivers.canlog.CanRecorder` on :attr:`RecordDir.can_log_path` and a
-:class:`~runtime.recordio.SignalWriter` on :attr:`RecordDir.signal_log_path`.
+:class:`~runtime.record.signals.SignalWriter` on :attr:`RecordDir.signal_log_path`.
 
 Segments.  A daemon that runs for weeks writes a sequence of records of one
 *session*: a new one at each arming and every N minutes
@@ -18,6 +18,17 @@ a complete record with the same layout (its own copy of ``config.yaml``), so
 ``report``, ``replay`` and retention work on any of them alone;
 ``summary.json["record"]`` links them (``session``, ``segment``, ``reason``,
 ``previous``).
+
+In a daemon (housekeeping thread, not the loop)::
+
+    rec = RecordDir.create(default_base("runs"), "control", config=cfg_dict, version=__version__)
+    ...                                   # open the writers on rec's paths
+    if armed_edge or rec.rotation_due(segment_interval_s):
+        ...                               # close the writers
+        rec = rec.rotate("arming" if armed_edge else "interval", **segment_summary)
+        ...                               # open the writers on the new paths
+        for r in enforce_retention(rec.base, max_total_bytes, keep=[rec.path]):
+            log.info("retention: removed %s (%d bytes)", r.path, r.bytes)
 
 Retention.  :func:`enforce_retention` removes whole records, oldest first,
 until the total size of everything under the base directory is within the
@@ -42,11 +53,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from runtime.recordio import Summary
+from runtime.record.signals import Summary
 
 __all__ = [
     "RecordDir",
     "Removed",
+    "default_base",
     "record_dirs",
     "dir_size",
     "enforce_retention",
@@ -229,6 +241,16 @@ class RecordDir:
         self.summary.update(record={"next": nxt.path.name})
         self.close(**summary)
         return nxt
+
+
+def default_base(fallback: str | os.PathLike = "runs", env: Mapping[str, str] = os.environ) -> Path:
+    """Where records go: ``$STATE_DIRECTORY/records`` under systemd (``StateDirectory=``), else ``fallback``.
+
+    systemd may list several state directories separated by ``:``; the first is used.
+    """
+    state = env.get("STATE_DIRECTORY", "")
+    first = state.split(":")[0]
+    return Path(first) / "records" if first else Path(fallback)
 
 
 # --------------------------------------------------------------------------------------
