@@ -22,6 +22,9 @@ frames:
     message: SYNC
     signals:
       sync_counter: SYNC_Counter
+    counter: SYN_Counter
+    crc: SYN_CRC
+    data_id: 0x1080
     period_s: 1.0e-3
 
   position:

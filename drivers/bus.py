@@ -21,7 +21,12 @@ Per-interface arguments (python-can 4.6; checked in its source):
   extra).  IPv4 groups work on ``lo`` in a private network namespace with a
   ``224.0.0.0/4 dev lo`` route; the IPv6 default group does not.
 * ``socketcan``: bitrate is a property of the kernel interface (``ip link set
-  can0 type can bitrate ...``), so it is not passed; ``fd`` is.
+  can0 type can bitrate ...``), so it is not passed; ``fd`` is.  Error frames
+  are requested explicitly (``ignore_rx_error_frames=False``: python-can then
+  sets ``CAN_RAW_ERR_FILTER`` to every error class; the kernel delivers error
+  frames beside the ID filters, not through them).  python-can's socketcan
+  never changes ``BusABC.state``: bus-off and error-passive are only seen in
+  those error frames.
 * any other interface gets ``bitrate`` (and ``data_bitrate`` with FD).
 
 ``kwargs`` in the config adds interface-specific arguments verbatim.
@@ -36,6 +41,11 @@ revisited and revised", 2007)::
 EOF and the 3-bit interframe space) plus the data, plus the worst-case stuff
 bits over the 34 + 8*DLC bits that are subject to stuffing.  An 8-byte frame
 is 135 bits, a 1-byte frame 65 bits.  CAN FD is not modelled (refused).
+
+Error frames (linux/can/error.h; python-can delivers them as
+``Message(is_error_frame=True)`` with the error classes in ``arbitration_id``
+and the details in ``data``) are decoded by :meth:`CanLink.recv` into the
+link's error state, see :class:`CanLink`.
 """
 from __future__ import annotations
 
@@ -57,6 +67,26 @@ __all__ = [
     "check_bus_load",
     "live_links",
     "INTERFACES",
+    "ERROR_ACTIVE",
+    "ERROR_WARNING",
+    "ERROR_PASSIVE",
+    "BUS_OFF",
+    "ERROR_STATE_NAMES",
+    "CAN_ERR_TX_TIMEOUT",
+    "CAN_ERR_LOSTARB",
+    "CAN_ERR_CRTL",
+    "CAN_ERR_PROT",
+    "CAN_ERR_TRX",
+    "CAN_ERR_ACK",
+    "CAN_ERR_BUSOFF",
+    "CAN_ERR_BUSERROR",
+    "CAN_ERR_RESTARTED",
+    "CAN_ERR_CNT",
+    "CAN_ERR_CRTL_RX_WARNING",
+    "CAN_ERR_CRTL_TX_WARNING",
+    "CAN_ERR_CRTL_RX_PASSIVE",
+    "CAN_ERR_CRTL_TX_PASSIVE",
+    "CAN_ERR_CRTL_ACTIVE",
 ]
 
 #: Interface names python-can knows (``can.interfaces.VALID_INTERFACES``).
@@ -69,7 +99,41 @@ _MAX_SKIP = 256
 _RESERVED_KWARGS = frozenset({
     "interface", "bustype", "channel", "bitrate", "fd", "data_bitrate",
     "receive_own_messages", "can_filters", "ignore_config", "config_context",
+    "ignore_rx_error_frames",  # bus-off and error-passive are only seen in error frames
 })
+
+# Error classes of a SocketCAN error frame (linux/can/error.h), in its can_id.
+CAN_ERR_TX_TIMEOUT = 0x001
+CAN_ERR_LOSTARB = 0x002
+CAN_ERR_CRTL = 0x004      # controller problem, details in data[1]
+CAN_ERR_PROT = 0x008      # protocol violation, data[2] type, data[3] location
+CAN_ERR_TRX = 0x010       # transceiver status, data[4]
+CAN_ERR_ACK = 0x020       # no acknowledge on transmission
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_BUSERROR = 0x080
+CAN_ERR_RESTARTED = 0x100
+CAN_ERR_CNT = 0x200       # TX error counter in data[6], RX in data[7]
+# data[1] with CAN_ERR_CRTL.
+CAN_ERR_CRTL_RX_WARNING = 0x04
+CAN_ERR_CRTL_TX_WARNING = 0x08
+CAN_ERR_CRTL_RX_PASSIVE = 0x10
+CAN_ERR_CRTL_TX_PASSIVE = 0x20
+CAN_ERR_CRTL_ACTIVE = 0x40
+_CRTL_PASSIVE = CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE
+_CRTL_WARNING = CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING
+# Classes counted as bus errors (a streak or rate of them is a fault above).
+_BUS_ERROR_CLASSES = CAN_ERR_TX_TIMEOUT | CAN_ERR_PROT | CAN_ERR_ACK | CAN_ERR_BUSERROR
+# (attribute, class bit) of the per-class counters.
+_ERROR_CLASS_COUNTERS = (
+    ("err_tx_timeout", CAN_ERR_TX_TIMEOUT), ("err_lost_arbitration", CAN_ERR_LOSTARB),
+    ("err_controller", CAN_ERR_CRTL), ("err_protocol", CAN_ERR_PROT), ("err_transceiver", CAN_ERR_TRX),
+    ("err_no_ack", CAN_ERR_ACK), ("err_bus_off", CAN_ERR_BUSOFF), ("err_bus_error", CAN_ERR_BUSERROR),
+    ("err_restarted", CAN_ERR_RESTARTED),
+)
+
+#: ``CanLink.error_state`` values: the CAN fault-confinement states, in order of severity.
+ERROR_ACTIVE, ERROR_WARNING, ERROR_PASSIVE, BUS_OFF = 0, 1, 2, 3
+ERROR_STATE_NAMES = ("active", "warning", "passive", "bus_off")
 
 
 @dataclass(frozen=True)
@@ -134,6 +198,10 @@ def _bus_kwargs(cfg: BusConfig, can_filters: list | None) -> dict[str, Any]:
             kw["protocol"] = can.CanProtocol.CAN_FD
     else:
         kw["fd"] = cfg.fd
+    if cfg.interface == "socketcan":
+        # python-can's default today, stated so that a change of default cannot
+        # silently blind the link to bus-off (it sets CAN_RAW_ERR_FILTER).
+        kw["ignore_rx_error_frames"] = False
     if cfg.interface not in _NO_BITRATE:
         kw["bitrate"] = cfg.bitrate
         if cfg.fd and cfg.data_bitrate is not None:
@@ -190,11 +258,28 @@ class CanLink:
 
     Counters, updated in place (the housekeeping thread reads them):
     ``tx_frames``, ``tx_errors`` (failed or timed-out sends), ``rx_frames``
-    (returned by ``recv``), ``rx_error_frames`` (CAN error frames skipped),
-    ``rx_ignored`` (remote, extended or FD frames skipped), ``rx_foreign``
-    (IDs outside ``rx_ids``), ``rx_errors`` (exceptions from the backend's
-    receive).  ``last_tx_error`` / ``last_rx_error`` keep the latest exception
-    for the housekeeping thread to log.
+    (returned by ``recv``), ``rx_error_frames`` (CAN error frames, decoded and
+    not returned), ``rx_ignored`` (remote, extended or FD frames skipped),
+    ``rx_foreign`` (IDs outside ``rx_ids``), ``rx_errors`` (exceptions from the
+    backend's receive).  ``last_tx_error`` / ``last_rx_error`` keep the latest
+    exception for the housekeeping thread to log.
+
+    Error state, decoded from the error frames ``recv`` reads (plain
+    attributes, set on the loop path without allocating):
+
+    - ``error_state``: :data:`ERROR_ACTIVE`, :data:`ERROR_WARNING`,
+      :data:`ERROR_PASSIVE` or :data:`BUS_OFF` (names in
+      :data:`ERROR_STATE_NAMES`).  A controller-problem frame (``CAN_ERR_CRTL``)
+      sets the state its ``data[1]`` reports (passive over warning;
+      ``CAN_ERR_CRTL_ACTIVE`` back to active); ``CAN_ERR_BUSOFF`` sets bus-off,
+      which only ``CAN_ERR_RESTARTED`` (the controller restarted) or an
+      explicit active report leaves.  With ``CAN_ERR_CNT`` the TX/RX error
+      counters are kept in ``tx_error_count`` / ``rx_error_count``.
+    - ``bus_errors``: error frames carrying a bus error, protocol violation,
+      missing ACK or TX timeout (what a rate limit above looks at);
+      ``err_*`` count each error class (``err_bus_off``, ``err_no_ack``, ...).
+
+    Nothing here polls ``BusABC.state``: python-can's socketcan never sets it.
     """
 
     def __init__(self, bus: can.BusABC, cfg: BusConfig, rx_ids: frozenset[int] | None,
@@ -215,6 +300,11 @@ class CanLink:
         self.rx_ignored = 0
         self.rx_foreign = 0
         self.rx_errors = 0
+        self.error_state = ERROR_ACTIVE
+        self.bus_errors = 0
+        self.tx_error_count = self.rx_error_count = 0
+        for name, _bit in _ERROR_CLASS_COUNTERS:
+            setattr(self, name, 0)
         self.last_tx_error: BaseException | None = None
         self.last_rx_error: BaseException | None = None
         _live[id(self)] = self
@@ -266,7 +356,7 @@ class CanLink:
                 return None
             t_rx = mono()
             if msg.is_error_frame:
-                self.rx_error_frames += 1
+                self._error_frame(msg.arbitration_id, msg.data)
             elif msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd):
                 self.rx_ignored += 1
             elif ids is not None and msg.arbitration_id not in ids:
@@ -282,6 +372,45 @@ class CanLink:
                 remaining = 0.0  # past the deadline: only take what is already queued
             else:
                 return None
+
+    def _error_frame(self, classes: int, data) -> None:
+        """Decode one SocketCAN error frame into the error state. Real-time safe: ints only."""
+        self.rx_error_frames += 1
+        n = len(data)
+        if classes & _BUS_ERROR_CLASSES:
+            self.bus_errors += 1
+            if classes & CAN_ERR_TX_TIMEOUT:
+                self.err_tx_timeout += 1
+            if classes & CAN_ERR_PROT:
+                self.err_protocol += 1
+            if classes & CAN_ERR_ACK:
+                self.err_no_ack += 1
+            if classes & CAN_ERR_BUSERROR:
+                self.err_bus_error += 1
+        if classes & CAN_ERR_LOSTARB:
+            self.err_lost_arbitration += 1
+        if classes & CAN_ERR_TRX:
+            self.err_transceiver += 1
+        if classes & CAN_ERR_CNT and n >= 8:
+            self.tx_error_count = data[6]
+            self.rx_error_count = data[7]
+        if classes & CAN_ERR_RESTARTED:
+            self.err_restarted += 1
+            self.error_state = ERROR_ACTIVE
+        if classes & CAN_ERR_CRTL:
+            self.err_controller += 1
+            crtl = data[1] if n >= 2 else 0
+            # The frame reports the state the controller is now in (the kernel's
+            # can_change_state), so it may also lower the state.
+            if crtl & _CRTL_PASSIVE:
+                self.error_state = ERROR_PASSIVE
+            elif crtl & _CRTL_WARNING:
+                self.error_state = ERROR_WARNING
+            elif crtl & CAN_ERR_CRTL_ACTIVE:
+                self.error_state = ERROR_ACTIVE
+        if classes & CAN_ERR_BUSOFF:
+            self.err_bus_off += 1
+            self.error_state = BUS_OFF
 
     def drain(self, handler: Callable[[int, bytes, int], Any], max_frames: int) -> int:
         """Hand every frame already waiting (up to ``max_frames``) to ``handler``; never waits.
@@ -302,25 +431,26 @@ class CanLink:
 
     @property
     def state(self) -> str:
-        """``"active"``, ``"passive"`` or ``"error"`` (bus off) where the backend reports it.
-
-        Not for the loop path (some backends make a driver call).
-        """
-        try:
-            st = self.bus.state
-        except (NotImplementedError, can.CanError, OSError):
-            return "active"
-        return {can.BusState.ACTIVE: "active", can.BusState.PASSIVE: "passive",
-                can.BusState.ERROR: "error"}.get(st, "active")
+        """The decoded error state's name (:data:`ERROR_STATE_NAMES`); cheap, no driver call."""
+        return ERROR_STATE_NAMES[self.error_state]
 
     @property
     def bus_off(self) -> bool:
-        return self.state == "error"
+        """True while the last error frames said bus-off. Real-time safe: an attribute read."""
+        return self.error_state == BUS_OFF
+
+    @property
+    def error_passive(self) -> bool:
+        """True while error-passive or worse (bus-off). Real-time safe: an attribute read."""
+        return self.error_state >= ERROR_PASSIVE
 
     def stats(self) -> dict[str, int]:
         """A snapshot of the counters (allocates; housekeeping only)."""
-        return {k: getattr(self, k) for k in (
-            "tx_frames", "tx_errors", "rx_frames", "rx_error_frames", "rx_ignored", "rx_foreign", "rx_errors")}
+        out = {k: getattr(self, k) for k in (
+            "tx_frames", "tx_errors", "rx_frames", "rx_error_frames", "rx_ignored", "rx_foreign", "rx_errors",
+            "bus_errors", "error_state", "tx_error_count", "rx_error_count")}
+        out.update((name, getattr(self, name)) for name, _bit in _ERROR_CLASS_COUNTERS)
+        return out
 
     def close(self) -> None:
         """Shut the bus down (idempotent)."""

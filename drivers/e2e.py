@@ -62,10 +62,38 @@ frame, where ``t_rx_ns`` is the ``time.monotonic_ns()`` stamp
 :meth:`drivers.bus.CanLink.recv` put on it at receipt (not the sender's time
 and not ``Message.timestamp``).  Rejected frames do not refresh it.  Before
 the first accepted frame the age is :data:`NEVER` and the frame is not fresh.
-``is_fresh(now, timeout)`` is ``age <= timeout``; the usual timeout is a
-multiple of the frame period (:attr:`E2EConfig.stale_periods`).  ``healthy``
-adds the "invalid after a few bad frames in a row" rule
-(``consecutive_errors < max_consecutive_errors``).
+``is_fresh(now, timeout)`` is ``age <= timeout``; the usual timeout is
+:attr:`E2EConfig.stale_periods` frame periods.  ``healthy`` adds the
+"invalid after a few bad frames in a row" rule (``consecutive_errors <
+max_consecutive_errors``; the emulator's valve uses it).
+
+**Live or backlog.**  A receipt stamp says when a frame reached us, not when
+it was sampled: after a stall of the sender (or of a gateway) a queue of old
+frames arrives within microseconds, each with a fresh stamp and the next
+counter.  So, with a period given (:meth:`E2EChecker.for_codec` does), every
+accepted frame is also judged on the spacing of the receipt stamps of its
+stream, and ``live`` says whether the last accepted frame belongs to a live
+stream:
+
+* a frame accepted after a silence longer than ``stale_periods`` periods, or
+  one that completes a resynchronisation, may be the head of a backlog: not
+  live (``stalls`` counts the silences).  The first frame after construction
+  or :meth:`reset` has nothing to be judged by and is live;
+* a frame that completes a run of ``burst_frames`` consecutive frames each
+  arriving less than ``burst_fraction`` of a period after the one before is
+  part of a burst: not live (``bursts`` counts such frames).  A single short
+  spacing is not: a late frame followed by an on-time one is normal jitter;
+* after a frame that was not live, the stream stays not live for
+  ``settle_periods`` periods of receipt time.
+
+So a sample is fresh only if its counter (accepted), its age and its
+stream's timing all say so.
+
+**Foreign senders.**  ``echoes`` counts CRC-valid frames rejected with the
+counter of the last accepted frame or one at most ``max_delta`` behind it:
+what a second node sending our frame ID (or a replay) produces at its own
+rate, while a healthy sender produces one at most after a restart.  The
+supervisor turns a rate of them into a fault.
 """
 from __future__ import annotations
 
@@ -184,14 +212,26 @@ class E2EConfig:
     counted as lost).  ``resync_frames``: consecutive in-order frames needed to
     re-lock after a jump (0: only an explicit reset re-locks).
     ``stale_periods``: a frame is stale once its age exceeds this many
-    nominal periods.  ``max_consecutive_errors``: rejected frames in a row
-    after which :meth:`E2EChecker.healthy` is False even if still fresh.
+    nominal periods, and a frame accepted after a longer silence heads a
+    possible backlog (module docstring).  ``max_consecutive_errors``:
+    rejected frames in a row after which :meth:`E2EChecker.healthy` is False
+    even if still fresh (the emulator's valve then fails safe at once).
+    ``burst_fraction``, ``burst_frames``, ``settle_periods``: the backlog
+    rule of the module docstring.
     """
 
     max_delta: int = field(default=3, metadata={"range": (1, 7)})
     resync_frames: int = field(default=3, metadata={"range": (0, 14)})
     stale_periods: float = field(default=5.0, metadata={"range": (1.0, 1000.0)})
     max_consecutive_errors: int = field(default=3, metadata={"range": (1, 1000)})
+    burst_fraction: float = field(default=0.25, metadata={"range": (0.0, 0.9)})
+    burst_frames: int = field(default=2, metadata={"range": (1, 100)})
+    settle_periods: float = field(default=2.0, metadata={"range": (0.0, 1000.0)})
+
+    def __post_init__(self) -> None:
+        if self.max_delta >= self.stale_periods:
+            raise DriverConfigError("stale_periods", f"{self.stale_periods} must exceed max_delta = "
+                                    f"{self.max_delta} (lost frames are not a silence)")
 
 
 class E2EStatus(enum.IntEnum):
@@ -225,9 +265,12 @@ class E2EChecker:
 
     Counters (updated in place, read by the housekeeping thread):
     ``accepted``, ``lost``, ``crc_errors``, ``counter_errors`` (invalid,
-    repeated or jumped), ``length_errors``, ``resyncs`` and
+    repeated or jumped), ``length_errors``, ``resyncs``,
     ``consecutive_errors`` (the current streak of rejected frames; reset by
-    any accepted frame).  ``last_status`` is the latest result.
+    any accepted frame), ``echoes`` (repeated or older counters), ``stalls``
+    and ``bursts`` (accepted frames that were not live, by cause).
+    ``last_status`` is the latest result; ``live`` whether the last accepted
+    frame came in a live stream (always True without ``period_ns``).
     """
 
     __slots__ = (
@@ -236,6 +279,8 @@ class E2EChecker:
         "_cnt_modulo", "_synced", "_last_counter", "_t_last_ns", "_cand_counter",
         "_cand_run", "accepted", "lost", "crc_errors", "counter_errors",
         "length_errors", "resyncs", "consecutive_errors", "last_status",
+        "period_ns", "burst_gap_ns", "burst_frames", "settle_ns", "_bunched_run", "_live_from_ns",
+        "live", "echoes", "stalls", "bursts",
     )
 
     def __init__(
@@ -246,6 +291,10 @@ class E2EChecker:
         *,
         timeout_ns: int | None = None,
         max_consecutive_errors: int = 3,
+        period_ns: int = 0,
+        burst_fraction: float = 0.25,
+        burst_frames: int = 2,
+        settle_periods: float = 2.0,
     ):
         modulo = spec.counter_modulo
         if not 1 <= max_delta < modulo:
@@ -258,6 +307,16 @@ class E2EChecker:
         self.resync_frames = resync_frames
         self.max_consecutive_errors = max_consecutive_errors
         self.timeout_ns = timeout_ns
+        # Live/backlog judgement (module docstring); off with period_ns 0.
+        self.period_ns = int(period_ns)
+        if self.period_ns and timeout_ns is None:
+            raise DriverConfigError("stale_periods", "a period needs a staleness timeout too")
+        self.burst_gap_ns = int(burst_fraction * self.period_ns)
+        self.burst_frames = max(1, int(burst_frames))
+        self.settle_ns = int(settle_periods * self.period_ns)
+        self.echoes = 0
+        self.stalls = 0
+        self.bursts = 0
         self._crc = compile_crc(spec.data_id, spec.length, spec.crc_index)
         self._length = spec.length
         self._crc_index = spec.crc_index
@@ -276,17 +335,25 @@ class E2EChecker:
         self.reset()
 
     @classmethod
-    def for_codec(cls, codec, cfg: E2EConfig | None = None) -> E2EChecker:
+    def for_codec(cls, codec, cfg: E2EConfig | None = None, period_s: float | None = None,
+                  max_delta: int | None = None) -> E2EChecker:
         """Checker for a :class:`drivers.layout.FrameCodec` with E2E fields.
 
-        The default ``timeout_ns`` is ``cfg.stale_periods * codec.period_s``.
+        ``period_s`` is the frame's period on this bus (default the layout's
+        ``codec.period_s``; nodes pass their loop period); ``timeout_ns`` is
+        ``cfg.stale_periods`` of it, and it sets the live/backlog judgement.
+        ``max_delta`` overrides ``cfg.max_delta``.
         """
         cfg = E2EConfig() if cfg is None else cfg
         if codec.e2e is None:
             raise LayoutError(f"frame {codec.name!r} has no counter/CRC to check")
-        timeout_ns = int(round(cfg.stale_periods * codec.period_s * 1e9)) if codec.period_s else None
-        return cls(codec.e2e, cfg.max_delta, cfg.resync_frames, timeout_ns=timeout_ns,
-                   max_consecutive_errors=cfg.max_consecutive_errors)
+        period = codec.period_s if period_s is None else period_s
+        period_ns = int(round(period * 1e9)) if period else 0
+        timeout_ns = int(round(cfg.stale_periods * period_ns)) if period_ns else None
+        return cls(codec.e2e, cfg.max_delta if max_delta is None else max_delta, cfg.resync_frames,
+                   timeout_ns=timeout_ns, max_consecutive_errors=cfg.max_consecutive_errors,
+                   period_ns=period_ns, burst_fraction=cfg.burst_fraction, burst_frames=cfg.burst_frames,
+                   settle_periods=cfg.settle_periods)
 
     def reset(self) -> None:
         """Forget the sequence: the next good frame is accepted as ``OK_SYNC``.
@@ -298,6 +365,9 @@ class E2EChecker:
         self._t_last_ns = None
         self._cand_counter = -1
         self._cand_run = 0
+        self._bunched_run = 0
+        self._live_from_ns = 0
+        self.live = True
 
     def _reject(self, status: int) -> int:
         self.consecutive_errors += 1
@@ -328,12 +398,15 @@ class E2EChecker:
                 status = OK
             elif delta == 0:
                 self.counter_errors += 1
+                self.echoes += 1
                 return self._reject(REPEATED)
             elif delta <= self.max_delta:
                 self.lost += delta - 1
                 status = OK_SOME_LOST
             else:
                 self.counter_errors += 1
+                if self._cnt_modulo - delta <= self.max_delta:  # at most max_delta behind: old
+                    self.echoes += 1
                 # Candidate sequence for resynchronisation (not acceptance state).
                 if self._cand_run and (counter - self._cand_counter) % self._cnt_modulo == 1:
                     self._cand_run += 1
@@ -345,6 +418,8 @@ class E2EChecker:
                     status = OK_SYNC
                 else:
                     return self._reject(COUNTER_JUMP)
+        if self.period_ns:
+            self._judge_live(status, t_rx_ns)
         self._synced = True
         self._last_counter = counter
         self._t_last_ns = t_rx_ns
@@ -353,6 +428,36 @@ class E2EChecker:
         self.consecutive_errors = 0
         self.last_status = status
         return status
+
+    def _judge_live(self, status: int, t_rx_ns: int) -> None:
+        """Live or backlog, from the receipt spacing (module docstring). Real-time safe: ints only."""
+        t_prev = self._t_last_ns
+        suspect = False
+        if t_prev is None:
+            # The first frame after start or reset: nothing to judge it by (a
+            # backlog shows in the frames that follow it).
+            self._bunched_run = 0
+        elif status == OK_SYNC:
+            suspect = True
+            self._bunched_run = 0
+        else:
+            dt = t_rx_ns - t_prev
+            if dt > self.timeout_ns:
+                suspect = True
+                self.stalls += 1
+                self._bunched_run = 0
+            elif dt < self.burst_gap_ns:
+                self._bunched_run += 1
+                if self._bunched_run >= self.burst_frames:
+                    suspect = True
+                    self.bursts += 1
+            else:
+                self._bunched_run = 0
+        if suspect:
+            self._live_from_ns = t_rx_ns + self.settle_ns
+            self.live = False
+        else:
+            self.live = t_rx_ns >= self._live_from_ns
 
     @property
     def last_counter(self) -> int:
@@ -404,4 +509,7 @@ class E2EChecker:
             "length_errors": self.length_errors,
             "resyncs": self.resyncs,
             "consecutive_errors": self.consecutive_errors,
+            "echoes": self.echoes,
+            "stalls": self.stalls,
+            "bursts": self.bursts,
         }

@@ -21,15 +21,22 @@ FOREIGN = -1  # offer(): the frame is not one this port reads
 
 
 class SensorInput:
-    """Latest accepted sensor values and their age (controller side)."""
+    """Latest accepted sensor values and their age (controller side).
 
-    def __init__(self, layout, e2e: E2EConfig | None = None):
+    ``period_s`` is the rate the sensors answer at (the loop period; default
+    the layout's frame periods): it sets staleness and the live/backlog
+    judgement of :mod:`drivers.e2e`.  :meth:`live` says whether the latest
+    values came in a live stream; :meth:`echoes` counts frames with repeated
+    or older counters (a second sender of our IDs).
+    """
+
+    def __init__(self, layout, e2e: E2EConfig | None = None, period_s: float | None = None):
         self.pos_codec = layout["position"]
         self.prs_codec = layout["pressure"]
         self.pos_id = self.pos_codec.can_id
         self.prs_id = self.prs_codec.can_id
-        self.pos_check = E2EChecker.for_codec(self.pos_codec, e2e)
-        self.prs_check = E2EChecker.for_codec(self.prs_codec, e2e)
+        self.pos_check = E2EChecker.for_codec(self.pos_codec, e2e, period_s)
+        self.prs_check = E2EChecker.for_codec(self.prs_codec, e2e, period_s)
         self.rx_ids = frozenset((self.pos_id, self.prs_id))
         self.reset()
 
@@ -75,6 +82,18 @@ class SensorInput:
     def error_streak(self) -> int:
         return max(self.pos_check.consecutive_errors, self.prs_check.consecutive_errors)
 
+    def live(self, now_ns: int) -> bool:
+        """Both latest samples are fresh by counter, age and stream timing (not a backlog).
+
+        Real-time safe.
+        """
+        p, q = self.pos_check, self.prs_check
+        return p.live and q.live and p.is_fresh(now_ns) and q.is_fresh(now_ns)
+
+    def echoes(self) -> int:
+        """CRC-valid frames rejected with a repeated or older counter, both IDs (monotonic)."""
+        return self.pos_check.echoes + self.prs_check.echoes
+
     def lost_frames(self) -> int:
         return self.pos_check.lost + self.prs_check.lost
 
@@ -82,10 +101,10 @@ class SensorInput:
 class CommandInput:
     """The newest valid valve command (emulator side)."""
 
-    def __init__(self, layout, e2e: E2EConfig | None = None):
+    def __init__(self, layout, e2e: E2EConfig | None = None, period_s: float | None = None):
         self.codec = layout["valve"]
         self.can_id = self.codec.can_id
-        self.check = E2EChecker.for_codec(self.codec, e2e)
+        self.check = E2EChecker.for_codec(self.codec, e2e, period_s)
         self.rx_ids = frozenset((self.can_id,))
         self.reset()
 

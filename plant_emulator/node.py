@@ -8,8 +8,27 @@ the valve holding its last command meanwhile).  The counter, not the receipt
 time, measures the gap: receipt jitter must not warp emulated time.  In ``free`` mode it runs at its own
 period from its own clock.  The newest valid valve command is held (ZOH);
 like a real servo valve it falls back to its safe command (spool centred)
-when valid, enabled commands stop for ``command_timeout_s``, and follows
-commands again when they return.  ``EMULATOR_STATUS`` reports which.
+when valid, enabled commands stop for ``command_timeout_s`` or
+``e2e.max_consecutive_errors`` command frames in a row are rejected, and
+follows commands again when they return.  The command-loss timer runs on the
+emulator's own clock in every mode (:meth:`EmulatorNode.service`): in sync
+mode a dead controller sends no SYNC either, and the valve must centre all
+the same.  ``EMULATOR_STATUS`` reports which, at once on a change to
+fail-safe.
+
+SYNC is trusted no more than any frame: it carries E2E (CRC, alive counter,
+DLC) and its period counter may advance by at most ``max_sync_jump`` at a
+time.  A SYNC whose alive counter jumps by more than ``e2e.max_delta`` or
+whose period counter jumps by more than ``max_sync_jump`` is an emulator
+FAULT, not elapsed time: the frame is dropped (no sample, no leap of emulated
+time), ``sync_faults`` counts it, the next SYNC is taken as the new reference
+without catching up, and the valve is held at its safe command until
+``max(1, e2e.resync_frames)`` good SYNCs have followed.  So a controller
+stall of more than ``max_sync_jump`` periods, too, centres the valve for a
+few periods instead of emulating the stall.  Corrupt and repeated SYNCs are only counted.  SYNCs that arrive in
+a burst (a queue of them after the emulator stalled) still advance the model
+one period each, but only the live ones are answered with sensor frames: a
+real sensor does not publish the past.
 
 Pure node logic over an injected link and clock: :meth:`EmulatorNode.on_frame`
 and :meth:`EmulatorNode.service` are all a loop calls; :func:`run_realtime`
@@ -20,11 +39,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+from drivers import DriverConfigError
+from drivers.e2e import COUNTER_JUMP, OK_SYNC, E2EChecker
 from drivers.ports import CommandInput, Transmitter
 
 RUNNING, VALVE_FAILSAFE, FAULT = 0, 1, 2
-# At most this many missed periods are integrated on one SYNC (an 8-bit counter wraps at 256).
-MAX_CATCH_UP_PERIODS = 255
+SYNC_PERIOD_MODULO = 256  # SYNC_Counter is 8 bits
 
 
 @dataclass(frozen=True)
@@ -32,8 +52,16 @@ class EmulatorConfig:
     mode: str = field(default="sync", metadata={"choices": ("sync", "free")})
     # Own sample period in free mode (the loop's period when 0).
     free_period_s: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
-    command_timeout_s: float = field(default=0.02, metadata={"range_open": (0.0, 60.0)})
-    safe_command_v: float = 0.0
+    # Valve fail-safe after this long without a valid, enabled command.  At
+    # least 3 sample periods (checked where the loop period is known,
+    # runtime.config.Config); a second at most: a servo valve left on a stale
+    # command for longer is not fail-safe.
+    command_timeout_s: float = field(default=0.02, metadata={"range": (1e-4, 1.0)})
+    # The spool's null: a small bias at most, never a motion command.
+    safe_command_v: float = field(default=0.0, metadata={"range": (-1.0, 1.0)})
+    # Largest advance of the SYNC period counter taken as missed periods; a
+    # larger jump is a fault (module docstring).
+    max_sync_jump: int = field(default=3, metadata={"range": (1, 100)})
     status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
     # Disturbance case of spec §3 applied by `arcnn-hil plant`.
     case: int = field(default=1, metadata={"range": (1, 4)})
@@ -56,8 +84,14 @@ class EmulatorNode:
         self.clock_ns = clock_ns
         self.period_s = period_s
         self.sample_period_ns = int(round((cfg.free_period_s or period_s) * 1e9))
-        self.commands = CommandInput(layout, e2e)
+        self.commands = CommandInput(layout, e2e, period_s)
+        self.max_consecutive_errors = self.commands.check.max_consecutive_errors
         self.sync_id = layout["sync"].can_id
+        # The alive counter counts SYNCs sent (its jumps are lost frames); the
+        # period counter counts periods (a stalled controller skips some).
+        self.sync_check = E2EChecker.for_codec(layout["sync"], e2e, self.sample_period_ns * 1e-9)
+        resync = e2e.resync_frames if e2e is not None else 3
+        self.sync_fault_hold = max(1, resync)
         self.rx_ids = frozenset((self.sync_id,)) | self.commands.rx_ids
         self.tx = Transmitter(link, layout, ("position", "pressure", "emulator_status"))
         self.timeout_ns = int(cfg.command_timeout_s * 1e9)
@@ -77,44 +111,100 @@ class EmulatorNode:
         self.pressure_offset_pa = 0.0
         self.last_sync_counter = None
         self.sync_codec = layout["sync"]
-        self.sync_modulo = 256
+        if self.sync_codec.e2e is None:
+            raise DriverConfigError("layout", "the SYNC frame needs E2E (counter, crc, data_id in the frame mapping)")
+        self.max_sync_jump = cfg.max_sync_jump
         self.catch_up_periods = 0  # periods the plant advanced beyond one per SYNC (missed cycles)
+        self.sync_faults = 0       # SYNCs dropped for a counter jump (the valve held safe)
+        self.sync_rejected = 0     # SYNCs failing E2E (corrupt, repeated, jumped)
+        self.syncs_unanswered = 0  # burst SYNCs integrated without publishing
+        self.fault_syncs_left = 0  # good SYNCs still needed before the valve follows commands again
+
+    def _command_lost(self, now_ns: int) -> bool:
+        c = self.commands
+        return (c.rx_ns < 0 or not c.enabled or now_ns - c.rx_ns > self.timeout_ns
+                or c.check.consecutive_errors >= self.max_consecutive_errors)
 
     def applied_command(self, now_ns: int) -> float:
-        """The command the valve follows now: newest valid one, or safe after a timeout."""
-        c = self.commands
-        if c.rx_ns < 0 or not c.enabled or now_ns - c.rx_ns > self.timeout_ns:
+        """The command the valve follows now: newest valid one, or safe after a timeout or a fault."""
+        if self.fault_syncs_left:
+            self.state = FAULT
+            return self.cfg.safe_command_v
+        if self._command_lost(now_ns):
             if self.state != VALVE_FAILSAFE:
                 self.failsafe_events += 1
             self.state = VALVE_FAILSAFE
             return self.cfg.safe_command_v
         self.state = RUNNING
-        return c.command_v
+        return self.commands.command_v
+
+    def _fail_safe_now(self, state: int, now_ns: int) -> None:
+        """Centre the valve at once (outside a sample) and say so on the bus."""
+        if state == VALVE_FAILSAFE and self.state != VALVE_FAILSAFE:
+            self.failsafe_events += 1
+        self.state = state
+        safe = self.cfg.safe_command_v
+        self.applied_v = safe
+        for i in range(len(self.pipeline)):
+            self.pipeline[i] = safe
+        self.send_status(now_ns)
+
+    def _sync_fault(self, now_ns: int) -> None:
+        """Drop this SYNC, hold the valve safe, re-lock on whatever SYNC comes next (without a leap)."""
+        self.sync_faults += 1
+        self.fault_syncs_left = self.sync_fault_hold
+        self.sync_check.reset()
+        self.last_sync_counter = None
+        self._fail_safe_now(FAULT, now_ns)
 
     def on_frame(self, can_id: int, data: bytes, t_rx_ns: int) -> None:
         """Handle one received frame. Real-time safe."""
         if can_id == self.sync_id:
             if self.cfg.mode == "sync":
-                counter = int(self.sync_codec.decode(data)[0])
-                last, self.last_sync_counter = self.last_sync_counter, counter
-                if last is not None:
-                    # Periods since the previous SYNC; the first of them was
-                    # integrated right after that SYNC's sample.
-                    # The valve holds its command until the command timeout,
-                    # then centres, exactly as it would in real time.
-                    gap = min((counter - last) % self.sync_modulo - 1, MAX_CATCH_UP_PERIODS)
-                    hold = self.timeout_ns // self.sample_period_ns
-                    for i in range(gap):
-                        if i == hold and self.state != VALVE_FAILSAFE:
-                            self.state = VALVE_FAILSAFE
-                            self.failsafe_events += 1
-                        self.plant.advance(self.applied_v if i < hold else self.cfg.safe_command_v)
-                        self.catch_up_periods += 1
-                self.sample(t_rx_ns)
+                self.on_sync(data, t_rx_ns)
         else:
             self.commands.offer(can_id, data, t_rx_ns)
 
-    def sample(self, now_ns: int) -> None:
+    def on_sync(self, data: bytes, t_rx_ns: int) -> None:
+        """One SYNC (sync mode): check it, catch up missed periods, sample. Real-time safe."""
+        chk = self.sync_check
+        bursts = chk.bursts
+        status = chk.check(data, t_rx_ns)
+        if status > OK_SYNC:
+            self.sync_rejected += 1
+            if status == COUNTER_JUMP:
+                self._sync_fault(t_rx_ns)
+            return
+        counter = int(self.sync_codec.decode(data)[0])
+        last = self.last_sync_counter
+        gap = 0
+        if last is not None and status != OK_SYNC:
+            delta = (counter - last) % SYNC_PERIOD_MODULO
+            if not 1 <= delta <= self.max_sync_jump:
+                # A valid frame whose period counter leaps (or stands still):
+                # forged or broken; never emulated time.
+                self._sync_fault(t_rx_ns)
+                return
+            gap = delta - 1
+        self.last_sync_counter = counter
+        if self.fault_syncs_left:
+            self.fault_syncs_left -= 1
+        # Periods since the previous SYNC; the first of them was integrated
+        # right after that SYNC's sample.  The valve holds its command until
+        # the command timeout, then centres, exactly as it would in real time.
+        hold = self.timeout_ns // self.sample_period_ns
+        for i in range(gap):
+            if i == hold and self.state == RUNNING:
+                self.state = VALVE_FAILSAFE
+                self.failsafe_events += 1
+            self.plant.advance(self.applied_v if i < hold else self.cfg.safe_command_v)
+            self.catch_up_periods += 1
+        publish = chk.bursts == bursts  # a SYNC in a burst is answered by the newest only
+        if not publish:
+            self.syncs_unanswered += 1
+        self.sample(t_rx_ns, publish)
+
+    def sample(self, now_ns: int, publish: bool = True) -> None:
         """Publish this sample's sensors, then advance the model one period."""
         u = self.applied_command(now_ns)
         if self.pipeline:
@@ -126,7 +216,7 @@ class EmulatorNode:
         self.sample_state = (a.y, a.v, a.p1, a.p2)
         y, v, p1, p2 = plant.sample()
         n = self.samples
-        if self.stop_sensors_after < 0 or n < self.stop_sensors_after:
+        if publish and (self.stop_sensors_after < 0 or n < self.stop_sensors_after):
             y += self.position_offset_m
             dp = self.pressure_offset_pa
             every = self.corrupt_every
@@ -138,9 +228,12 @@ class EmulatorNode:
         plant.advance(u)
         self.samples = n + 1
         if self.samples % self.status_every == 0:
-            c = self.commands
-            age_ms = (now_ns - c.rx_ns) / 1e6 if c.rx_ns >= 0 else 65535
-            self.tx.send("emulator_status", (self.state, min(age_ms, 65535), self.samples & 0xFFFF))
+            self.send_status(now_ns)
+
+    def send_status(self, now_ns: int) -> None:
+        c = self.commands
+        age_ms = (now_ns - c.rx_ns) / 1e6 if c.rx_ns >= 0 else 65535
+        self.tx.send("emulator_status", (self.state, min(age_ms, 65535), self.samples & 0xFFFF))
 
     def _send_corrupted(self, name: str, values) -> None:
         codec = self.tx.codecs[name]
@@ -155,8 +248,12 @@ class EmulatorNode:
         return self.link.drain(self.on_frame, 64)
 
     def service(self, now_ns: int) -> None:
-        """Timers: the free-running sample clock. Real-time safe."""
+        """Timers: the command-loss timer (every mode) and the free-running sample clock. Real-time safe."""
         if self.cfg.mode != "free":
+            # No SYNC drives a sample when the controller is dead: the valve's
+            # own timer must centre it.
+            if self.state == RUNNING and self._command_lost(now_ns):
+                self._fail_safe_now(VALVE_FAILSAFE, now_ns)
             return
         if self.next_sample_ns is None:
             self.next_sample_ns = now_ns
@@ -168,9 +265,14 @@ class EmulatorNode:
                 self.next_sample_ns += missed * self.sample_period_ns
 
     def next_wake_ns(self, now_ns: int) -> int:
+        """When :meth:`service` must run next: the sample clock, or the command deadline."""
         if self.cfg.mode == "free" and self.next_sample_ns is not None:
             return self.next_sample_ns
-        return now_ns + self.sample_period_ns
+        wake = now_ns + self.sample_period_ns
+        c = self.commands
+        if self.state == RUNNING and c.rx_ns >= 0:
+            wake = min(wake, c.rx_ns + self.timeout_ns + 1)
+        return wake
 
 
 def run_realtime(node: EmulatorNode, should_stop, clock_ns=time.monotonic_ns) -> None:

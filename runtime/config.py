@@ -88,6 +88,19 @@ class Config:
         if self.sim.transport == "bus" and self.loop.command_delay_cycles < 1:
             fail("loop.command_delay_cycles", "a CAN loop has at least one cycle of delay; "
                  "set sim.transport: direct for a delay-free idealised loop")
+        # Checks across sections: each needs the loop period or another section.
+        period = self.loop.period_s
+        sample_period = self.emulator.free_period_s or period
+        if self.emulator.command_timeout_s < 3 * sample_period:
+            fail("emulator.command_timeout_s", f"{self.emulator.command_timeout_s!r} is below 3 sample periods "
+                 f"({3 * sample_period:g} s): one late frame would centre the valve")
+        sup = self.supervisor
+        for key in ("bus_error_window_s", "foreign_sender_window_s"):
+            if getattr(sup, key) < period:
+                fail(f"supervisor.{key}", f"{getattr(sup, key)!r} is shorter than one loop period ({period:g} s)")
+        if sup.foreign_sender_frames <= self.e2e.max_delta:
+            fail("supervisor.foreign_sender_frames", f"{sup.foreign_sender_frames} must exceed e2e.max_delta = "
+                 f"{self.e2e.max_delta}: a sender restart alone repeats up to that many counters")
 
 
 def load_config(path: str | Path | None = None) -> Config:

@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from drivers.ports import SensorInput, Transmitter
-from runtime.supervisor import Fault, State, Supervisor
+from runtime.supervisor import Fault, State, Supervisor, WindowCount
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,7 @@ class ControllerNode:
         self.gather_cap_ns = int(self.period_ns * max(cfg.gather_cap_fraction, cfg.gather_deadline_fraction))
         self.supervisor = supervisor
         self.waiter = waiter
-        self.sensors = SensorInput(layout, e2e)
+        self.sensors = SensorInput(layout, e2e, period_s)
         self.rx_ids = self.sensors.rx_ids
         self.tx = Transmitter(link, layout, ("sync", "valve", "controller_status"))
         self.status_every = max(1, int(round(cfg.status_period_s / period_s)))
@@ -98,22 +98,47 @@ class ControllerNode:
         self.gaps = 0  # controller steps that followed missed samples
         self.late_frames = 0  # sensor frames that arrived after their cycle's deadline
         self.seen_seq = (0, 0)
+        self.backlog_cycles = 0  # cycles whose new samples came in a backlog, not stepped on
+        self.rearms = 0  # resets that re-armed the checkers
+        # Rates over the supervisor's windows, from the link's and the checkers' counters.
+        self.bus_error_window = WindowCount(supervisor.bus_error_window_cycles)
+        self.foreign_window = WindowCount(supervisor.foreign_window_cycles)
+        self.bus_error_window.reset(link.bus_errors)
+        self.foreign_window.reset(self.sensors.echoes())
 
     def start(self, t0_ns: int) -> None:
         """Time origin of the controller's clock (the first cycle's instant)."""
         self.t0_ns = t0_ns
 
     def bus_fault(self) -> Fault:
-        if self.link.bus_off:
+        """Faults of the link and of the bus's senders, once a cycle. Real-time safe."""
+        link, cfg = self.link, self.supervisor.cfg
+        # Both windows advance every cycle, whatever else is found.
+        bus_errors = self.bus_error_window.update(link.bus_errors)
+        foreign = self.foreign_window.update(self.sensors.echoes())
+        if link.bus_off:
             return Fault.BUS_OFF
-        if self.tx.fail_streak >= self.supervisor.cfg.tx_failure_streak:
+        if link.error_passive or bus_errors >= cfg.bus_error_frames:
+            return Fault.BUS_ERROR
+        if self.tx.fail_streak >= cfg.tx_failure_streak:
             return Fault.TX_FAILURE_STREAK
+        if foreign >= cfg.foreign_sender_frames:
+            return Fault.FOREIGN_SENDER
         return Fault.NONE
+
+    def rearm_inputs(self) -> None:
+        """A reset re-arms the E2E checkers (first frame OK_SYNC) and the rate windows."""
+        self.sensors.reset()
+        self.bus_error_window.reset(self.link.bus_errors)
+        self.foreign_window.reset(self.sensors.echoes())
+        self.rearms += 1
 
     def cycle(self, k: int, t_ns: int) -> float:
         """Run cycle ``k`` scheduled at ``t_ns``; returns the command sent (V). Real-time safe."""
         tx = self.tx
         sensors = self.sensors
+        if self.supervisor.reset_pending:
+            self.rearm_inputs()
         if self.cfg.sync_master:
             # Frames that missed the previous cycle's deadline belong to an older
             # sample: take them now, so they cannot pass for this cycle's.
@@ -133,10 +158,19 @@ class ControllerNode:
                 self.missing_frames += 1
                 break
             sensors.offer(*frame)
+        else:
+            # Both arrived: take whatever else is already queued, so the newest
+            # sample is used and a backlog shows itself in this cycle.
+            self.link.drain(sensors.offer, 16)
         if not self.cfg.sync_master:
             self.late_frames += self.link.drain(sensors.offer, 16)  # keep only the newest
         self.seen_seq = (sensors.position_seq, sensors.pressure_seq)
-        fresh_data = sensors.position_seq != pos0 and sensors.pressure_seq != prs0
+        new_data = sensors.position_seq != pos0 and sensors.pressure_seq != prs0
+        # New samples from a backlog (after a stall, in a burst) are not live:
+        # not stepped on; the controller sees a gap when live data returns.
+        fresh_data = new_data and sensors.live(self.link.clock_ns())
+        if new_data and not fresh_data:
+            self.backlog_cycles += 1
         sup = self.supervisor
         run = sup.evaluate(sensors, fresh_data, self.loop_fault, self.bus_fault())
         t = (t_ns - self.t0_ns) * 1e-9

@@ -53,6 +53,7 @@ class Fault(enum.IntEnum):
     BUS_ERROR = 10
     BUS_OFF = 11
     TX_FAILURE_STREAK = 12
+    FOREIGN_SENDER = 13
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,62 @@ class SupervisorConfig:
     pressure_max_pa: float = 9.5e6
     tracking_error_limit_m: float = field(default=0.02, metadata={"range_open": (0.0, 100.0)})
     tx_failure_streak: int = field(default=5, metadata={"range": (1, 1000)})
-    safe_command_v: float = 0.0
+    # The valve command while not armed or faulted: the spool's null (a small
+    # bias at most, never a motion command).
+    safe_command_v: float = field(default=0.0, metadata={"range": (-1.0, 1.0)})
+    # BUS_ERROR: this many error frames reporting a bus error, protocol
+    # violation, missing ACK or TX timeout within bus_error_window_s (the
+    # window in loop cycles, at least one); the controller going error-passive
+    # is BUS_ERROR at once, bus-off is BUS_OFF.
+    bus_error_frames: int = field(default=10, metadata={"range": (1, 100_000)})
+    bus_error_window_s: float = field(default=0.1, metadata={"range_open": (0.0, 10.0)})
+    # FOREIGN_SENDER: this many CRC-valid frames of one of our own receive IDs
+    # carrying a repeated or older counter within foreign_sender_window_s: a
+    # second node sends our frames (on a healthy bus a repeat is a rare CAN
+    # retransmission).
+    foreign_sender_frames: int = field(default=4, metadata={"range": (1, 10_000)})
+    foreign_sender_window_s: float = field(default=0.1, metadata={"range_open": (0.0, 10.0)})
+
+    def __post_init__(self) -> None:
+        from runtime.configschema import fail
+
+        if not self.position_min_m < self.position_max_m:
+            fail("position_min_m", f"{self.position_min_m} must be below position_max_m = {self.position_max_m}")
+        if not self.pressure_min_pa < self.pressure_max_pa:
+            fail("pressure_min_pa", f"{self.pressure_min_pa} must be below pressure_max_pa = {self.pressure_max_pa}")
+
+
+class WindowCount:
+    """Events in the last ``cycles`` loop cycles, from a monotonic event counter.
+
+    ``update(total)`` once a cycle with the counter's current value returns how
+    many events the last ``cycles`` cycles brought (this one included).  A ring
+    of per-cycle increments allocated once: real-time safe, ints only.
+    """
+
+    __slots__ = ("cycles", "_ring", "_i", "_sum", "_last")
+
+    def __init__(self, cycles: int):
+        self.cycles = max(1, int(cycles))
+        self._ring = [0] * self.cycles
+        self.reset(0)
+
+    def reset(self, total: int = 0) -> None:
+        ring = self._ring
+        for i in range(len(ring)):
+            ring[i] = 0
+        self._i = 0
+        self._sum = 0
+        self._last = total
+
+    def update(self, total: int) -> int:
+        d = total - self._last
+        self._last = total
+        i = self._i
+        self._sum += d - self._ring[i]
+        self._ring[i] = d
+        self._i = i + 1 if i + 1 < self.cycles else 0
+        return self._sum
 
 
 class Supervisor:
@@ -78,6 +134,8 @@ class Supervisor:
 
     def __init__(self, cfg: SupervisorConfig, period_s: float):
         self.cfg = cfg
+        self.bus_error_window_cycles = max(1, int(round(cfg.bus_error_window_s / period_s)))
+        self.foreign_window_cycles = max(1, int(round(cfg.foreign_sender_window_s / period_s)))
         # Sensor timeout in the loop's own cycles: while the whole machine
         # stalls no cycle runs, and a stall is the pacer's to count, not a
         # sensor fault.  Wall-clock age still guards the values a cycle uses.
@@ -100,6 +158,11 @@ class Supervisor:
 
     def request_reset(self) -> None:
         self.reset_requested = True
+
+    @property
+    def reset_pending(self) -> bool:
+        """A reset that the next :meth:`evaluate` will carry out (the node re-arms its checkers)."""
+        return self.reset_requested and self.state == State.FAULT
 
     def latch(self, fault: Fault) -> None:
         """Enter FAULT with ``fault`` unless one is already latched. Real-time safe."""

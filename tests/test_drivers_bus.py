@@ -280,21 +280,22 @@ def test_frame_bits_worst_case_stuffing():
 def test_default_layout_bus_load(layout):
     cfg = BusConfig()
     load = check_bus_load(layout, cfg)
-    # 1 kHz: sync 65 + position 135 + pressure 135 + valve 95 bits; 10 Hz: 2 x 135 bits.
-    expected = (65 + 135 + 135 + 95) * 1000 + 2 * 135 * 10
+    # 1 kHz: sync 85 (3 bytes with E2E) + position 135 + pressure 135 + valve 95 bits; 10 Hz: 2 x 135 bits.
+    assert frame_bits(layout["sync"].dlc) == 85
+    expected = (85 + 135 + 135 + 95) * 1000 + 2 * 135 * 10
     assert load == pytest.approx(100 * expected / 1_000_000)
-    assert load == pytest.approx(43.27)
+    assert load == pytest.approx(45.27)
     assert bus_load_pct(layout, 1_000_000, {"position": 1000}) == pytest.approx(13.5)
 
 
 def test_bus_load_above_the_limit_is_refused(layout):
-    with pytest.raises(BusLoadError, match=r"86\.5% at 500000 bit/s exceeds bus_load_limit_pct 60%") as info:
+    with pytest.raises(BusLoadError, match=r"90\.5% at 500000 bit/s exceeds bus_load_limit_pct 60%") as info:
         check_bus_load(layout, BusConfig(bitrate=500_000))
-    assert info.value.load_pct == pytest.approx(86.54) and info.value.limit_pct == 60
+    assert info.value.load_pct == pytest.approx(90.54) and info.value.limit_pct == 60
     rates = {**layout.nominal_rates(), "position": 4000.0, "pressure": 4000.0}
     with pytest.raises(BusLoadError):
         check_bus_load(layout, BusConfig(), rates)
-    assert check_bus_load(layout, BusConfig(bitrate=500_000, bus_load_limit_pct=90)) == pytest.approx(86.54)
+    assert check_bus_load(layout, BusConfig(bitrate=500_000, bus_load_limit_pct=95)) == pytest.approx(90.54)
 
 
 def test_drain_reads_past_foreign_frames():

@@ -67,9 +67,8 @@ def test_default_layout_matches_the_program_contract(layout):
     ids = {c.name: c.can_id for c in layout}
     assert ids == {"sync": 0x080, "position": 0x181, "pressure": 0x182, "valve": 0x201,
                    "controller_status": 0x701, "emulator_status": 0x702}
-    assert [c.dlc for c in layout] == [1, 8, 8, 4, 8, 8]
-    assert layout["sync"].e2e is None and layout["sync"].counter_modulo == 0
-    for name in ("position", "pressure", "valve", "controller_status", "emulator_status"):
+    assert [c.dlc for c in layout] == [3, 8, 8, 4, 8, 8]
+    for name in ("sync", "position", "pressure", "valve", "controller_status", "emulator_status"):
         c = layout[name]
         assert c.e2e is not None and c.counter_modulo == 15
         assert c.e2e.crc_index == 0 and c.e2e.counter_index == 1 and c.e2e.counter_shift == 0

@@ -259,8 +259,10 @@ def test_checker_argument_checks(codec):
         E2EChecker(codec.e2e, max_delta=15)
     with pytest.raises(DriverConfigError):
         E2EChecker(codec.e2e, max_delta=0)
+    sync = load_layout()["sync"]  # every frame of the default layout has E2E now: strip it
+    plain = type("Plain", (), {"e2e": None, "name": sync.name, "period_s": sync.period_s})()
     with pytest.raises(LayoutError):
-        E2EChecker.for_codec(load_layout()["sync"])
+        E2EChecker.for_codec(plain)
 
 
 def test_e2e_config_defaults_respect_their_ranges():

@@ -112,13 +112,17 @@ def test_corrupted_frames_are_rejected_and_counted(rig_cfg):
 
 
 def test_missed_cycles_advance_the_emulated_axis_by_the_sync_counter(rig_cfg):
-    """A stalled controller costs the emulated axis real time, as on a rig."""
+    """A stalled controller costs the emulated axis real time, as on a rig
+    (up to emulator.max_sync_jump periods; more is a fault, tests/test_sync_e2e.py)."""
     with LockstepRig(short(rig_cfg, 1.0), "arcnn", 1) as rig:
+        missed = rig.cfg.emulator.max_sync_jump - 1
+        assert missed >= 1
         for _ in range(300):
             rig.step()
-        rig.k += 4  # four cycles never ran
+        rig.k += missed  # cycles that never ran
         for _ in range(50):
             rig.step()
-        assert rig.emulator.catch_up_periods == 4
+        assert rig.emulator.catch_up_periods == missed
+        assert rig.emulator.sync_faults == 0
         assert rig.node.gaps == 1
         assert abs(rig.node.tracking_error_m) < 1e-4
