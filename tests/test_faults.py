@@ -1,5 +1,8 @@
 """Issue 4: every fault, injected in lockstep, gives the safe command within two
-cycles and the right latched code; a reset re-arms only once inputs are valid."""
+cycles and the right latched code; a reset re-arms only once inputs are valid.
+
+Bus faults (BUS_OFF, BUS_ERROR) are fed in as real error frames in
+tests/test_bus_faults.py; FOREIGN_SENDER in tests/test_second_sender.py."""
 import dataclasses
 import math
 
@@ -143,14 +146,6 @@ def test_loop_faults(rig, fault):
     rig.node.loop_fault = fault
     assert_safe_within(rig, 1, fault)
     reset_and_rearm(rig, lambda: setattr(rig.node, "loop_fault", Fault.NONE))
-
-
-def test_bus_off(rig, monkeypatch):
-    run(rig, 300)
-    monkeypatch.setattr(type(rig.ctrl_link), "bus_off", property(lambda self: self._test_bus_off))
-    rig.ctrl_link._test_bus_off = True
-    assert_safe_within(rig, 1, Fault.BUS_OFF)
-    reset_and_rearm(rig, lambda: setattr(rig.ctrl_link, "_test_bus_off", False))
 
 
 def test_transmit_failure_streak(rig):
