@@ -100,11 +100,17 @@ class ControllerNode:
         self.seen_seq = (0, 0)
         self.backlog_cycles = 0  # cycles whose new samples came in a backlog, not stepped on
         self.rearms = 0  # resets that re-armed the checkers
+        self.foreign_count = 0    # echoes of one ID in the last window (FOREIGN_SENDER at the limit)
+        self.bus_error_count = 0  # bus error frames in the last window (BUS_ERROR at the limit)
         # Rates over the supervisor's windows, from the link's and the checkers' counters.
         self.bus_error_window = WindowCount(supervisor.bus_error_window_cycles)
-        self.foreign_window = WindowCount(supervisor.foreign_window_cycles)
+        # One window per received ID: a sender restart echoes up to max_delta
+        # counters on each of its IDs, a second sender keeps echoing on one.
+        self.foreign_pos = WindowCount(supervisor.foreign_window_cycles)
+        self.foreign_prs = WindowCount(supervisor.foreign_window_cycles)
         self.bus_error_window.reset(link.bus_errors)
-        self.foreign_window.reset(self.sensors.echoes())
+        self.foreign_pos.reset(self.sensors.pos_check.echoes)
+        self.foreign_prs.reset(self.sensors.prs_check.echoes)
 
     def start(self, t0_ns: int) -> None:
         """Time origin of the controller's clock (the first cycle's instant)."""
@@ -115,7 +121,10 @@ class ControllerNode:
         link, cfg = self.link, self.supervisor.cfg
         # Both windows advance every cycle, whatever else is found.
         bus_errors = self.bus_error_window.update(link.bus_errors)
-        foreign = self.foreign_window.update(self.sensors.echoes())
+        s = self.sensors
+        self.foreign_count = foreign = max(self.foreign_pos.update(s.pos_check.echoes),
+                                           self.foreign_prs.update(s.prs_check.echoes))
+        self.bus_error_count = bus_errors
         if link.bus_off:
             return Fault.BUS_OFF
         if link.error_passive or bus_errors >= cfg.bus_error_frames:
@@ -130,7 +139,8 @@ class ControllerNode:
         """A reset re-arms the E2E checkers (first frame OK_SYNC) and the rate windows."""
         self.sensors.reset()
         self.bus_error_window.reset(self.link.bus_errors)
-        self.foreign_window.reset(self.sensors.echoes())
+        self.foreign_pos.reset(self.sensors.pos_check.echoes)
+        self.foreign_prs.reset(self.sensors.prs_check.echoes)
         self.rearms += 1
 
     def cycle(self, k: int, t_ns: int) -> float:

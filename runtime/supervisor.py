@@ -83,8 +83,9 @@ class SupervisorConfig:
     # FOREIGN_SENDER: this many CRC-valid frames of one of our own receive IDs
     # carrying a repeated or older counter within foreign_sender_window_s: a
     # second node sends our frames (on a healthy bus a repeat is a rare CAN
-    # retransmission).
-    foreign_sender_frames: int = field(default=4, metadata={"range": (1, 10_000)})
+    # retransmission; a sender's restart echoes at most e2e.max_delta, which
+    # this must exceed).
+    foreign_sender_frames: int = field(default=5, metadata={"range": (1, 10_000)})
     foreign_sender_window_s: float = field(default=0.1, metadata={"range_open": (0.0, 10.0)})
 
     def __post_init__(self) -> None:
