@@ -15,8 +15,8 @@ import dataclasses
 import can
 
 from plant_emulator.node import FAULT, RUNNING, VALVE_FAILSAFE
-from runtime.lockstep import LockstepRig
-from runtime.supervisor import Fault, State
+from runtime.sim.lockstep import LockstepRig
+from runtime.control.supervisor import Fault, State
 
 # linux/can/error.h, written out here (not imported from drivers.bus): the
 # kernel's ABI, so the tests also check the driver's copy of it.

@@ -224,7 +224,8 @@ def test_a_burst_of_bus_errors_latches_in_one_cycle(rig_cfg):
 
 
 def test_bus_error_keys_are_range_checked():
-    from runtime.configschema import ConfigError, build
+    from runtime.config.schema import build
+    from runtime.errors import ConfigError
     from runtime.config import Config
 
     for key, value in (("bus_error_frames", 0), ("bus_error_window_s", 0.0), ("bus_error_window_s", 11.0)):

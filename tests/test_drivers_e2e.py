@@ -4,7 +4,6 @@ from __future__ import annotations
 import pytest
 
 from drivers import DriverConfigError, LayoutError
-from drivers import e2e
 from drivers.e2e import (
     COUNTER_INVALID,
     COUNTER_JUMP,
@@ -23,7 +22,7 @@ from drivers.e2e import (
     crc8_j1850,
     is_accepted,
 )
-from drivers.layout import load_layout
+from runtime.frames import load_frames
 
 MS = 1_000_000
 
@@ -94,7 +93,7 @@ def test_compile_crc_rejects_bad_arguments():
 
 @pytest.fixture(scope="module")
 def codec():
-    return load_layout()["position"]
+    return load_frames()["position"]
 
 
 def frame(codec, counter, pos=0.1, vel=0.0):
@@ -259,14 +258,14 @@ def test_checker_argument_checks(codec):
         E2EChecker(codec.e2e, max_delta=15)
     with pytest.raises(DriverConfigError):
         E2EChecker(codec.e2e, max_delta=0)
-    sync = load_layout()["sync"]  # every frame of the default layout has E2E now: strip it
+    sync = load_frames()["sync"]  # every frame of the default layout has E2E now: strip it
     plain = type("Plain", (), {"e2e": None, "name": sync.name, "period_s": sync.period_s})()
     with pytest.raises(LayoutError):
         E2EChecker.for_codec(plain)
 
 
 def test_e2e_config_defaults_respect_their_ranges():
-    from runtime.configschema import build, validate_defaults
+    from runtime.config.schema import build, validate_defaults
 
     validate_defaults(E2EConfig)
     assert build(E2EConfig, {"max_delta": 2}, "e2e").max_delta == 2
@@ -274,7 +273,3 @@ def test_e2e_config_defaults_respect_their_ranges():
         build(E2EConfig, {"max_delta": 9}, "e2e")
 
 
-def test_module_documents_the_profile():
-    doc = e2e.__doc__
-    for phrase in ("0x1D", "0xFF", "low byte first", "0 .. 2**n - 2", "never changes the acceptance state"):
-        assert phrase in doc

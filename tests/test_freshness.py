@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 
 from drivers.e2e import E2EChecker, E2EConfig
-from drivers.layout import load_layout
+from runtime.frames import load_frames
 from faultinject import ARM_AFTER, Fault, State, armed_rig, cycles_until
 
 MS = 1_000_000
@@ -20,7 +20,7 @@ MS = 1_000_000
 
 @pytest.fixture(scope="module")
 def pos():
-    return load_layout()["position"]
+    return load_frames()["position"]
 
 
 def checker(pos, **cfg):
@@ -79,7 +79,8 @@ def test_burst_frames_and_fraction_are_the_burst_rule(pos):
 
 def test_e2e_freshness_keys_are_checked():
     from runtime.config import Config
-    from runtime.configschema import ConfigError, build
+    from runtime.config.schema import build
+    from runtime.errors import ConfigError
 
     for key, value in (("burst_fraction", 1.0), ("burst_frames", 0), ("settle_periods", -1.0)):
         with pytest.raises(ConfigError, match=f"e2e.{key}"):

@@ -141,7 +141,8 @@ def test_reset_clears_the_window_and_an_ongoing_attack_latches_again(rig_cfg):
 
 def test_foreign_sender_keys_are_checked():
     from runtime.config import Config
-    from runtime.configschema import ConfigError, build
+    from runtime.config.schema import build
+    from runtime.errors import ConfigError
 
     with pytest.raises(ConfigError, match="supervisor.foreign_sender_frames: 0 is out of range"):
         build(Config, {"supervisor": {"foreign_sender_frames": 0}})

@@ -14,7 +14,8 @@ import pytest
 
 from faultinject import FAULT, RUNNING, VALVE_FAILSAFE, armed_rig, cycles_until
 from runtime.config import Config
-from runtime.configschema import ConfigError, build
+from runtime.config.schema import build
+from runtime.errors import ConfigError
 
 
 def count_advances(rig):
@@ -39,7 +40,7 @@ def forged_sync(rig, period_jump: int, alive_ahead: int = 0) -> bytes:
 
 
 def test_sync_has_e2e_in_the_layout(rig_cfg):
-    from runtime.wiring import layout_for
+    from runtime.frames import layout_for
 
     sync = layout_for(rig_cfg)["sync"]
     assert sync.e2e is not None and sync.dlc == 3

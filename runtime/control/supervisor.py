@@ -27,6 +27,8 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from runtime.errors import fail
+
 
 class State(enum.IntEnum):
     INIT = 0
@@ -89,8 +91,6 @@ class SupervisorConfig:
     foreign_sender_window_s: float = field(default=0.1, metadata={"range_open": (0.0, 10.0)})
 
     def __post_init__(self) -> None:
-        from runtime.configschema import fail
-
         if not self.position_min_m < self.position_max_m:
             fail("position_min_m", f"{self.position_min_m} must be below position_max_m = {self.position_max_m}")
         if not self.pressure_min_pa < self.pressure_max_pa:
