@@ -114,15 +114,18 @@ class EmulatorNode:
         return self.commands.command_v
 
     def _fail_safe_now(self, state: int, now_ns: int) -> None:
-        """Centre the valve at once (outside a sample) and say so on the bus."""
-        if state == VALVE_FAILSAFE and self.state != VALVE_FAILSAFE:
+        """Centre the valve at once (outside a sample) and say so on the bus (once per change:
+        a flood of forged frames must not become a flood of status frames)."""
+        changed = state != self.state
+        if state == VALVE_FAILSAFE and changed:
             self.failsafe_events += 1
         self.state = state
         safe = self.cfg.safe_command_v
         self.applied_v = safe
         for i in range(len(self.pipeline)):
             self.pipeline[i] = safe
-        self.send_status(now_ns)
+        if changed:
+            self.send_status(now_ns)
 
     def _sync_fault(self, now_ns: int) -> None:
         """Drop this SYNC, hold the valve safe, re-lock on whatever SYNC comes next (without a leap)."""
