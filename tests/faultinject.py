@@ -50,11 +50,11 @@ def error_frame(classes: int, crtl: int = 0, prot: int = 0) -> can.Message:
 
 
 class Injector:
-    """A third node on the rig's virtual channel: sends what a hostile or faulty bus would."""
+    """A third node on the rig's in-process channel: sends what a hostile or faulty bus would."""
 
     def __init__(self, rig: LockstepRig):
         self.rig = rig
-        self.bus = can.Bus(interface="virtual", channel=rig.ctrl_link.channel, ignore_config=True)
+        self.bus = can.Bus(interface=rig.ctrl_link.interface, channel=rig.ctrl_link.channel, ignore_config=True)
 
     def send(self, msg: can.Message) -> None:
         self.bus.send(msg)
