@@ -97,8 +97,16 @@ class EmulatorConfig:
     mode: str = field(default="sync", metadata={"choices": ("sync", "free")})
     # Own sample period in free mode (the loop's period when 0).
     free_period_s: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
-    command_timeout_s: float = field(default=0.02, metadata={"range_open": (0.0, 60.0)})
-    safe_command_v: float = 0.0
+    # Valve fail-safe after this long without a valid, enabled command.  At
+    # least 3 sample periods (checked where the loop period is known, the
+    # config tree runtime.config.tree.Config); a second at most: a servo valve
+    # left on a stale command for longer is not fail-safe.
+    command_timeout_s: float = field(default=0.02, metadata={"range": (1e-4, 1.0)})
+    # The spool's null: a small bias at most, never a motion command.
+    safe_command_v: float = field(default=0.0, metadata={"range": (-1.0, 1.0)})
+    # Largest advance of the SYNC period counter taken as missed periods; a
+    # larger jump is a fault (plant_emulator/node.py).
+    max_sync_jump: int = field(default=3, metadata={"range": (1, 100)})
     status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
     # Disturbance case of spec §3 applied by `arcnn-hil plant`.
     case: int = field(default=1, metadata={"range": (1, 4)})
