@@ -19,6 +19,14 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.vcan)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def records_under_tmp(tmp_path_factory):
+    """Daemons the tests start record by default: under a temporary directory, not ./runs."""
+    import os
+
+    os.environ.setdefault("ARCNN_HIL_RECORD_DIR", str(tmp_path_factory.mktemp("records")))
+
+
 @pytest.fixture(autouse=True)
 def no_link_left_open():
     """Fail any test that leaves a CAN link (or a virtual / arcnn_inproc channel) open."""

@@ -74,7 +74,7 @@ def test_cli_refuses_a_bus_loop_without_delay(capsys):
     assert "--direct" in capsys.readouterr().err
 
 
-def test_sim_json_is_stable_and_out_writes_signals_and_figures(tmp_path):
+def test_sim_json_is_stable_and_out_writes_records_and_figures(tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "runtime.cli", "sim", "--controller", "arcnn,pid", "--case", "3",
            "--duration-s", "2", "--json", "--out", str(out)]
@@ -87,8 +87,10 @@ def test_sim_json_is_stable_and_out_writes_signals_and_figures(tmp_path):
         assert r["transport"] == "bus"
         assert isinstance(r["diverged"], bool)
     names = {p.name for p in out.iterdir()}
-    assert {"arcnn_case3.csv", "pid_case3.csv", "summary.json", "tracking_error_case3.png",
+    assert {"arcnn_case3", "pid_case3", "summary.json", "report.html", "tracking_error_case3.png",
             "disturbance_case3.png", "estimates_case3.png", "command_case3.png"} <= names
+    for run in ("arcnn_case3", "pid_case3"):  # one run record each (docs/records.md)
+        assert {"config.yaml", "can.blf", "signals.npy.xz", "summary.json"} <= {p.name for p in (out / run).iterdir()}
     assert (out / "tracking_error_case3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rep = subprocess.run([sys.executable, "-m", "runtime.cli", "report", str(out), "--json", "--no-figures"],
                          capture_output=True, text=True, timeout=60)

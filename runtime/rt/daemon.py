@@ -113,6 +113,9 @@ class ControlLoop:
             "tx_failures": node.tx.failures,
             "latency_in_out_us": snap,
             "loop": loop,
+            # What the node sent (attempts, by frame) and what its link counted.
+            "frames_sent": dict(node.tx.counters),
+            "link": self.link.stats(),
             **({"recording": self.recording.stats()} if self.recording is not None else {}),
         }
 
@@ -268,7 +271,8 @@ def cmd_control(args) -> int:
         from runtime.rt.recording import open_recording
 
         columns, dtypes = record_columns(loop.control.controller, loop=True)
-        recording = open_recording(cfg, args, f"control-{args.controller}", columns, dtypes, link=link)
+        recording = open_recording(cfg, args, "control", f"control-{args.controller}", columns, dtypes, link=link,
+                                   controller=args.controller)
         if recording is not None:
             loop.record_to(recording)
         loop.install_signals()

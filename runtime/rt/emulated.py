@@ -40,13 +40,16 @@ def cmd_run(args) -> int:
     summary = None
     try:
         columns, dtypes = record_columns(loop.control.controller, loop=True, truth=True)
-        recording = open_recording(cfg, args, f"run-{args.controller}-case{case}", columns, dtypes, link=ctrl_link)
+        recording = open_recording(cfg, args, "run", f"run-{args.controller}-case{case}", columns, dtypes, link=ctrl_link,
+                                   controller=args.controller, case=case)
         if recording is not None:
             loop.record_to(recording, truth=emulator_truth(emulator))
         loop.install_signals()
         summary = loop.run(args.duration_s)
         summary["case"] = case
         summary["controller"] = args.controller
+        summary["emulator"] = {"samples": emulator.samples, "frames_sent": dict(emulator.tx.counters),
+                               "link": emu_link.stats()}
         if recording is not None:
             summary["record_path"] = str(recording.path)
     finally:

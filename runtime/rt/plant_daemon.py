@@ -13,6 +13,8 @@ from plant_emulator.node import build_emulator, run_realtime
 from runtime.app import EXIT_BUS, EXIT_OK, load
 from runtime.frames import emulator_rx_ids
 from runtime.rt.daemon import open_configured, setup_logging
+from runtime.rt.housekeeping import Housekeeping
+from runtime.rt.recording import open_recording
 from runtime.rt.rtsetup import apply_realtime, format_items, realtime_section
 from runtime.rt.sdnotify import Notifier
 
@@ -26,6 +28,42 @@ def plant_loop_config(cfg):
     return dataclasses.replace(cfg.loop, rt_priority=prio, cpu_affinity=cfg.emulator.cpu_affinity)
 
 
+PLANT_COLUMNS = ("t_ns", "t", "sample", "state", "command_v", "true_position_m", "true_velocity_m_s", "true_p1_pa",
+                 "true_p2_pa", "valve_input_v", "disturbance_true", "catch_up_periods")
+PLANT_DTYPES = ("i8", "f8", "i8", "u1", "f8", "f8", "f4", "f4", "f4", "f4", "f4", "i8")
+
+
+def plant_summary(node, cfg) -> dict:
+    return {"schema": "arcnn-hil.plant-summary/1", "case": cfg.emulator.case, "samples": node.samples,
+            "commands_accepted": node.commands.seq, "commands_rejected": node.commands.rejected,
+            "commands_lost": node.commands.check.lost, "failsafe_events": node.failsafe_events,
+            "state": ["RUNNING", "VALVE_FAILSAFE", "FAULT"][node.state]}
+
+
+def record_samples(node, recording) -> None:
+    """One signal-log row per emulator sample: the truth the sensors were taken from.
+
+    Wraps the node's ``sample`` (an instance attribute, so only this node's);
+    the row goes in after the sample, on the emulator's own thread.
+    """
+    inner = node.sample
+    plant = node.plant
+    axis, case_fn = plant.axis, plant.case_fn
+    put, before = recording.put, recording.before_cycle
+    t0 = []
+
+    def sample(now_ns: int, *args, **kwargs) -> None:
+        before(None)
+        inner(now_ns, *args, **kwargs)
+        if not t0:
+            t0.append(now_ns)
+        y, v, p1, p2 = node.sample_state
+        put((now_ns, (now_ns - t0[0]) * 1e-9, node.samples - 1, node.state, node.applied_v, y, v, p1, p2,
+             axis.last_valve_input, case_fn(0.0, y, v), node.catch_up_periods))
+
+    node.sample = sample
+
+
 def cmd_plant(args) -> int:
     setup_logging(args.verbose)
     cfg = load(args)
@@ -37,6 +75,13 @@ def cmd_plant(args) -> int:
         log.error("%s", exc)
         return EXIT_BUS
     node = build_emulator(cfg, cfg.emulator.case, link, layout)
+    recording = open_recording(cfg, args, "plant", f"plant-case{cfg.emulator.case}", PLANT_COLUMNS, PLANT_DTYPES, link=link,
+                               case=cfg.emulator.case)
+    keeper = None
+    if recording is not None:
+        record_samples(node, recording)
+        keeper = Housekeeping(lambda: {}, lambda _: recording.tick(lambda: plant_summary(node, cfg)), 1.0,
+                              name="arcnn-hil-plant-record").start()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -53,10 +98,12 @@ def cmd_plant(args) -> int:
     finally:
         notifier.stopping()
         link.close()
-    summary = {"schema": "arcnn-hil.plant-summary/1", "samples": node.samples,
-               "commands_accepted": node.commands.seq, "commands_rejected": node.commands.rejected,
-               "commands_lost": node.commands.check.lost, "failsafe_events": node.failsafe_events,
-               "state": ["RUNNING", "VALVE_FAILSAFE", "FAULT"][node.state]}
+        summary = plant_summary(node, cfg)
+        if recording is not None:
+            keeper.stop()
+            summary["record_path"] = str(recording.path)
+            summary["recording"] = recording.stats()
+            recording.close(summary)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

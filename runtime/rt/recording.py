@@ -107,16 +107,19 @@ class _Segment:
 class LoopRecording:
     """Records of one daemon run: see the module doc.
 
-    ``role``: the record's name (``run``, ``control``, ``plant``); ``link``:
+    ``role``: ``run``, ``control`` or ``plant``; ``name``: the folder's name after its
+    time stamp (default: the role); ``link``:
     the link whose frames are logged (None: no CAN log); ``columns`` /
     ``dtypes``: the signal log's (runtime.node.recorder).
     """
 
-    def __init__(self, cfg, base: str | Path, role: str, columns, dtypes, link=None, *,
-                 segments: bool = True, clock=time.monotonic):
+    def __init__(self, cfg, base: str | Path, role: str, columns, dtypes, link=None, *, name: str | None = None,
+                 info: dict | None = None, segments: bool = True, clock=time.monotonic):
         self.cfg = cfg
         self.base = Path(base)
         self.role = role
+        self.name = name or role
+        self.info = dict(info or {})  # what the record is of (controller, case), in every segment's "record"
         self.columns, self.dtypes = tuple(columns), tuple(dtypes)
         self.link = link
         self.clock = clock
@@ -126,7 +129,8 @@ class LoopRecording:
         self.retention_bytes = int(rc.retention_mb * 1e6) if rc.retention_mb else 0
         self.config = record_config(cfg)
         self.version = program_version()
-        rec = RecordDir.create(self.base, role, config=self.config, version=self.version, can_format=rc.can_format)
+        rec = RecordDir.create(self.base, self.name, config=self.config, version=self.version,
+                               can_format=rc.can_format)
         copy_layout_files(cfg, rec.path)
         self.active = _Segment(cfg, rec.path, self.columns, self.dtypes, link, rc.can_format)
         self.active.rec = rec
@@ -200,7 +204,7 @@ class LoopRecording:
                                   self.cfg.record.can_format)
 
     def _note_segment(self, seg: _Segment, reason: str) -> None:
-        extra = {"role": self.role, "reason": reason, "columns": list(self.columns)}
+        extra = {"role": self.role, "reason": reason, "columns": list(self.columns), **self.info}
         if seg.can is not None:
             extra["can_epoch_offset_ns"] = seg.can.epoch_offset_ns
         seg.rec.summary.write(record=extra)
@@ -295,13 +299,16 @@ class LoopRecording:
         return rec.path
 
 
-def open_recording(cfg, args, role: str, columns, dtypes, link=None) -> LoopRecording | None:
-    """The recording a daemon's ``--record`` / ``--no-record`` and ``record:`` ask for, or None."""
+def open_recording(cfg, args, role: str, name: str, columns, dtypes, link=None, **info) -> LoopRecording | None:
+    """The recording a daemon's ``--record`` / ``--no-record`` and ``record:`` ask for, or None.
+
+    ``info`` (``controller=``, ``case=``) goes into every segment's summary from the start.
+    """
     if getattr(args, "no_record", False) or not cfg.record.enabled:
         log.info("record: off")
         return None
     base = records_base(cfg, getattr(args, "record", None))
-    return LoopRecording(cfg, base, role, columns, dtypes, link)
+    return LoopRecording(cfg, base, role, columns, dtypes, link, name=name, info=info)
 
 
 __all__ = ["LoopRecording", "open_recording", "records_base", "under_systemd", "RECORD_DIR_ENV", "dir_size"]

@@ -142,11 +142,11 @@ class Record:
 
     @property
     def controller(self) -> str | None:
-        return self.summary.get("controller")
+        return self.summary.get("controller") or self.meta.get("controller")
 
     @property
     def case(self) -> int | None:
-        case = self.summary.get("case")
+        case = self.summary.get("case", self.meta.get("case"))
         if case is None and self.config is not None and "plant" in self.role:
             case = self.config.emulator.case
         return case
@@ -154,7 +154,7 @@ class Record:
     @property
     def emulated(self) -> bool:
         """The record holds the plant's truth (lockstep, direct, `run`)."""
-        return "true_position_m" in self.columns
+        return self.has("true_position_m")
 
     @property
     def title(self) -> str:

@@ -109,6 +109,10 @@ def record_metrics(rec: Record) -> dict:
         for k in ("steady_max_error_m", "rms_error_m", "max_abs_command_v", "diverged", "ratio_to_paper"):
             out[k] = s.get(k)
         return out
+    if not (rec.has("error_m") or rec.has("true_error_m")):  # a plant record: no reference
+        out["samples"] = len(rec)
+        out["fault"] = s.get("state")
+        return out
     e = _error(rec)
     stepped = np.isfinite(e)
     if stepped.any():
@@ -121,7 +125,8 @@ def record_metrics(rec: Record) -> dict:
         m = (t >= win[0]) & stepped
         if m.any():
             out["steady_max_error_m"] = float(np.abs(e[m]).max())
-    out["max_abs_command_v"] = float(np.nanmax(np.abs(rec.column("command_v")))) if len(rec) else None
+    u = np.abs(rec.column("command_v"))
+    out["max_abs_command_v"] = float(np.nanmax(u)) if np.isfinite(u).any() else None
     loop = s.get("loop", {})
     out["jitter_p99_us"] = loop.get("period_jitter_us", {}).get("p99")
     out["missed"] = loop.get("missed_total")
@@ -182,8 +187,23 @@ def figures_for_case(recs: list[Record], out: Path, case) -> list[Path]:
     tag = f"_case{case}" if case is not None else ""
     title_case = f", case {case}" if case is not None else ""
     recs = sorted(recs, key=_key)
+    positioned = [r for r in recs if r.has("true_position_m") or r.has("position_m")]
+    errors = [r for r in recs if r.has("error_m") or r.has("true_error_m")]
+    commanded = [r for r in recs if r.has("command_v")]
+    pressured = [r for r in recs if r.has("true_p1_pa") or r.has("p1_pa")]
+    if positioned:
+        written.append(_reference_figure(plt, positioned, out, tag, title_case))
+    if errors:
+        written.append(_error_figure(plt, errors, out, tag, title_case))
+    if commanded:
+        written.append(_command_figure(plt, commanded, out, tag, title_case))
+    if pressured:
+        written.append(_pressure_figure(plt, pressured, out, tag, title_case))
+    written += _estimate_figures(plt, recs, out, tag, title_case)
+    return written
 
-    # Reference and position.
+
+def _reference_figure(plt, recs, out, tag, title_case):
     fig, ax = plt.subplots(figsize=(8, 3.2))
     ref_drawn = False
     for r in recs:
@@ -198,9 +218,11 @@ def figures_for_case(recs: list[Record], out: Path, case) -> list[Path]:
     ax.set_title(f"Reference and position{title_case}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
-    written.append(_save(plt, fig, out / f"reference{tag}.png"))
+    return _save(plt, fig, out / f"reference{tag}.png")
 
-    # Tracking error: |e| envelope, log scale, all controllers on one axis.
+
+def _error_figure(plt, recs, out, tag, title_case):
+    """|e| envelope, log scale, every controller on one axis."""
     fig, ax = plt.subplots(figsize=(8, 3.6))
     _shade_steady(ax, recs)
     for r in recs:
@@ -212,9 +234,11 @@ def figures_for_case(recs: list[Record], out: Path, case) -> list[Path]:
     ax.set_title(f"Tracking error envelope{title_case}" + (" (true position)" if recs[0].has("true_error_m") else ""))
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8, loc="upper right")
-    written.append(_save(plt, fig, out / f"tracking_error{tag}.png"))
+    return _save(plt, fig, out / f"tracking_error{tag}.png")
 
-    # Command: one panel per controller.
+
+def _command_figure(plt, recs, out, tag, title_case):
+    """One panel per controller: none hides another (PID saturates at the valve limit)."""
     fig, axes = plt.subplots(len(recs), 1, figsize=(8, 1.9 * len(recs) + 0.6), sharex=True, squeeze=False)
     for ax, r in zip(axes[:, 0], recs):
         st = _style(r)
@@ -223,9 +247,10 @@ def figures_for_case(recs: list[Record], out: Path, case) -> list[Path]:
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t (s)")
     axes[0, 0].set_title(f"Valve command{title_case}")
-    written.append(_save(plt, fig, out / f"command{tag}.png"))
+    return _save(plt, fig, out / f"command{tag}.png")
 
-    # Pressures.
+
+def _pressure_figure(plt, recs, out, tag, title_case):
     fig, axes = plt.subplots(len(recs), 1, figsize=(8, 1.9 * len(recs) + 0.6), sharex=True, squeeze=False)
     for ax, r in zip(axes[:, 0], recs):
         pre = "true_" if r.has("true_p1_pa") else ""
@@ -237,9 +262,12 @@ def figures_for_case(recs: list[Record], out: Path, case) -> list[Path]:
     axes[0, 0].legend(fontsize=8, loc="upper right", ncol=2)
     axes[-1, 0].set_xlabel("t (s)")
     axes[0, 0].set_title(f"Chamber pressures{title_case}")
-    written.append(_save(plt, fig, out / f"pressures{tag}.png"))
+    return _save(plt, fig, out / f"pressures{tag}.png")
 
-    # Estimates with the true values.
+
+def _estimate_figures(plt, recs, out, tag, title_case):
+    """Adaptive estimates with the true values; the disturbance estimate with its unit."""
+    written = []
     adaptive = [r for r in recs if r.has("theta1")]
     if adaptive:
         names = [(n, lab) for n, lab in ESTIMATES if any(r.has(n) for r in adaptive)]

@@ -83,13 +83,18 @@ class ReplayLink:
         self.now_ns = 0
         self.valve_id = valve_id
         self.rx_stamp = rx_stamp
+        # The bus as the replayed node sees it: healthy (the rig's bus faults are in the record's
+        # supervisor decisions).
         self.bus_off = False
+        self.error_passive = False
+        self.bus_errors = 0
         self.closed = False
         self.sent = []  # this cycle's sends: (can_id, data, recorded data or None)
         self.misaligned = []  # (tape position, what was sent, what the tape holds)
         self.tx_frames = self.rx_frames = 0
 
     def clock_ns(self) -> int:
+        """The cycle's instant, or the newest receipt this cycle: the rig's clock was at least there."""
         return self.now_ns
 
     def recv(self, timeout_s: float = 0.0):
@@ -98,7 +103,11 @@ class ReplayLink:
             if is_rx:
                 self.pos += 1
                 self.rx_frames += 1
-                return can_id, data, (self.rx_stamp() if self.rx_stamp is not None else t_rx)
+                if self.rx_stamp is not None:
+                    t_rx = self.rx_stamp()
+                elif t_rx > self.now_ns:
+                    self.now_ns = t_rx
+                return can_id, data, t_rx
         return None
 
     def drain(self, handler, max_frames: int) -> int:
@@ -138,15 +147,17 @@ class ReplayWaiter:
         return link.recv(0.0)
 
 
-class RecordedSupervisor:
-    """The supervisor's decisions as the record holds them (real-time records; see the module doc)."""
+class RecordedSupervisor(Supervisor):
+    """The supervisor's decisions as the record holds them (real-time records; see the module doc).
 
-    def __init__(self, cfg):
-        self.cfg = cfg
-        self.state = State.WAIT_SENSORS
-        self.fault = Fault.NONE
-        self.just_armed = False
-        self.faults_latched = 0
+    :meth:`set_row` before each cycle with the row's ``state``, ``fault`` and
+    ``stepped``; the controller runs when the rig's did (ARMED after the
+    cycle, or it ran and its output tripped a fault), a reset re-arms the
+    inputs where the rig's did (FAULT, then not).
+    """
+
+    def __init__(self, cfg, period_s: float):
+        super().__init__(cfg, period_s)
         self._prev = State.WAIT_SENSORS
         self._row = (State.WAIT_SENSORS, Fault.NONE, False)
 
@@ -154,8 +165,8 @@ class RecordedSupervisor:
         self._row = (State(state), Fault(fault), stepped)
 
     @property
-    def armed(self) -> bool:
-        return self.state == State.ARMED
+    def reset_pending(self) -> bool:
+        return self._prev == State.FAULT and self._row[0] != State.FAULT
 
     def evaluate(self, sensors, fresh_data, loop_fault=Fault.NONE, bus_fault=Fault.NONE) -> bool:
         state, fault, stepped = self._row
@@ -163,24 +174,17 @@ class RecordedSupervisor:
         self.just_armed = run and self._prev != State.ARMED
         self._prev = State.ARMED if run else state
         self.state = State.ARMED if run else state
-        self.fault = fault if not run else Fault.NONE
+        self.fault = Fault.NONE if run else fault
         return run
 
     def check_output(self, command_v: float, tracking_error_m: float) -> bool:
         state, fault, _ = self._row
         if state == State.FAULT and self.state == State.ARMED:
-            self.state, self.fault = state, fault
-            self._prev = state
+            self.state = self._prev = State.FAULT
+            self.fault = fault
             self.faults_latched += 1
             return False
         return True
-
-    def request_reset(self) -> None: ...
-
-    def request_enable(self, on: bool = True) -> None: ...
-
-    def stop(self) -> None:
-        self.state = State.STOPPING
 
 
 # --------------------------------------------------------------------------------------
@@ -250,6 +254,15 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     if n == 0:
         raise ReplayError(f"{first.path}: the signal log is empty")
     tape, frames_missing = _tape(chain)
+    valve_sent = sum(1 for is_rx, cid, _, _ in tape if not is_rx and cid == layout_for(cfg)["valve"].can_id)
+    truncated = valve_sent < n
+    if truncated:
+        # A record cut short (killed daemon): its CAN log and signal log end at different
+        # flushes.  Replay the cycles whose valve frame is on the tape.
+        n = valve_sent
+        rows = {c: v[:n] for c, v in rows.items()}
+        if n == 0:
+            raise ReplayError(f"{first.path}: the CAN log holds no valve command")
 
     layout = layout_for(cfg)
     valve = layout["valve"]
@@ -259,7 +272,7 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
 
         sup = Supervisor(sim_supervisor_config(cfg), cfg.loop.period_s)
     else:
-        sup = RecordedSupervisor(cfg.supervisor)
+        sup = RecordedSupervisor(cfg.supervisor, cfg.loop.period_s)
     link = ReplayLink(tape, valve.can_id, rx_stamp=(lambda: link.now_ns) if lockstep else None)
     node = ControllerNode(control, link, layout, cfg.node, cfg.loop.period_s, sup, ReplayWaiter(), e2e=cfg.e2e,
                           safe_command_v=cfg.supervisor.safe_command_v)
@@ -276,6 +289,8 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
 
     recorded_u = rows["command_v"]
     diverged = []
+    stepped_diffs = 0
+    first_stepped = None
     frame_diffs = 0
     max_du = 0.0
     replayed = np.empty(n)
@@ -289,6 +304,10 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
             sup.set_row(int(rows["state"][i]), int(rows["fault"][i]), bool(rows["stepped"][i]))
         u = node.cycle(k, now)
         replayed[i] = u
+        if node.stepped != bool(rows["stepped"][i]):
+            stepped_diffs += 1
+            if first_stepped is None:
+                first_stepped = {"row": i, "cycle": k, "recorded": bool(rows["stepped"][i])}
         r = float(recorded_u[i])
         same = (u == r) or (math.isnan(u) and math.isnan(r))
         du = abs(u - r) if not same else 0.0
@@ -306,7 +325,7 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     n_div = len(diverged)
     diverged = [d for d in diverged if d is not None]
     bad_frames = frame_diffs if exact else 0
-    ok = n_div == 0 and not link.misaligned and bad_frames == 0
+    ok = n_div == 0 and not link.misaligned and bad_frames == 0 and stepped_diffs == 0
     result = {
         "record": str(Path(path)),
         "segments": [r.path.name for r in chain],
@@ -323,10 +342,13 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
         "max_abs_delta_v": max_du,
         "bit_identical_cycles": int(np.sum((replayed == recorded_u) | (np.isnan(replayed) & np.isnan(recorded_u)))),
         "valve_frames_differing": frame_diffs,
+        "stepped_differing": stepped_diffs,
+        "first_stepped_difference": first_stepped,
         "tape_misaligned": len(link.misaligned),
         "first_misalignment": list(link.misaligned[0][:2]) if link.misaligned else None,
         "frames_not_recorded": frames_missing,
         "tape_frames_left": len(tape) - link.pos,
+        "truncated_to_tape": truncated,
     }
     return result
 
@@ -349,6 +371,10 @@ def format_result(res: dict) -> list[str]:
                          f"{res['max_abs_delta_v']:.3g} V")
         if res["valve_frames_differing"] and res["exact"]:
             lines.append(f"{res['valve_frames_differing']} valve frame(s) differ byte for byte")
+        if res["stepped_differing"]:
+            f = res["first_stepped_difference"]
+            lines.append(f"the controller ran where the rig's did not (or the reverse) in {res['stepped_differing']} "
+                         f"cycle(s), first at cycle {f['cycle']} (rig: {'ran' if f['recorded'] else 'held'})")
         if res["tape_misaligned"]:
             lines.append(f"the replayed node's frames left the recorded sequence {res['tape_misaligned']} time(s), "
                          f"first at tape position {res['first_misalignment']}")
