@@ -89,7 +89,9 @@ def cmd_report(args) -> int:
         print(f"arcnn-hil report: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     recs = rep["records"]
-    sims = [r for r in recs if not r.real_time]
+    order = {name: i for i, name in enumerate(CONTROLLERS)}
+    sims = sorted((r for r in recs if not r.real_time),
+                  key=lambda r: (r.case or 0, order.get(r.controller, len(order)), r.path.name))
     if args.json:
         if sims and len(sims) == len(recs):
             # A `sim --out` directory: the list `sim --json` printed.

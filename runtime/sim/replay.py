@@ -254,7 +254,9 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     if n == 0:
         raise ReplayError(f"{first.path}: the signal log is empty")
     tape, frames_missing = _tape(chain)
-    valve_sent = sum(1 for is_rx, cid, _, _ in tape if not is_rx and cid == layout_for(cfg)["valve"].can_id)
+    layout = layout_for(cfg)
+    valve = layout["valve"]
+    valve_sent = sum(1 for is_rx, cid, _, _ in tape if not is_rx and cid == valve.can_id)
     truncated = valve_sent < n
     if truncated:
         # A record cut short (killed daemon): its CAN log and signal log end at different
@@ -264,8 +266,6 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
         if n == 0:
             raise ReplayError(f"{first.path}: the CAN log holds no valve command")
 
-    layout = layout_for(cfg)
-    valve = layout["valve"]
     control = ControlSide(cfg, name)
     if lockstep:
         from runtime.sim.lockstep import sim_supervisor_config

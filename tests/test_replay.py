@@ -1,0 +1,149 @@
+"""`arcnn-hil replay`: lockstep records bit for bit, real-time records, a changed gain, tampering, segments."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime.app import EXIT_CHECK, EXIT_CONFIG, EXIT_OK
+from runtime.cli import main
+from runtime.record.reader import read_records
+from runtime.record.signals import SignalWriter
+from runtime.sim.lockstep import simulate_over_bus
+from runtime.sim.record import Record, find_records
+from runtime.sim.replay import ReplayLink, replay
+from runtime.sim.runs import run_many
+
+from conftest import ROOT, replace_path
+
+
+def short(cfg, seconds):
+    return replace_path(replace_path(cfg, "sim.steady_start_s", seconds / 2), "sim.duration_s", seconds)
+
+
+@pytest.fixture(scope="module")
+def sim_records(tmp_path_factory, rig_cfg):
+    out = tmp_path_factory.mktemp("sim")
+    cfg = replace_path(short(rig_cfg, 1.0), "record.dir", str(out))
+    results = run_many(cfg, [("arcnn", 3), ("pid", 3)], "bus", 1)
+    return out, cfg, {r.controller: r for r in results}
+
+
+@pytest.fixture(scope="module")
+def rt_record(tmp_path_factory):
+    base = tmp_path_factory.mktemp("rt")
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "1.5", "--record", str(base),
+                           "--case", "2"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    (path,) = find_records(base)
+    return path
+
+
+def test_a_lockstep_record_replays_bit_for_bit(sim_records, capsys):
+    out, _, _ = sim_records
+    for name in ("arcnn", "pid"):
+        res = replay(out / f"{name}_case3")
+        assert res["match"] and res["exact"] and res["kind"] == "lockstep"
+        assert res["bit_identical_cycles"] == res["cycles"] == 1000
+        assert res["valve_frames_differing"] == 0 and res["tape_misaligned"] == 0 and res["stepped_differing"] == 0
+    assert main(["replay", str(out / "arcnn_case3")]) == EXIT_OK
+    assert "MATCH: 1000/1000 commands bit-identical" in capsys.readouterr().out
+
+
+def test_a_changed_gain_diverges_where_the_closed_loop_would(sim_records, capsys):
+    """The first divergence is the first cycle at which the gain changes the command: in closed loop the
+    same gain change leaves every command before that cycle unchanged (same measurements), so the
+    closed-loop run with the changed gain finds the same cycle independently."""
+    out, cfg, results = sim_records
+    res = replay(out / "arcnn_case3", overrides=["controllers.arcnn.k1=300"])
+    assert not res["match"]
+    first = res["first_divergence"]
+    changed = simulate_over_bus(replace_path(replace_path(cfg, "controllers.arcnn.k1", 300.0), "record.dir", ""),
+                                "arcnn", 3)
+    u0, u1 = results["arcnn"].column("command_v"), changed.column("command_v")
+    k0 = int(np.flatnonzero(u0 != u1)[0])
+    assert first["cycle"] == k0 and first["row"] == k0
+    assert first["recorded_v"] == u0[k0] and first["replayed_v"] == u1[k0]
+    assert first["t_s"] == pytest.approx(k0 * 1e-3)
+    rc = main(["replay", str(out / "arcnn_case3"), "--gain", "controllers.arcnn.k1=300"])
+    text = capsys.readouterr().out
+    assert rc == EXIT_CHECK
+    assert f"DIVERGED at cycle {k0} " in text
+    # A key the controller does not read changes nothing (the verdict can tell the two apart).
+    assert replay(out / "arcnn_case3", overrides=["controllers.pid.kp=999"])["match"]
+    assert main(["replay", str(out / "pid_case3"), "--gain", "controllers.pid.kp=201"]) == EXIT_CHECK
+
+
+def test_one_ulp_in_one_recorded_command_is_found(sim_records, tmp_path):
+    out, _, _ = sim_records
+    rec = tmp_path / "arcnn_case3"
+    shutil.copytree(out / "arcnn_case3", rec)
+    rows = read_records(rec / "signals.npy.xz").records.copy()
+    k = 517
+    original = float(rows["command_v"][k])
+    rows["command_v"][k] = np.nextafter(original, np.inf)
+    names = rows.dtype.names
+    with SignalWriter(rec / "signals.npy.xz", names, [rows.dtype[n].str.lstrip("<|") for n in names]) as w:
+        for r in rows.tolist():
+            assert w.put(r)
+    res = replay(rec)
+    assert not res["match"] and res["divergent_cycles"] == 1
+    d = res["first_divergence"]
+    assert d["row"] == k and d["replayed_v"] == original and d["recorded_v"] == np.nextafter(original, np.inf)
+    # A real-time tolerance would let it through: the lockstep verdict is the strict one.
+    assert replay(rec, atol_v=1e-9)["match"]
+
+
+def test_a_real_time_record_replays(rt_record, capsys):
+    res = replay(rt_record)
+    assert res["kind"] == "real-time" and not res["exact"]
+    assert res["match"], res
+    # Same code, same inputs, same machine: exact in fact, within the tolerance by rule.
+    assert res["bit_identical_cycles"] == res["cycles"] == len(Record(rt_record))
+    assert res["stepped_differing"] == 0 and res["tape_misaligned"] == 0
+    assert main(["replay", str(rt_record), "--gain", "controllers.arcnn.k2=500"]) == EXIT_CHECK
+    assert "DIVERGED at cycle" in capsys.readouterr().out
+    other = replay(rt_record, controller="pid")
+    assert not other["match"] and other["controller"] == "pid"
+
+
+def test_replay_follows_segments_back_to_the_arming(tmp_path):
+    base = tmp_path / "runs"
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "3.2", "--record", str(base),
+                           "--set", "record.segment_minutes=0.02"], capture_output=True, text=True, timeout=120,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    segs = find_records(base)
+    reasons = [json.loads((s / "summary.json").read_text())["record"]["reason"] for s in segs]
+    assert reasons[0] == "start" and len(segs) >= 2 and set(reasons[1:]) == {"interval"}, reasons
+    last = segs[-1]
+    res = replay(last)
+    assert res["segments"] == [s.name for s in segs]
+    assert res["match"] and res["cycles"] == sum(len(Record(s)) for s in segs)
+    shutil.rmtree(segs[0])
+    assert main(["replay", str(last)]) == EXIT_CONFIG  # its start is gone: said, not guessed
+
+
+def test_a_direct_record_has_nothing_to_replay(tmp_path, rig_cfg, capsys):
+    cfg = replace_path(short(rig_cfg, 0.2), "record.dir", str(tmp_path))
+    run_many(cfg, [("arc", 1)], "direct", 1)
+    assert Record(tmp_path / "arc_case1").transport == "direct"
+    assert main(["replay", str(tmp_path / "arc_case1")]) == EXIT_CONFIG
+    assert "no CAN log" in capsys.readouterr().err
+
+
+def test_the_tape_link_hands_out_what_the_rig_received_then_nothing():
+    tape = [(True, 0x181, b"a", 10), (True, 0x182, b"b", 11), (False, 0x201, b"v", 12), (True, 0x181, b"c", 13)]
+    link = ReplayLink(tape, 0x201)
+    assert link.recv(0.5) == (0x181, b"a", 10) and link.recv(0.0) == (0x182, b"b", 11)
+    assert link.recv(0.0) is None  # the rig sent next: its wait ended here
+    assert link.clock_ns() == 11
+    link.send(0x201, b"w")
+    assert link.sent == [(0x201, b"w", b"v")] and not link.misaligned
+    link.send(0x080, b"s")  # the tape holds a receipt here: the replayed node left the recorded sequence
+    assert link.misaligned and link.misaligned[0][:2] == (3, 0x080)

@@ -1,0 +1,105 @@
+"""`arcnn-hil report`: every figure and one self-contained page, for sim and real-time records."""
+from __future__ import annotations
+
+import base64
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from runtime.cli import main
+from runtime.sim.record import Record, find_records
+from runtime.sim.record_report import envelope, record_metrics, true_values
+from runtime.sim.runs import run_many
+
+from conftest import ROOT, replace_path
+
+PNG = b"\x89PNG\r\n\x1a\n"
+PER_CASE = ("reference", "tracking_error", "command", "pressures", "estimates", "disturbance")
+
+
+@pytest.fixture(scope="module")
+def sim_dir(tmp_path_factory, rig_cfg):
+    out = tmp_path_factory.mktemp("simreport")
+    cfg = replace_path(replace_path(rig_cfg, "sim.steady_start_s", 0.4), "sim.duration_s", 0.8)
+    cfg = replace_path(cfg, "record.dir", str(out))
+    run_many(cfg, [("arcnn", 4), ("arc", 4), ("pid", 4)], "bus", 1)
+    return out
+
+
+def page_images(page: str) -> list[bytes]:
+    return [base64.b64decode(m) for m in re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)]
+
+
+def test_report_writes_every_figure_and_one_self_contained_page(sim_dir, capsys):
+    assert main(["report", str(sim_dir)]) == 0
+    names = {p.name for p in sim_dir.iterdir()}
+    figures = [f"{n}_case4.png" for n in PER_CASE]
+    assert set(figures) <= names and "report.html" in names
+    for f in figures:
+        assert (sim_dir / f).read_bytes()[:8] == PNG
+    page = (sim_dir / "report.html").read_text()
+    images = page_images(page)
+    # Every figure is in the page, byte for byte; the page needs no other file.
+    assert sorted(images) == sorted((sim_dir / f).read_bytes() for f in figures)
+    assert not re.search(r'(src|href)="(?!data:)', page)
+    # The summary table: one row per record, the sim metrics.
+    for name in ("arcnn_case4", "arc_case4", "pid_case4"):
+        assert f"<td>{name}</td>" in page
+    assert "steady max |e| (m)" in page
+    assert "wrote" in capsys.readouterr().err
+
+
+def test_report_json_is_the_sim_listing(sim_dir, capsys):
+    assert main(["report", str(sim_dir), "--json", "--no-figures"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["controller"], r["case"]) for r in rows] == [("arcnn", 4), ("arc", 4), ("pid", 4)]
+    for r in rows:
+        rec = Record(sim_dir / f"{r['controller']}_case4")
+        assert r["steady_max_error_m"] == rec.summary["steady_max_error_m"]
+
+
+def test_the_truth_and_the_steady_window_the_figures_use(sim_dir, rig_cfg):
+    rec = Record(sim_dir / "arcnn_case4")
+    truth = true_values(rec)
+    p = rig_cfg.plant
+    assert truth["theta1"] == p.viscous_damping_n_s_m and truth["theta4"] == p.leakage_m5_n_s
+    assert truth["valve_gain_hat"] == pytest.approx(0.5)  # case 4 halves the valve input
+    m = record_metrics(rec)
+    assert m["steady_max_error_m"] == rec.summary["steady_max_error_m"]
+    # The envelope is the largest |e| of each bin: its maximum is the run's largest |e|.
+    t, e = rec.column("t"), rec.column("true_error_m")
+    tc, env = envelope(t, e, bins=50)
+    assert len(env) == 50 and np.nanmax(env) == np.max(np.abs(e))
+    assert np.all(np.diff(tc) > 0)
+
+
+def test_report_on_a_real_time_record_draws_the_loop_timing(tmp_path):
+    base = tmp_path / "runs"
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "1", "--record", str(base)],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    (rec,) = find_records(base)
+    assert main(["report", str(rec)]) == 0
+    names = {p.name for p in rec.iterdir()}
+    assert {f"{n}_case1.png" for n in PER_CASE} | {"loop_timing.png", "report.html"} <= names
+    page = (rec / "report.html").read_text()
+    assert (rec / "loop_timing.png").read_bytes() in page_images(page)
+    assert "jitter p99 (µs)" in page
+
+
+def test_matplotlib_is_loaded_only_to_draw(sim_dir):
+    code = ("import sys; from runtime.cli import main; rc = main(['report', sys.argv[1], '--json', '--no-figures']);"
+            "print('matplotlib' in sys.modules, file=sys.stderr); sys.exit(rc)")
+    proc = subprocess.run([sys.executable, "-c", code, str(sim_dir)], capture_output=True, text=True, timeout=60,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == "False"
+
+
+def test_report_on_nothing_says_so(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 2
+    assert "no run record" in capsys.readouterr().err
