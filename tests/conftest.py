@@ -72,3 +72,19 @@ def replace_path(cfg, path: str, value):
     if not rest:
         return dataclasses.replace(cfg, **{head: value})
     return dataclasses.replace(cfg, **{head: replace_path(getattr(cfg, head), rest, value)})
+
+
+@pytest.fixture(scope="session")
+def rt_run(tmp_path_factory):
+    """One 2 s `arcnn-hil run` (case 2) and its record, shared by the record, replay and report tests:
+    ``(record folder, the run's JSON summary)``."""
+    import json
+    import subprocess
+    import sys
+
+    base = tmp_path_factory.mktemp("rt_run")
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "2", "--case", "2",
+                           "--record", str(base), "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (path,) = [p for p in base.iterdir() if p.is_dir()]
+    return path, json.loads(proc.stdout)

@@ -39,11 +39,8 @@ def run_cli(args, timeout=120):
     return proc
 
 
-def check_real_time_record(base: Path, duration_s: float):
+def check_real_time_record(path: Path, summary: dict, duration_s: float):
     """The CAN log holds exactly the frames the nodes counted; one signal-log row per cycle."""
-    proc = run_cli(["run", "--duration-s", str(duration_s), "--record", str(base), "--json"])
-    summary = json.loads(proc.stdout)
-    path = only_record(base)
     assert summary["record_path"] == str(path)
     layout = layout_for(load_config(path / "config.yaml"))
     ids = {name: layout[name].can_id for name in ("sync", "valve", "controller_status", "position", "pressure")}
@@ -98,13 +95,15 @@ def check_real_time_record(base: Path, duration_s: float):
     return summary, rec
 
 
-def test_a_short_real_time_run_records_every_frame_and_cycle(tmp_path):
-    check_real_time_record(tmp_path / "runs", 2.0)
+def test_a_short_real_time_run_records_every_frame_and_cycle(rt_run):
+    check_real_time_record(*rt_run, 2.0)
 
 
 @pytest.mark.slow
 def test_a_10_s_run_at_1_khz_records_every_frame_and_cycle(tmp_path):
-    summary, rec = check_real_time_record(tmp_path / "runs", 10.0)
+    base = tmp_path / "runs"
+    proc = run_cli(["run", "--duration-s", "10", "--record", str(base), "--json"])
+    summary, rec = check_real_time_record(only_record(base), json.loads(proc.stdout), 10.0)
     assert len(rec) >= 9999
 
 

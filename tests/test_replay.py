@@ -35,13 +35,8 @@ def sim_records(tmp_path_factory, rig_cfg):
 
 
 @pytest.fixture(scope="module")
-def rt_record(tmp_path_factory):
-    base = tmp_path_factory.mktemp("rt")
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "1.5", "--record", str(base),
-                           "--case", "2"], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr
-    (path,) = find_records(base)
-    return path
+def rt_record(rt_run):
+    return rt_run[0]
 
 
 def test_a_lockstep_record_replays_bit_for_bit(sim_records, capsys):
@@ -114,8 +109,8 @@ def test_a_real_time_record_replays(rt_record, capsys):
 
 def test_replay_follows_segments_back_to_the_arming(tmp_path):
     base = tmp_path / "runs"
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "3.2", "--record", str(base),
-                           "--set", "record.segment_minutes=0.02"], capture_output=True, text=True, timeout=120,
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "2.5", "--record", str(base),
+                           "--set", "record.segment_minutes=0.015"], capture_output=True, text=True, timeout=120,
                           cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     segs = find_records(base)

@@ -77,18 +77,16 @@ def test_the_truth_and_the_steady_window_the_figures_use(sim_dir, rig_cfg):
     assert np.all(np.diff(tc) > 0)
 
 
-def test_report_on_a_real_time_record_draws_the_loop_timing(tmp_path):
-    base = tmp_path / "runs"
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "1", "--record", str(base)],
-                          capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr
-    (rec,) = find_records(base)
-    assert main(["report", str(rec)]) == 0
-    names = {p.name for p in rec.iterdir()}
-    assert {f"{n}_case1.png" for n in PER_CASE} | {"loop_timing.png", "report.html"} <= names
-    page = (rec / "report.html").read_text()
-    assert (rec / "loop_timing.png").read_bytes() in page_images(page)
+def test_report_on_a_real_time_record_draws_the_loop_timing(rt_run, tmp_path):
+    rec = rt_run[0]
+    out = tmp_path / "report"
+    assert main(["report", str(rec), "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {f"{n}_case2.png" for n in PER_CASE} | {"loop_timing.png", "report.html"} <= names
+    page = (out / "report.html").read_text()
+    assert (out / "loop_timing.png").read_bytes() in page_images(page)
     assert "jitter p99 (µs)" in page
+    assert find_records(rec) == [rec]  # the record itself is left as it was
 
 
 def test_matplotlib_is_loaded_only_to_draw(sim_dir):

@@ -112,9 +112,9 @@ def test_status_of_a_running_controller():
     out = io.StringIO()
     try:
         loop = ControlLoop(cfg, "arcnn", ctrl_link, layout, peers=[build_emulator(cfg, 1, emu_link, layout)])
-        t = threading.Thread(target=loop.run, args=(3.5,), daemon=True)
+        t = threading.Thread(target=loop.run, args=(2.7,), daemon=True)
         t.start()
-        watch(status_link, view, duration_s=3.0, as_json=True, out=out)
+        watch(status_link, view, duration_s=2.2, as_json=True, out=out)
         t.join(10)
         summary = loop.summary()
     finally:
@@ -135,7 +135,7 @@ def test_status_of_a_running_controller():
     assert 300 < last["cycle_rate_hz"] < 3000
     # The error on the frame is the loop's own |e| (1 µm steps), never more than its maximum.
     assert 0 < last["tracking_error_max_m"] <= summary["tracking_error_max_m"] + 1e-6
-    assert view.heartbeats >= 20 and view.rejected == 0
+    assert view.heartbeats >= 15 and view.rejected == 0  # 10 Hz for 2.2 s
 
 
 def test_status_without_a_controller_says_so(caplog):
