@@ -144,3 +144,33 @@ def test_status_without_a_controller_says_so(caplog):
     rc = main(["status", "--duration-s", "0.3", "--json", "--set", f"bus.channel=nobody-{os.getpid()}"])
     assert rc == 4
     assert "no valid CONTROLLER_STATUS heard" in caplog.text
+
+
+@pytest.mark.slow
+def test_status_of_the_daemons_in_other_processes(namespace, tmp_path):
+    """`plant`, `control` and `status` as three processes over udp_multicast, in a private namespace."""
+    from netns import run_in_netns
+
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(f"extends: {CONFIGS / 'emulated-rig.yaml'}\n"
+                   "bus: {interface: udp_multicast, channel: 239.74.163.7}\nsupervisor: {sensor_timeout_s: 0.5}\n")
+    cli = [sys.executable, "-m", "runtime.cli"]
+    rec = str(tmp_path / "rec")
+    plant = cli + ["plant", "--config", str(cfg), "--duration-s", "6", "--record", rec]
+    ctl = cli + ["control", "--config", str(cfg), "--auto-enable", "--duration-s", "5", "--record", rec]
+    status = cli + ["status", "--config", str(cfg), "--json", "--duration-s", "4.5"]
+    p, c, s = run_in_netns([plant, ctl, status], timeout_s=60, stagger_s=0.5)
+    assert p.returncode == 0 and c.returncode == 0, (p.stderr[-2000:], c.stderr[-2000:])
+    assert s.returncode == 0, s.stderr[-2000:]
+    lines = [json.loads(line) for line in s.stdout.splitlines()]
+    assert len(lines) == 4  # one a second
+    seen = [x for x in lines if x["controller_seen"]]
+    assert seen and seen[-1]["state"] in ("ARMED", "FAULT") and seen[-1]["emulator"] is not None
+    assert 300 < seen[-1]["cycle_rate_hz"] < 3000
+    # Both daemons left their records; the controller's replays.
+    from runtime.sim.record import find_records
+    from runtime.sim.replay import replay
+
+    recs = {r.name.split("_", 1)[1]: r for r in find_records(rec)}
+    assert set(recs) == {"control-arcnn", "plant-case1"}
+    assert replay(recs["control-arcnn"])["match"]

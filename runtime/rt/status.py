@@ -101,9 +101,9 @@ class StatusView:
             age = (now_ns - self.last_rx_ns) * 1e-9
             out.update(age_s=round(age, 3), silent=age > 3 * self.status_period_s,
                        state=_name(State, int(state)), fault=_name(Fault, int(fault)), fault_code=int(fault),
-                       cycle_counter=int(counter), jitter_p99_us=jitter, tracking_error_m=err)
-            if hist:
-                out["tracking_error_max_m"] = max(h[2] for h in hist)
+                       cycle_counter=int(counter), jitter_p99_us=int(jitter), tracking_error_m=round(err, 6))
+            if hist:  # (the frame's resolution is 1 µm: rounded to it, no float noise)
+                out["tracking_error_max_m"] = round(max(h[2] for h in hist), 6)
             if len(hist) >= 2:
                 # The counter wraps at 65536: sum the steps, each taken modulo.
                 cycles = sum((b[1] - a[1]) % 65536 for a, b in zip(hist, list(hist)[1:]))

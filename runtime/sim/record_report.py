@@ -397,7 +397,13 @@ def write_report(path: str | Path, out: str | Path | None = None, figures: bool 
     recs = sorted((Record(p) for p in paths), key=_key)
     out = Path(out) if out is not None else Path(path)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = [record_metrics(r) for r in recs]
+    # The table in the registry's order (arcnn, arc, pid) per case; figures draw PID first.
+    from runtime.control.registry import CONTROLLERS
+
+    rank = {n: i for i, n in enumerate(CONTROLLERS)}
+    table = sorted(recs, key=lambda r: (r.case if r.case is not None else 0, rank.get(r.controller or "", 99),
+                                        r.path.name))
+    metrics = [record_metrics(r) for r in table]
     files: list[Path] = []
     if figures:
         for case in sorted({r.case for r in recs}, key=lambda c: (c is None, c)):
