@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """What recording costs the loop: per-cycle loop-path work, and `arcnn-hil run` with and without a record.
 
-    python3 benchmarks/bench_record_loop.py [--seconds 10] [--pairs 3] [--json]
+    python3 benchmarks/bench_record_loop.py [--seconds 10] [--pairs 3] [--set KEY=VALUE] [--json]
+    python3 benchmarks/bench_record_loop.py --sizes
 
 Part 1, loop path (timeit, median of repeats, in this process): the work the
 loop thread does per cycle for the record -- ``CycleRecorder.put`` (the row:
@@ -18,6 +19,9 @@ pacer's bookkeeping) p50/p99/p99.9, period jitter p99, own overruns,
 and the process's CPU per cycle from ``getrusage`` (loop thread, writer
 threads and housekeeping together: the whole cost of recording).
 Medians over the pairs are printed as a Markdown table.
+
+``--sizes``: the 12 runs of ``sim --out`` against the ``%.9g`` CSV the same
+runs wrote before run records (runtime.sim.report.write_signals).
 """
 from __future__ import annotations
 
@@ -127,6 +131,34 @@ def end_to_end(seconds: float, pairs: int, sets=()) -> dict:
     return runs
 
 
+def _csv_size(job):
+    from runtime.config.tree import load_config
+    from runtime.sim.lockstep import simulate_over_bus
+    from runtime.sim.report import write_signals
+
+    controller, case, tmp = job
+    result = simulate_over_bus(load_config(), controller, case)
+    return os.path.getsize(write_signals(result, Path(tmp)))
+
+
+def sizes() -> list[tuple]:
+    """`sim --out` of the 12 runs, against the CSV the same runs made before records."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(c, k) for k in (1, 2, 3, 4) for c in ("arcnn", "arc", "pid")]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sim"
+        subprocess.run([sys.executable, "-m", "runtime.cli", "sim", "--out", str(out), "--no-report", "--quiet"],
+                       check=True, capture_output=True, cwd=ROOT)
+        with ProcessPoolExecutor(2) as pool:
+            csv = list(pool.map(_csv_size, [(c, k, tmp) for c, k in jobs]))
+        rows = []
+        for (c, k), n in zip(jobs, csv):
+            d = out / f"{c}_case{k}"
+            rows.append((c, k, n, (d / "signals.npy.xz").stat().st_size, (d / "can.blf").stat().st_size))
+    return rows
+
+
 def median(rs, key):
     vals = [r[key] for r in rs if r[key] is not None]
     return statistics.median(vals) if vals else None
@@ -140,7 +172,17 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="configuration override for both kinds of run, e.g. loop.gil_switch_interval_s=5e-5")
     ap.add_argument("--no-loop-path", action="store_true", help="part 2 only")
+    ap.add_argument("--sizes", action="store_true", help="only: signal-log and CAN-log sizes of `sim --out` "
+                    "against the CSV of the same 12 runs")
     args = ap.parse_args()
+    if args.sizes:
+        rows = sizes()
+        print("| run | CSV MB | signals.npy.xz MB | ratio | can.blf MB |\n|---|---:|---:|---:|---:|")
+        for c, k, n, sig, blf in rows:
+            print(f"| {c} case {k} | {n / 1e6:.2f} | {sig / 1e6:.2f} | {sig / n:.3f} | {blf / 1e6:.2f} |")
+        n, sig, blf = (sum(r[i] for r in rows) for i in (2, 3, 4))
+        print(f"| all 12 | {n / 1e6:.1f} | {sig / 1e6:.1f} | {sig / n:.3f} | {blf / 1e6:.1f} |")
+        return
     lp = None
     if not args.no_loop_path:
         with tempfile.TemporaryDirectory() as tmp:

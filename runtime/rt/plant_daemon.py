@@ -75,8 +75,12 @@ def cmd_plant(args) -> int:
         log.error("%s", exc)
         return EXIT_BUS
     node = build_emulator(cfg, cfg.emulator.case, link, layout)
-    recording = open_recording(cfg, args, "plant", f"plant-case{cfg.emulator.case}", PLANT_COLUMNS, PLANT_DTYPES, link=link,
-                               case=cfg.emulator.case)
+    try:
+        recording = open_recording(cfg, args, "plant", f"plant-case{cfg.emulator.case}", PLANT_COLUMNS,
+                                   PLANT_DTYPES, link=link, case=cfg.emulator.case)
+    except BaseException:
+        link.close()
+        raise
     keeper = None
     if recording is not None:
         record_samples(node, recording)

@@ -35,6 +35,7 @@ from pathlib import Path
 from drivers.canlog import CanRecorder
 from runtime.config.snapshot import copy_layout_files, program_version, record_config
 from runtime.control.supervisor import State
+from runtime.errors import ConfigError
 from runtime.record.dirs import RecordDir, dir_size, enforce_retention
 from runtime.record.signals import SignalWriter
 
@@ -149,6 +150,7 @@ class LoopRecording:
         self.frames_dropped_before = 0
         self._last_dropped = (0, 0)
         self._ticks = 0
+        self._errors_said: set[int] = set()
         self.segment_reasons: list[str] = ["start"]
         log.info("record: %s (signal log, %s)", rec.path,
                  f"CAN log {rec.can_log_path.name}" if link is not None else "no CAN log")
@@ -224,6 +226,7 @@ class LoopRecording:
         except OSError as exc:
             log.error("record: cannot open the next segment in %s: %s", self.base, exc)
         self._journal_overflow()
+        self._journal_errors()
         if summary_fn is not None and self._ticks % 10 == 0:
             # A periodic summary, so a killed daemon leaves figures no older than 10 s.
             self.active.rec.summary.write(summary_fn())
@@ -268,6 +271,14 @@ class LoopRecording:
                         "second (%d and %d in all)", d_rows, d_frames, rows, frames)
         self._last_dropped = (rows, frames)
 
+    def _journal_errors(self) -> None:
+        """A writer thread that stopped (disk full, I/O error) is said once; its puts count as dropped."""
+        for w in (self.active.signals, self.active.can):
+            if w is not None and w.error is not None and id(w) not in self._errors_said:
+                self._errors_said.add(id(w))
+                log.error("record: %s writer stopped: %r; what follows is counted as not recorded", w.path.name,
+                          w.error)
+
     def stats(self) -> dict:
         """For the daemon's summary (housekeeping or exit; allocates)."""
         rows, frames = self.dropped()
@@ -308,7 +319,11 @@ def open_recording(cfg, args, role: str, name: str, columns, dtypes, link=None, 
         log.info("record: off")
         return None
     base = records_base(cfg, getattr(args, "record", None))
-    return LoopRecording(cfg, base, role, columns, dtypes, link, name=name, info=info)
+    try:
+        return LoopRecording(cfg, base, role, columns, dtypes, link, name=name, info=info)
+    except OSError as exc:
+        # One line and exit 2, like any other set-up problem (--no-record runs without).
+        raise ConfigError("record.dir", f"cannot write a record under {base}: {exc.strerror or exc}") from None
 
 
 __all__ = ["LoopRecording", "open_recording", "records_base", "under_systemd", "RECORD_DIR_ENV", "dir_size"]

@@ -1,13 +1,12 @@
-"""Result tables, signal files and figures for `arcnn-hil sim` and `arcnn-hil report`.
+"""Result tables of `arcnn-hil sim` and `arcnn-hil report`, and the signal table as CSV.
 
-Figures follow the paper's Figures 3–9: tracking errors of the three
-controllers per case, parameter estimates, and the disturbance with its
-estimate.  Matplotlib runs headless (Agg); nothing here is on a loop path.
+Runs are kept as run records (runtime/sim/record.py) and drawn by
+runtime/sim/record_report.py; the CSV writer stays for tools and for
+comparing sizes (benchmarks/bench_record_loop.py --sizes).
 """
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +57,7 @@ def json_records(metrics: list[dict]) -> list[dict]:
 
 
 def write_signals(result: RunResult, out_dir: Path) -> Path:
+    """``<controller>_case<N>.csv``: every sample, ``%.9g`` (what `sim --out` wrote before run records)."""
     path = out_dir / f"{result.controller}_case{result.case}.csv"
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -73,89 +73,3 @@ def read_signals(path: Path) -> tuple[tuple[str, ...], np.ndarray]:
     with path.open() as fh:
         columns = tuple(next(csv.reader(fh)))
     return columns, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-
-
-def write_figures(results: list[RunResult], out_dir: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    written = []
-    cases = sorted({r.case for r in results})
-    colours = {"arcnn": "tab:red", "arc": "tab:blue", "pid": "tab:green"}
-    for case in cases:
-        runs = [r for r in results if r.case == case]
-        fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.2 * len(runs)), sharex=True, squeeze=False)
-        for ax, r in zip(axes[:, 0], runs):
-            ax.plot(r.column("t"), r.column("error_m"), color=colours.get(r.controller, "k"), lw=0.8)
-            ax.set_ylabel(f"{r.controller.upper()}\nerror (m)")
-            ax.grid(alpha=0.3)
-            ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
-        axes[-1, 0].set_xlabel("t (s)")
-        fig.suptitle(f"Tracking error, case {case}")
-        fig.tight_layout()
-        written.append(_save(fig, out_dir / f"tracking_error_case{case}.png"))
-        plt.close(fig)
-
-        adaptive = [r for r in runs if r.has("theta1")]
-        if adaptive:
-            fig, axes = plt.subplots(5, 1, figsize=(8, 9), sharex=True)
-            names = ("theta1", "theta2", "theta3", "theta4", "valve_gain_hat")
-            labels = ("θ̂1 = B (N·s/m)", "θ̂2 = Af (N)", "θ̂3 = dn (N)", "θ̂4 = Ct (m⁵/(N·s))", "θ̂5 valve gain")
-            for ax, n, lab in zip(axes, names, labels):
-                for r in adaptive:
-                    ax.plot(r.column("t"), r.column(n), color=colours.get(r.controller, "k"), lw=0.9, label=r.controller.upper())
-                ax.set_ylabel(lab, fontsize=8)
-                ax.grid(alpha=0.3)
-            axes[0].legend(loc="lower right", fontsize=8)
-            axes[-1].set_xlabel("t (s)")
-            fig.suptitle(f"Parameter estimates, case {case}")
-            fig.tight_layout()
-            written.append(_save(fig, out_dir / f"estimates_case{case}.png"))
-            plt.close(fig)
-
-        nn = [r for r in runs if r.controller == "arcnn"]
-        if nn:
-            r = nn[0]
-            fig, ax = plt.subplots(figsize=(8, 3))
-            ax.plot(r.column("t"), r.column("disturbance_true"), color="k", lw=1.0, label="true (valve input, V)")
-            ax.plot(r.column("t"), r.column("disturbance_estimate"), color="tab:red", lw=0.9, ls="--",
-                    label="ARCNN estimate Ŵᵀh")
-            written.append(_finish_single(plt, fig, ax, "disturbance", f"Disturbance and its estimate, case {case}",
-                                          out_dir / f"disturbance_case{case}.png"))
-
-        fig, ax = plt.subplots(figsize=(8, 3))
-        for r in runs:
-            ax.plot(r.column("t"), r.column("command_v"), color=colours.get(r.controller, "k"), lw=0.7,
-                    label=r.controller.upper())
-        written.append(_finish_single(plt, fig, ax, "valve command (V)", f"Valve command, case {case}",
-                                      out_dir / f"command_case{case}.png"))
-    return written
-
-
-def _finish_single(plt, fig, ax, ylabel: str, title: str, path: Path) -> Path:
-    """Label, save and close a one-axes figure over time."""
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return path
-
-
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    return path
-
-
-def write_outputs(results: list[RunResult], metrics: list[dict], out_dir: Path) -> list[Path]:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_signals(r, out_dir) for r in results]
-    (out_dir / "summary.json").write_text(json.dumps(json_records(metrics), indent=2) + "\n")
-    files.append(out_dir / "summary.json")
-    files.extend(write_figures(results, out_dir))
-    return files
