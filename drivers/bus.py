@@ -47,12 +47,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import can
 
-from drivers import BusLoadError, BusOpenError, DriverConfigError, LayoutError
+from drivers import BusLoadError, BusOpenError, LayoutError
+# The section's dataclass lives in a module without python-can (start-up cost);
+# re-exported here, where it always was.
+from drivers.busconfig import IN_PROCESS_INTERFACES, BusConfig
 from drivers.inproc import INPROC_INTERFACE
 
 __all__ = [
@@ -65,6 +67,7 @@ __all__ = [
     "live_links",
     "INTERFACES",
     "INPROC_INTERFACE",
+    "IN_PROCESS_INTERFACES",
 ]
 
 #: Interface names python-can knows (``can.interfaces.VALID_INTERFACES``); includes
@@ -75,49 +78,11 @@ INTERFACES: tuple[str, ...] = tuple(sorted(can.interfaces.VALID_INTERFACES))
 _NO_BITRATE = frozenset({"virtual", INPROC_INTERFACE, "udp_multicast", "socketcan"})
 # In-process interfaces: FD is a ``protocol`` argument, there is no ``fd``.
 _IN_PROCESS = frozenset({"virtual", INPROC_INTERFACE})
+# Interfaces whose send() is done with the Message when it returns (it is copied
+# into each receiver's queue, or serialised into a socket): CanLink reuses one.
+_REUSES_TX_MESSAGE = frozenset({"virtual", INPROC_INTERFACE, "socketcan", "udp_multicast"})
 # Frames recv() skips after its deadline before giving up (bounds a flood of foreign IDs).
 _MAX_SKIP = 256
-_RESERVED_KWARGS = frozenset({
-    "interface", "bustype", "channel", "bitrate", "fd", "data_bitrate",
-    "receive_own_messages", "can_filters", "ignore_config", "config_context",
-})
-
-
-@dataclass(frozen=True)
-class BusConfig:
-    """Config section ``bus``: which CAN interface and how to use it.
-
-    ``send_timeout_s`` bounds every send (``CanLink.send``'s default).
-    ``bus_load_limit_pct`` is the start-up budget :func:`check_bus_load`
-    enforces.  ``kwargs`` are extra python-can keyword arguments for the
-    interface (e.g. ``{rx_queue_size: 64}`` for ``virtual``).
-    """
-
-    interface: str = field(default="virtual", metadata={"choices": INTERFACES})
-    channel: str = "arcnn0"
-    bitrate: int = field(default=1_000_000, metadata={"range": (10_000, 1_000_000)})
-    fd: bool = False
-    data_bitrate: int | None = field(default=None, metadata={"range": (100_000, 12_000_000)})
-    send_timeout_s: float = field(default=1e-3, metadata={"range": (1e-6, 1.0)})
-    bus_load_limit_pct: float = field(default=60.0, metadata={"range": (1.0, 100.0)})
-    receive_own_messages: bool = False
-    kwargs: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.data_bitrate is not None and not self.fd:
-            raise DriverConfigError("data_bitrate", "only meaningful with fd: true")
-        if self.data_bitrate is not None and self.data_bitrate < self.bitrate:
-            raise DriverConfigError("data_bitrate", f"{self.data_bitrate} is below the nominal bitrate {self.bitrate}")
-        if self.interface == "udp_multicast" and self.receive_own_messages:
-            raise DriverConfigError("receive_own_messages", "udp_multicast does not implement it (python-can)")
-        if not self.channel:
-            raise DriverConfigError("channel", "must not be empty")
-        for key in self.kwargs:
-            if not isinstance(key, str) or not key.isidentifier():
-                raise DriverConfigError(f"kwargs.{key}", "not a keyword argument name")
-            if key in _RESERVED_KWARGS:
-                raise DriverConfigError(f"kwargs.{key}", "set by the bus section itself; "
-                                        "use the field of that name (or it is not configurable)")
 
 
 # Strong references on purpose: a link that is dropped without close() stays
@@ -228,6 +193,10 @@ class CanLink:
         self.rx_errors = 0
         self.last_tx_error: BaseException | None = None
         self.last_rx_error: BaseException | None = None
+        # The one Message every send fills in, where the interface copies or
+        # serialises it inside send() (1.2 µs of Message.__init__ saved a frame).
+        self._tx_msg = (can.Message(is_extended_id=False, is_fd=self._fd, check=False)
+                        if cfg.interface in _REUSES_TX_MESSAGE else None)
         _live[id(self)] = self
 
     # -- loop path ----------------------------------------------------------------------
@@ -239,7 +208,13 @@ class CanLink:
         and never raises for bus errors.  Real-time safe: no logging, no
         blocking without a timeout.
         """
-        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=self._fd, check=False)
+        msg = self._tx_msg
+        if msg is None:
+            msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=self._fd, check=False)
+        else:  # one writer thread, and the interface keeps no reference (_REUSES_TX_MESSAGE)
+            msg.arbitration_id = can_id
+            msg.data = bytearray(data)
+            msg.dlc = len(data)
         try:
             self.bus.send(msg, self.send_timeout_s if timeout_s is None else timeout_s)
         except (can.CanError, OSError) as exc:
@@ -260,22 +235,36 @@ class CanLink:
         ``timeout_s`` 0 polls; it is required (no "wait forever").  Never raises (backend errors count ``rx_errors`` and return
         None).  Real-time safe: no logging, no blocking beyond the timeout.
         """
+        if timeout_s > 0:
+            deadline = self.clock_ns() + int(timeout_s * 1e9)
+            wait = timeout_s
+        else:
+            deadline = 0
+            wait = 0.0
+        try:
+            msg = self.bus.recv(wait)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.rx_errors += 1
+            self.last_rx_error = exc
+            return None
+        if msg is None:
+            return None
+        t_rx = self.clock_ns()
+        # Fast path: the first frame is a wanted one (nearly always, in a loop).
+        ids = self.rx_ids
+        if (not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd))
+                and (ids is None or msg.arbitration_id in ids)):
+            self.rx_frames += 1
+            return msg.arbitration_id, bytes(msg.data), t_rx
+        return self._recv_skipping(msg, t_rx, deadline)
+
+    def _recv_skipping(self, msg, t_rx: int, deadline: int) -> tuple[int, bytes, int] | None:
+        """:meth:`recv` from a frame that may be skipped on: count it, read on until the deadline."""
         bus_recv = self.bus.recv
         ids = self.rx_ids
         mono = self.clock_ns
-        deadline = mono() + int(timeout_s * 1e9) if timeout_s > 0 else 0
-        remaining = timeout_s if timeout_s > 0 else 0.0
         skipped = 0
         while True:
-            try:
-                msg = bus_recv(remaining)
-            except (can.CanError, OSError, ValueError) as exc:
-                self.rx_errors += 1
-                self.last_rx_error = exc
-                return None
-            if msg is None:
-                return None
-            t_rx = mono()
             if msg.is_error_frame:
                 self.rx_error_frames += 1
             elif msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd):
@@ -293,6 +282,15 @@ class CanLink:
                 remaining = 0.0  # past the deadline: only take what is already queued
             else:
                 return None
+            try:
+                msg = bus_recv(remaining)
+            except (can.CanError, OSError, ValueError) as exc:
+                self.rx_errors += 1
+                self.last_rx_error = exc
+                return None
+            if msg is None:
+                return None
+            t_rx = mono()
 
     def drain(self, handler: Callable[[int, bytes, int], Any], max_frames: int) -> int:
         """Hand every frame already waiting (up to ``max_frames``) to ``handler``; never waits.
@@ -326,7 +324,11 @@ class CanLink:
 
     @property
     def bus_off(self) -> bool:
-        return self.state == "error"
+        """The backend reports bus off (read every cycle: no dict, one enum compare)."""
+        try:
+            return self.bus.state is can.BusState.ERROR
+        except (NotImplementedError, can.CanError, OSError):
+            return False
 
     def stats(self) -> dict[str, int]:
         """A snapshot of the counters (allocates; housekeeping only)."""

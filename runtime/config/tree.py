@@ -13,7 +13,7 @@ from pathlib import Path
 
 import yaml
 
-from drivers.bus import BusConfig
+from drivers.busconfig import BusConfig
 from drivers.e2e import E2EConfig
 from drivers.layout import LayoutConfig
 from plant_emulator.config import EmulatorConfig, PlantParams, SensorConfig

@@ -19,14 +19,14 @@ def cmd_run(args) -> int:
     setup_logging(args.verbose)
     cfg = load(args)
     channel = f"arcnn-run-{os.getpid()}"
-    bus = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
+    bus = cfg.bus.in_process(channel)  # bus.in_process_interface: arcnn_inproc or virtual
     cfg = dataclasses.replace(cfg, bus=bus)
     cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
     case = args.case or cfg.emulator.case
     layout = layout_for(cfg)
     load_pct = check_bus_load(layout, bus, frame_rates(cfg, layout))
-    log.info("in-process bus %s, load %.1f %% of %d bit/s (limit %.0f %%)", channel, load_pct, bus.bitrate,
-             bus.bus_load_limit_pct)
+    log.info("in-process bus %s %s, load %.1f %% of %d bit/s (limit %.0f %%)", bus.interface, channel, load_pct,
+             bus.bitrate, bus.bus_load_limit_pct)
     emu_link = open_link(bus, rx_ids=emulator_rx_ids(layout))
     emulator = build_emulator(cfg, case, emu_link, layout)
     ctrl_link = open_link(bus, rx_ids=controller_rx_ids(layout))

@@ -1,4 +1,9 @@
-"""Lockstep: the emulator node and the controller node on python-can's in-process bus.
+"""Lockstep: the emulator node and the controller node on an in-process CAN bus.
+
+The bus is ``bus.in_process_interface``: ``arcnn_inproc`` (drivers/inproc.py,
+the project's own python-can interface; default) or python-can's ``virtual``.
+Both give the same results bit for bit (tests/test_lockstep.py); ours costs a
+third per frame.
 
 Simulated time advances one period per SYNC.  Both nodes are the very code
 that runs in real time; only the clock (:class:`SimClock`, which also stamps
@@ -51,7 +56,7 @@ def sim_supervisor_config(cfg):
 
 
 class LockstepRig:
-    """Both nodes on a fresh virtual channel, with a simulated clock."""
+    """Both nodes on a fresh in-process channel, with a simulated clock."""
 
     def __init__(self, cfg, controller_name: str, case: int, supervisor_cfg=None,
                  emulator_cfg=None):
@@ -63,7 +68,7 @@ class LockstepRig:
         self.period_ns = int(round(cfg.loop.period_s * 1e9))
         layout = layout_for(cfg)
         channel = f"arcnn-lockstep-{os.getpid()}-{next(_channel_ids)}"
-        bus_cfg = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
+        bus_cfg = cfg.bus.in_process(channel)
         self.control = ControlSide(cfg, controller_name)
         emu_cfg = emulator_cfg or dataclasses.replace(cfg.emulator, mode="sync")
         self.emu_link = open_link(bus_cfg, rx_ids=emulator_rx_ids(layout), clock_ns=self.clock.now_ns)

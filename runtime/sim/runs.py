@@ -7,7 +7,6 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 from runtime.sim.direct import RunResult, simulate_direct
-from runtime.sim.lockstep import simulate_over_bus
 
 
 def simulate(cfg, controller_name: str, case: int, transport: str | None = None) -> RunResult:
@@ -16,6 +15,8 @@ def simulate(cfg, controller_name: str, case: int, transport: str | None = None)
     transport = transport or cfg.sim.transport
     if transport == "direct":
         return simulate_direct(cfg, controller_name, case)
+    from runtime.sim.lockstep import simulate_over_bus  # python-can: only when a bus is used
+
     return simulate_over_bus(cfg, controller_name, case)
 
 
