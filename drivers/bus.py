@@ -176,6 +176,7 @@ class CanLink:
     def __init__(self, bus: can.BusABC, cfg: BusConfig, rx_ids: frozenset[int] | None,
                  clock_ns: Callable[[], int] = time.monotonic_ns):
         self.bus = bus
+        self._bus_recv = bus.recv  # bound once: recv() is the hottest call of a loop
         self.clock_ns = clock_ns
         self.cfg = cfg
         self.interface = cfg.interface
@@ -242,7 +243,7 @@ class CanLink:
             deadline = 0
             wait = 0.0
         try:
-            msg = self.bus.recv(wait)
+            msg = self._bus_recv(wait)
         except (can.CanError, OSError, ValueError) as exc:
             self.rx_errors += 1
             self.last_rx_error = exc

@@ -44,6 +44,8 @@ class EmulatorNode:
         self.sync_id = layout["sync"].can_id
         self.rx_ids = frozenset((self.sync_id,)) | self.commands.rx_ids
         self.tx = Transmitter(link, layout, ("position", "pressure", "emulator_status"))
+        self._send_position = self.tx.sender("position")  # sample()'s two frames, looked up once
+        self._send_pressure = self.tx.sender("pressure")
         self.timeout_ns = int(cfg.command_timeout_s * 1e9)
         self.status_every = max(1, int(round(cfg.status_period_s / period_s)))
         # Commands held back to emulate a transport longer than one cycle.
@@ -117,8 +119,8 @@ class EmulatorNode:
             if every and n % every == every - 1:
                 self._send_corrupted("position", (y, v))
             else:
-                self.tx.send("position", (y, v))
-            self.tx.send("pressure", (p1 + dp, p2 + dp))
+                self._send_position((y, v))
+            self._send_pressure((p1 + dp, p2 + dp))
         plant.advance(u)
         self.samples = n + 1
         if self.samples % self.status_every == 0:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 
-from drivers.e2e import E2EChecker, E2EConfig, is_accepted
+from drivers.e2e import OK_SYNC, E2EChecker, E2EConfig, is_accepted  # noqa: F401 - is_accepted re-exported
 from drivers.layout import load_layout
 
 #: The program's frames and their signals, in the order codecs use.
@@ -95,9 +95,10 @@ class SensorInput:
 
     def offer(self, can_id: int, data: bytes, t_rx_ns: int) -> int:
         """Check and take one frame; returns its E2E status or :data:`FOREIGN`."""
+        # ``status <= OK_SYNC`` is drivers.e2e.is_accepted, inlined (three calls a cycle).
         if can_id == self.pos_id:
             status = self.pos_check.check(data, t_rx_ns)
-            if is_accepted(status):
+            if status <= OK_SYNC:
                 self.position_m, self.velocity_m_s = self.pos_codec.decode(data)
                 self.position_rx_ns = t_rx_ns
                 self.position_seq += 1
@@ -107,7 +108,7 @@ class SensorInput:
             return status
         if can_id == self.prs_id:
             status = self.prs_check.check(data, t_rx_ns)
-            if is_accepted(status):
+            if status <= OK_SYNC:
                 self.p1_pa, self.p2_pa = self.prs_codec.decode(data)
                 self.pressure_rx_ns = t_rx_ns
                 self.pressure_seq += 1
@@ -150,7 +151,7 @@ class CommandInput:
         if can_id != self.can_id:
             return FOREIGN
         status = self.check.check(data, t_rx_ns)
-        if is_accepted(status):
+        if status <= OK_SYNC:  # drivers.e2e.is_accepted, inlined
             command, enable = self.codec.decode(data)
             self.command_v = command
             self.enabled = enable >= 0.5
@@ -182,3 +183,25 @@ class Transmitter:
             self.failures += 1
             self.fail_streak += 1
         return ok
+
+    def sender(self, name: str):
+        """``send(values) -> bool`` for frame ``name``: :meth:`send` with the look-ups done once.
+
+        For the loop path (a cycle sends three or four frames).  Shares the
+        alive counter and the failure counts with :meth:`send`.
+        """
+        codec = self.codecs[name]
+        can_id, encode = codec.can_id, codec.encode
+        counters, link = self.counters, self.link
+
+        def send(values) -> bool:
+            c = counters[name]
+            counters[name] = c + 1
+            if link.send(can_id, encode(values, c)):  # looked up per call: fault drills replace it
+                self.fail_streak = 0
+                return True
+            self.failures += 1
+            self.fail_streak += 1
+            return False
+
+        return send

@@ -49,8 +49,9 @@ class PeerWaiter:
         frame = link.recv(0.0)
         if frame is not None:
             return frame
+        clock_ns = self.clock_ns
         for peer in self.peers:
-            peer.service(self.clock_ns())
+            peer.service(clock_ns())
             peer.poll()
         if self.block:
             left = deadline_ns - self.clock_ns()
@@ -74,6 +75,11 @@ class ControllerNode:
         self.sensors = SensorInput(layout, e2e)
         self.rx_ids = self.sensors.rx_ids
         self.tx = Transmitter(link, layout, ("sync", "valve", "controller_status"))
+        # Looked up once for cycle(): the senders, and settings that never change.
+        self._send_sync = self.tx.sender("sync")
+        self._send_valve = self.tx.sender("valve")
+        self._sync_master = cfg.sync_master
+        self._tx_failure_streak = supervisor.cfg.tx_failure_streak
         self.status_every = max(1, int(round(cfg.status_period_s / period_s)))
         self.safe_command_v = safe_command_v
         self.t0_ns = 0
@@ -95,39 +101,49 @@ class ControllerNode:
     def bus_fault(self) -> Fault:
         if self.link.bus_off:
             return Fault.BUS_OFF
-        if self.tx.fail_streak >= self.supervisor.cfg.tx_failure_streak:
+        if self.tx.fail_streak >= self._tx_failure_streak:
             return Fault.TX_FAILURE_STREAK
         return Fault.NONE
 
     def cycle(self, k: int, t_ns: int) -> float:
         """Run cycle ``k`` scheduled at ``t_ns``; returns the command sent (V). Real-time safe."""
-        tx = self.tx
         sensors = self.sensors
-        if self.cfg.sync_master:
+        link = self.link
+        sync_master = self._sync_master
+        if sync_master:
             # Frames that missed the previous cycle's deadline belong to an older
             # sample: take them now, so they cannot pass for this cycle's.
-            self.late_frames += self.link.drain(sensors.offer, 16)
-            tx.send("sync", (k & 0xFF,))
+            self.late_frames += link.drain(sensors.offer, 16)
+            self._send_sync((k & 0xFF,))
             pos0, prs0 = sensors.position_seq, sensors.pressure_seq
             # A late wake sends SYNC late: the sensors answer SYNC, not the schedule.
-            deadline = min(max(t_ns, self.link.clock_ns()) + self.gather_ns, t_ns + self.gather_cap_ns)
+            now = link.clock_ns()
+            deadline = min((now if now > t_ns else t_ns) + self.gather_ns, t_ns + self.gather_cap_ns)
         else:
             # Free-running sensors: whatever arrived since the last cycle is new.
             pos0, prs0 = self.seen_seq
             deadline = t_ns + self.gather_ns
-        waiter, link = self.waiter, self.link
+        waiter_recv, offer = self.waiter.recv, sensors.offer
         while sensors.position_seq == pos0 or sensors.pressure_seq == prs0:
-            frame = waiter.recv(link, deadline)
+            frame = waiter_recv(link, deadline)
             if frame is None:
                 self.missing_frames += 1
                 break
-            sensors.offer(*frame)
-        if not self.cfg.sync_master:
-            self.late_frames += self.link.drain(sensors.offer, 16)  # keep only the newest
-        self.seen_seq = (sensors.position_seq, sensors.pressure_seq)
-        fresh_data = sensors.position_seq != pos0 and sensors.pressure_seq != prs0
+            offer(*frame)
+        if not sync_master:
+            self.late_frames += link.drain(offer, 16)  # keep only the newest
+        pos1, prs1 = sensors.position_seq, sensors.pressure_seq
+        self.seen_seq = (pos1, prs1)
+        fresh_data = pos1 != pos0 and prs1 != prs0
         sup = self.supervisor
-        run = sup.evaluate(sensors, fresh_data, self.loop_fault, self.bus_fault())
+        # bus_fault(), inlined: it is asked every cycle.
+        if link.bus_off:
+            bus_fault = Fault.BUS_OFF
+        elif self.tx.fail_streak >= self._tx_failure_streak:
+            bus_fault = Fault.TX_FAILURE_STREAK
+        else:
+            bus_fault = Fault.NONE
+        run = sup.evaluate(sensors, fresh_data, self.loop_fault, bus_fault)
         t = (t_ns - self.t0_ns) * 1e-9
         u = self.safe_command_v
         if run:
@@ -140,20 +156,20 @@ class ControllerNode:
                 if gap > 0:
                     self.gaps += 1
                     ctrl.notice_gap(gap)
-                u = ctrl.step(t, sensors.position_m, sensors.velocity_m_s, sensors.p1_pa, sensors.p2_pa)
+                y = sensors.position_m
+                u = ctrl.step(t, y, sensors.velocity_m_s, sensors.p1_pa, sensors.p2_pa)
                 self.last_stepped_ns = t_ns
-                self.tracking_error_m = sensors.position_m - ctrl.controller.reference_position
+                self.tracking_error_m = y - ctrl.controller.reference_position
             else:
                 # No new sample this cycle: hold the last command (the supervisor
                 # times the sensors out if this goes on) and treat it as a gap.
                 u = self.command_v
             if not sup.check_output(u, self.tracking_error_m):
                 u = self.safe_command_v
-        armed = sup.armed
         self.command_v = u
-        tx.send("valve", (u, 1.0 if armed else 0.0))
-        self.cycles += 1
-        if self.cycles % self.status_every == 0:
+        self._send_valve((u, 1.0 if sup.armed else 0.0))
+        self.cycles = cycles = self.cycles + 1
+        if cycles % self.status_every == 0:
             self.send_status()
         return u
 

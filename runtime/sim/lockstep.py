@@ -19,6 +19,7 @@ one-cycle delay; longer delays are emulated inside the emulator node.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import os
@@ -41,9 +42,9 @@ class SimClock:
 
     def __init__(self, t_ns: int = 0):
         self.t_ns = t_ns
-
-    def now_ns(self) -> int:
-        return self.t_ns
+        # ``now_ns()`` is read about ten times a cycle: a C-level attribute read
+        # (functools.partial of getattr) instead of a Python method call.
+        self.now_ns = functools.partial(getattr, self, "t_ns")
 
 
 def sim_supervisor_config(cfg):
@@ -86,9 +87,9 @@ class LockstepRig:
 
     def step(self) -> float:
         """One period: returns the command the controller sent."""
-        self.clock.t_ns = self.k * self.period_ns
-        self.emulator.service(self.clock.t_ns)  # free-running mode: its own sample clock
-        u = self.node.cycle(self.k, self.clock.t_ns)
+        self.clock.t_ns = t_ns = self.k * self.period_ns
+        self.emulator.service(t_ns)  # free-running mode: its own sample clock
+        u = self.node.cycle(self.k, t_ns)
         self.emulator.poll()  # latch the command before the next sample
         self.k += 1
         return u
@@ -112,10 +113,21 @@ def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
         rec = Recorder(n, rig.control.controller)
         ts = cfg.loop.period_s
         limit_u = cfg.sim.divergence_command_v * 1e3
+        # LockstepRig.step, inlined with its look-ups hoisted (the run is 20 000 of them).
+        clock, emulator, node, supervisor = rig.clock, rig.emulator, rig.node, rig.supervisor
+        plant, control, period_ns = rig.plant, rig.control, rig.period_ns
+        service, cycle, poll, record = emulator.service, node.cycle, emulator.poll, rec.record
+        free_running = emulator.cfg.mode == "free"  # service() does nothing otherwise
+        isfinite = math.isfinite
         for k in range(n):
-            u = rig.step()
-            y, v, p1, p2 = rig.emulator.sample_state
-            rec.record(k * ts, y, v, p1, p2, rig.plant, rig.control, u)
-            if not math.isfinite(u) or abs(u) > limit_u or rig.supervisor.fault:
+            clock.t_ns = t_ns = k * period_ns
+            if free_running:
+                service(t_ns)
+            u = cycle(k, t_ns)
+            poll()
+            rig.k = k + 1
+            y, v, p1, p2 = emulator.sample_state
+            record(k * ts, y, v, p1, p2, plant, control, u)
+            if not isfinite(u) or abs(u) > limit_u or supervisor.fault:
                 break
     return finish(rec.result(controller_name, case, "bus"), cfg, wall0)
