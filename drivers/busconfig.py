@@ -75,6 +75,7 @@ INTERFACES = _InterfaceChoices()
 _RESERVED_KWARGS = frozenset({
     "interface", "bustype", "channel", "bitrate", "fd", "data_bitrate",
     "receive_own_messages", "can_filters", "ignore_config", "config_context",
+    "ignore_rx_error_frames",  # bus-off and error-passive are only seen in error frames
 })
 
 

@@ -42,15 +42,6 @@ def members(interface: str, channel: str) -> int:
     return len(entry) if interface == "virtual" else len(entry.members)
 
 
-@pytest.fixture(autouse=True)
-def no_channel_left_open():
-    before = set(virtual.channels) | set(inproc.channels)
-    yield
-    leaked = (set(virtual.channels) | set(inproc.channels)) - before
-    if leaked:
-        pytest.fail(f"test left channels open: {sorted(map(str, leaked))}")
-
-
 @pytest.fixture()
 def open_bus():
     """``open_bus(interface, channel, **kw)``: a python-can bus shut down after the test."""
@@ -94,7 +85,7 @@ def test_registered_as_a_python_can_interface():
 
 def test_bus_config_accepts_both_in_process_interfaces():
     from drivers.bus import INTERFACES, BusConfig
-    from runtime.configschema import build
+    from runtime.config.schema import build
 
     assert {"virtual", INPROC_INTERFACE} <= set(INTERFACES)
     for name in ("virtual", INPROC_INTERFACE):

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import yaml
 
 from drivers.busconfig import BusConfig
 from drivers.e2e import E2EConfig
@@ -19,6 +18,7 @@ from drivers.layout import LayoutConfig
 from plant_emulator.config import EmulatorConfig, PlantParams, SensorConfig
 from runtime.config.schema import build, fail
 from runtime.config.sections import ControllerNodeConfig, LoopConfig
+from runtime.config.yamlsafe import apply_sets, read_config_mapping
 from runtime.control.arcnn import ArcnnConfig
 from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
@@ -26,7 +26,6 @@ from runtime.control.registry import REGISTRY
 from runtime.control.supervisor import SupervisorConfig
 from runtime.control.trajectories import TrajectoryConfig
 from runtime.control.velocity import VelocityConfig
-from runtime.errors import ConfigError
 from runtime.frames import LOGICAL_FRAMES
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent.parent
@@ -101,23 +100,31 @@ class Config:
         if self.sim.transport == "bus" and self.loop.command_delay_cycles < 1:
             fail("loop.command_delay_cycles", "a CAN loop has at least one cycle of delay; "
                  "set sim.transport: direct for a delay-free idealised loop")
+        # Checks across sections: each needs the loop period or another section.
+        period = self.loop.period_s
+        sample_period = self.emulator.free_period_s or period
+        if self.emulator.command_timeout_s < 3 * sample_period:
+            fail("emulator.command_timeout_s", f"{self.emulator.command_timeout_s!r} is below 3 sample periods "
+                 f"({3 * sample_period:g} s): one late frame would centre the valve")
+        sup = self.supervisor
+        for key in ("bus_error_window_s", "foreign_sender_window_s"):
+            if getattr(sup, key) < period:
+                fail(f"supervisor.{key}", f"{getattr(sup, key)!r} is shorter than one loop period ({period:g} s)")
+        if sup.foreign_sender_frames <= self.e2e.max_delta:
+            fail("supervisor.foreign_sender_frames", f"{sup.foreign_sender_frames} must exceed e2e.max_delta = "
+                 f"{self.e2e.max_delta}: a sender restart alone repeats up to that many counters")
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None."""
+def load_config(path: str | Path | None = None, sets: Iterable[str] = ()) -> Config:
+    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None.
+
+    The file (and its ``extends:`` bases) goes through the hardened reader
+    (:mod:`runtime.config.yamlsafe`), then each ``KEY=VALUE`` of ``sets``
+    (``--set``) is applied, and the result is validated as a whole: a
+    ``--set`` value is checked like the same value in the file.  Every error
+    is a :class:`~runtime.errors.ConfigError` with a one-line text.
+    """
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError("", f"cannot read config {path}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError("", f"{path}: not valid YAML: {exc}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError("", f"{path}: top level must be a mapping")
-    data = dict(data)
+    data = apply_sets(read_config_mapping(path), sets)
     data["source_path"] = str(path)
     return build(Config, data)

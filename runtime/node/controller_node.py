@@ -15,8 +15,8 @@ from __future__ import annotations
 import time
 
 from runtime.config.sections import ControllerNodeConfig
+from runtime.control.supervisor import Fault, State, Supervisor, WindowCount
 from runtime.frames import SensorInput, Transmitter
-from runtime.control.supervisor import Fault, State, Supervisor
 
 
 class RealTimeWaiter:
@@ -72,14 +72,13 @@ class ControllerNode:
         self.gather_cap_ns = int(self.period_ns * max(cfg.gather_cap_fraction, cfg.gather_deadline_fraction))
         self.supervisor = supervisor
         self.waiter = waiter
-        self.sensors = SensorInput(layout, e2e)
+        self.sensors = SensorInput(layout, e2e, period_s)
         self.rx_ids = self.sensors.rx_ids
         self.tx = Transmitter(link, layout, ("sync", "valve", "controller_status"))
-        # Looked up once for cycle(): the senders, and settings that never change.
+        # Looked up once for cycle(): the two senders of every cycle, and a setting that never changes.
         self._send_sync = self.tx.sender("sync")
         self._send_valve = self.tx.sender("valve")
         self._sync_master = cfg.sync_master
-        self._tx_failure_streak = supervisor.cfg.tx_failure_streak
         self.status_every = max(1, int(round(cfg.status_period_s / period_s)))
         self.safe_command_v = safe_command_v
         self.t0_ns = 0
@@ -93,57 +92,94 @@ class ControllerNode:
         self.gaps = 0  # controller steps that followed missed samples
         self.late_frames = 0  # sensor frames that arrived after their cycle's deadline
         self.seen_seq = (0, 0)
+        self.backlog_cycles = 0  # cycles whose new samples came in a backlog, not stepped on
+        self.rearms = 0  # resets that re-armed the checkers
+        self.foreign_count = 0    # echoes of one ID in the last window (FOREIGN_SENDER at the limit)
+        self.bus_error_count = 0  # bus error frames in the last window (BUS_ERROR at the limit)
+        # Rates over the supervisor's windows, from the link's and the checkers' counters.
+        self.bus_error_window = WindowCount(supervisor.bus_error_window_cycles)
+        # One window per received ID: a sender restart echoes up to max_delta
+        # counters on each of its IDs, a second sender keeps echoing on one.
+        self.foreign_pos = WindowCount(supervisor.foreign_window_cycles)
+        self.foreign_prs = WindowCount(supervisor.foreign_window_cycles)
+        self.bus_error_window.reset(link.bus_errors)
+        self.foreign_pos.reset(self.sensors.pos_check.echoes)
+        self.foreign_prs.reset(self.sensors.prs_check.echoes)
 
     def start(self, t0_ns: int) -> None:
         """Time origin of the controller's clock (the first cycle's instant)."""
         self.t0_ns = t0_ns
 
     def bus_fault(self) -> Fault:
-        if self.link.bus_off:
+        """Faults of the link and of the bus's senders, once a cycle. Real-time safe."""
+        link, cfg = self.link, self.supervisor.cfg
+        # Both windows advance every cycle, whatever else is found.
+        bus_errors = self.bus_error_window.update(link.bus_errors)
+        s = self.sensors
+        self.foreign_count = foreign = max(self.foreign_pos.update(s.pos_check.echoes),
+                                           self.foreign_prs.update(s.prs_check.echoes))
+        self.bus_error_count = bus_errors
+        if link.bus_off:
             return Fault.BUS_OFF
-        if self.tx.fail_streak >= self._tx_failure_streak:
+        if link.error_passive or bus_errors >= cfg.bus_error_frames:
+            return Fault.BUS_ERROR
+        if self.tx.fail_streak >= cfg.tx_failure_streak:
             return Fault.TX_FAILURE_STREAK
+        if foreign >= cfg.foreign_sender_frames:
+            return Fault.FOREIGN_SENDER
         return Fault.NONE
+
+    def rearm_inputs(self) -> None:
+        """A reset re-arms the E2E checkers (first frame OK_SYNC) and the rate windows."""
+        self.sensors.reset()
+        self.bus_error_window.reset(self.link.bus_errors)
+        self.foreign_pos.reset(self.sensors.pos_check.echoes)
+        self.foreign_prs.reset(self.sensors.prs_check.echoes)
+        self.rearms += 1
 
     def cycle(self, k: int, t_ns: int) -> float:
         """Run cycle ``k`` scheduled at ``t_ns``; returns the command sent (V). Real-time safe."""
         sensors = self.sensors
         link = self.link
+        offer = sensors.offer
+        if self.supervisor.reset_pending:
+            self.rearm_inputs()
         sync_master = self._sync_master
         if sync_master:
             # Frames that missed the previous cycle's deadline belong to an older
             # sample: take them now, so they cannot pass for this cycle's.
-            self.late_frames += link.drain(sensors.offer, 16)
+            self.late_frames += link.drain(offer, 16)
             self._send_sync((k & 0xFF,))
             pos0, prs0 = sensors.position_seq, sensors.pressure_seq
             # A late wake sends SYNC late: the sensors answer SYNC, not the schedule.
-            now = link.clock_ns()
-            deadline = min((now if now > t_ns else t_ns) + self.gather_ns, t_ns + self.gather_cap_ns)
+            deadline = min(max(t_ns, link.clock_ns()) + self.gather_ns, t_ns + self.gather_cap_ns)
         else:
             # Free-running sensors: whatever arrived since the last cycle is new.
             pos0, prs0 = self.seen_seq
             deadline = t_ns + self.gather_ns
-        waiter_recv, offer = self.waiter.recv, sensors.offer
+        waiter_recv = self.waiter.recv
         while sensors.position_seq == pos0 or sensors.pressure_seq == prs0:
             frame = waiter_recv(link, deadline)
             if frame is None:
                 self.missing_frames += 1
                 break
             offer(*frame)
+        else:
+            # Both arrived: take whatever else is already queued, so the newest
+            # sample is used and a backlog shows itself in this cycle.
+            link.drain(offer, 16)
         if not sync_master:
             self.late_frames += link.drain(offer, 16)  # keep only the newest
         pos1, prs1 = sensors.position_seq, sensors.pressure_seq
         self.seen_seq = (pos1, prs1)
-        fresh_data = pos1 != pos0 and prs1 != prs0
+        new_data = pos1 != pos0 and prs1 != prs0
+        # New samples from a backlog (after a stall, in a burst) are not live:
+        # not stepped on; the controller sees a gap when live data returns.
+        fresh_data = new_data and sensors.live(link.clock_ns())
+        if new_data and not fresh_data:
+            self.backlog_cycles += 1
         sup = self.supervisor
-        # bus_fault(), inlined: it is asked every cycle.
-        if link.bus_off:
-            bus_fault = Fault.BUS_OFF
-        elif self.tx.fail_streak >= self._tx_failure_streak:
-            bus_fault = Fault.TX_FAILURE_STREAK
-        else:
-            bus_fault = Fault.NONE
-        run = sup.evaluate(sensors, fresh_data, self.loop_fault, bus_fault)
+        run = sup.evaluate(sensors, fresh_data, self.loop_fault, self.bus_fault())
         t = (t_ns - self.t0_ns) * 1e-9
         u = self.safe_command_v
         if run:

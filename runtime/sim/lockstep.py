@@ -117,12 +117,10 @@ def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
         clock, emulator, node, supervisor = rig.clock, rig.emulator, rig.node, rig.supervisor
         plant, control, period_ns = rig.plant, rig.control, rig.period_ns
         service, cycle, poll, record = emulator.service, node.cycle, emulator.poll, rec.record
-        free_running = emulator.cfg.mode == "free"  # service() does nothing otherwise
         isfinite = math.isfinite
         for k in range(n):
             clock.t_ns = t_ns = k * period_ns
-            if free_running:
-                service(t_ns)
+            service(t_ns)  # the emulator's timers (command loss; free-running samples)
             u = cycle(k, t_ns)
             poll()
             rig.k = k + 1
