@@ -74,6 +74,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration-s", type=float, default=None, help="override sim.duration_s")
     s.set_defaults(func=_handler("runtime.sim.commands:cmd_sim"))
 
+    sw = _with_config(sub.add_parser(
+        "sweep", help="many closed-loop runs: a grid or Monte-Carlo over config keys x controllers x cases",
+        description="Grid or Monte-Carlo over configuration keys (dotted paths), times controllers and "
+                    "disturbance cases; a table/JSON/CSV of the metrics per run, a summary (pass rate, "
+                    "worst case, rank correlation of each parameter with the error) and, with --out, a "
+                    "figure. The spec format is in runtime/sim/sweep.py and docs/sweep.md."))
+    sw.add_argument("spec", help="the sweep spec (YAML)")
+    f = sw.add_mutually_exclusive_group()
+    f.add_argument("--json", action="store_true", help="print spec, runs, summary and timing as JSON")
+    f.add_argument("--csv", action="store_true", help="print one CSV row per run")
+    sw.add_argument("--out", default=None, help="write runs.csv, runs.json, summary.json and sweep.png here")
+    sw.add_argument("--jobs", type=int, default=None, help="local worker processes (default: one per core)")
+    sw.add_argument("--dask", default=None, metavar="ADDRESS",
+                    help="run on an existing Dask distributed scheduler (e.g. tcp://10.0.0.5:8786); "
+                         "needs the 'dask' extra, and this package on the workers")
+    sw.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no timing line on stderr")
+    sw.set_defaults(func=_handler("runtime.sim.sweep:cmd_sweep"))
+
     rp = sub.add_parser("report", help="table and figures again from a `sim --out` directory")
     rp.add_argument("dir")
     rp.add_argument("--json", action="store_true")

@@ -90,7 +90,7 @@ THIRD_PARTY = {
     "runtime.app": set(),
     "runtime.config": {"yaml"},
     "drivers": {"can", "yaml"},
-    "runtime.sim": {"numpy", "matplotlib"},
+    "runtime.sim": {"numpy", "matplotlib", "distributed"},  # distributed: `sweep --dask` (optional extra)
     "runtime": set(),
 }
 

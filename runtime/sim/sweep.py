@@ -1,0 +1,740 @@
+"""`arcnn-hil sweep SPEC.yaml`: many closed-loop runs over configuration values.
+
+A sweep is a set of *samples* (values for some configuration keys, by dotted
+path: ``plant.mass_kg``, ``controllers.arcnn.k1``) times the controllers times
+the disturbance cases.  Samples come from a grid (every combination), from a
+Monte-Carlo draw (uniform, normal, log-uniform, choice; a seed), or both (each
+grid point with every draw).  The same samples are used for every controller
+and case (common random numbers: controllers are compared on the same plants).
+
+The spec (YAML, read by the hardened reader like a configuration)::
+
+    config: ../configs/emulated-rig.yaml   # optional, relative to the spec; --config wins
+    controllers: [arcnn, arc]              # or all (default)
+    cases: [1, 4]                          # or all (default)
+    transport: direct                      # or bus; default: the config's sim.transport
+    fixed:                                 # set on every run
+      sim.duration_s: 5.0
+      sim.steady_start_s: 2.5
+    metric: steady_max_error_m             # judged and ranked (default)
+    bound: 1.0e-4                          # pass: not diverged and metric <= bound
+    grid:                                  # every combination, last key fastest
+      controllers.arcnn.k1: [200.0, 250.0, 300.0]
+    monte_carlo:
+      samples: 200
+      seed: 1
+      parameters:
+        plant.mass_kg: {distribution: uniform, low: 30.0, high: 50.0}
+        plant.bulk_modulus_pa: {distribution: log-uniform, low: 1.0e8, high: 4.0e8}
+        plant.coulomb_friction_n: {distribution: normal, mean: 10.0, std: 2.0, min: 0.0}
+        plant.spool_order: {distribution: choice, values: [none, first]}
+
+A parameter whose configuration field is an integer gets its draw rounded.
+Every run's configuration is built like a file's (the spec's ``fixed``, then
+``--set``, then the sample, onto the configuration file's mapping) and
+validated before anything runs: a bad key path or value exits 2 naming it.
+
+Engines: a local process pool (default; ``--jobs``), or an existing Dask
+distributed cluster (``--dask ADDRESS``; ``pip install 'arcnn-hil[dask]'``,
+workers with this package installed, one thread each since a run holds the
+GIL).  The samples are drawn in this process, every run is a pure function of
+its configuration, and results are put back in run order: the records are
+identical whichever engine ran them (tests/test_sweep.py).  Only the timing
+section of the summary differs.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass, fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+from runtime.app import EXIT_CONFIG, EXIT_OK
+from runtime.config.schema import build
+from runtime.config.tree import DEFAULT_CONFIG, Config
+from runtime.config.yamlsafe import ConfigFileError, apply_sets, read_config_mapping
+from runtime.control.registry import CONTROLLERS
+from runtime.errors import ConfigError
+
+CASES = (1, 2, 3, 4)
+DISTRIBUTIONS = ("uniform", "normal", "log-uniform", "choice")
+_DISTRIBUTION_ALIASES = {"log_uniform": "log-uniform", "loguniform": "log-uniform"}
+# Per-run metrics a spec may judge by (numbers in every run's metrics).
+METRICS = ("steady_max_error_m", "rms_error_m", "max_abs_command_v", "ratio_to_paper",
+           "valve_saturated_fraction")
+SPEC_KEYS = ("config", "controllers", "cases", "transport", "fixed", "metric", "bound", "grid", "monte_carlo")
+
+
+# --------------------------------------------------------------------------------------
+# The spec
+
+
+@dataclass(frozen=True)
+class Distribution:
+    key: str
+    kind: str
+    args: tuple  # uniform/log-uniform: (low, high); normal: (mean, std, min, max); choice: values
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    source: str
+    config: str | None
+    controllers: tuple[str, ...]
+    cases: tuple[int, ...]
+    transport: str | None
+    fixed: tuple[tuple[str, Any], ...]
+    metric: str
+    bound: float | None
+    grid: tuple[tuple[str, tuple], ...]
+    samples: int
+    seed: int
+    distributions: tuple[Distribution, ...]
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """The swept keys, grid first, in the order the spec gives them."""
+        return tuple(k for k, _ in self.grid) + tuple(d.key for d in self.distributions)
+
+    def as_dict(self) -> dict:
+        return {
+            "source": self.source, "config": self.config, "controllers": list(self.controllers),
+            "cases": list(self.cases), "transport": self.transport, "fixed": dict(self.fixed),
+            "metric": self.metric, "bound": self.bound, "grid": {k: list(v) for k, v in self.grid},
+            "monte_carlo": {"samples": self.samples, "seed": self.seed,
+                            "parameters": {d.key: _distribution_dict(d) for d in self.distributions}}
+            if self.distributions else None,
+        }
+
+
+def _distribution_dict(d: Distribution) -> dict:
+    if d.kind == "choice":
+        return {"distribution": "choice", "values": list(d.args)}
+    if d.kind == "normal":
+        mean, std, lo, hi = d.args
+        out = {"distribution": "normal", "mean": mean, "std": std}
+        if lo is not None:
+            out["min"] = lo
+        if hi is not None:
+            out["max"] = hi
+        return out
+    return {"distribution": d.kind, "low": d.args[0], "high": d.args[1]}
+
+
+def _err(source: str, key: str, message: str):
+    raise ConfigFileError(source, key, message)
+
+
+def _number(source: str, key: str, value, *, positive=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        _err(source, key, f"expected a number, got {value!r}")
+    try:
+        x = float(value)
+    except ValueError:
+        _err(source, key, f"expected a number, got {value!r}")
+    if not math.isfinite(x):
+        _err(source, key, f"{value!r} is not finite")
+    if positive and x <= 0.0:
+        _err(source, key, f"{value!r} must be > 0")
+    return x
+
+
+def _int(source: str, key: str, value, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        _err(source, key, f"expected an integer >= {lo}, got {value!r}")
+    return value
+
+
+def _dotted(source: str, key: str, name) -> str:
+    if not isinstance(name, str) or not name or any(not p.isidentifier() for p in name.split(".")):
+        _err(source, key, f"{name!r} is not a dotted configuration key (e.g. plant.mass_kg)")
+    return name
+
+
+def _list_of(source: str, key: str, value, allowed: tuple, kind=str) -> tuple:
+    if value is None or value == "all":
+        return tuple(allowed)
+    items = [value] if isinstance(value, (str, int)) and not isinstance(value, bool) else value
+    if not isinstance(items, list) or not items:
+        _err(source, key, f"expected 'all' or a non-empty list of {list(allowed)}")
+    out = []
+    for i, item in enumerate(items):
+        if isinstance(item, bool) or not isinstance(item, kind) or item not in allowed:
+            _err(source, f"{key}[{i}]", f"{item!r} is not one of {list(allowed)}")
+        if item in out:
+            _err(source, f"{key}[{i}]", f"{item!r} is listed twice")
+        out.append(item)
+    return tuple(out)
+
+
+def _parse_distribution(source: str, key: str, name: str, d) -> Distribution:
+    path = f"monte_carlo.parameters.{name}"
+    if not isinstance(d, dict):
+        _err(source, path, "expected a mapping with 'distribution' and its arguments")
+    kind = d.get("distribution")
+    kind = _DISTRIBUTION_ALIASES.get(kind, kind)
+    if kind not in DISTRIBUTIONS:
+        _err(source, f"{path}.distribution", f"{d.get('distribution')!r} is not one of {list(DISTRIBUTIONS)}")
+    expected = {"uniform": ("low", "high"), "log-uniform": ("low", "high"),
+                "normal": ("mean", "std", "min", "max"), "choice": ("values",)}[kind]
+    for k in d:
+        if k != "distribution" and k not in expected:
+            _err(source, f"{path}.{k}", f"not an argument of {kind}; expected {list(expected)}")
+    if kind == "choice":
+        values = d.get("values")
+        if not isinstance(values, list) or not values:
+            _err(source, f"{path}.values", "expected a non-empty list")
+        return Distribution(name, kind, tuple(values))
+    if kind == "normal":
+        for k in ("mean", "std"):
+            if k not in d:
+                _err(source, f"{path}.{k}", "is required")
+        mean = _number(source, f"{path}.mean", d["mean"])
+        std = _number(source, f"{path}.std", d["std"], positive=True)
+        lo = _number(source, f"{path}.min", d["min"]) if "min" in d else None
+        hi = _number(source, f"{path}.max", d["max"]) if "max" in d else None
+        if lo is not None and hi is not None and not lo < hi:
+            _err(source, f"{path}.max", f"must be above min = {lo}")
+        return Distribution(name, kind, (mean, std, lo, hi))
+    for k in ("low", "high"):
+        if k not in d:
+            _err(source, f"{path}.{k}", "is required")
+    lo = _number(source, f"{path}.low", d["low"], positive=kind == "log-uniform")
+    hi = _number(source, f"{path}.high", d["high"], positive=kind == "log-uniform")
+    if not lo < hi:
+        _err(source, f"{path}.high", f"must be above low = {lo}")
+    return Distribution(name, kind, (lo, hi))
+
+
+def parse_spec(data: Any, source: str) -> SweepSpec:
+    """A validated :class:`SweepSpec` from the spec's mapping; errors name the spec file and key."""
+    if not isinstance(data, dict):
+        _err(source, "", "a sweep spec is a mapping (see `arcnn-hil sweep --help`)")
+    for key in data:
+        if key not in SPEC_KEYS:
+            import difflib
+
+            close = difflib.get_close_matches(str(key), SPEC_KEYS, n=1)
+            _err(source, str(key), "unknown key" + (f"; did you mean {close[0]!r}?" if close
+                                                    else f"; known keys: {list(SPEC_KEYS)}"))
+    config = data.get("config")
+    if config is not None and not isinstance(config, str):
+        _err(source, "config", f"expected a path, got {config!r}")
+    controllers = _list_of(source, "controllers", data.get("controllers"), tuple(CONTROLLERS))
+    cases = _list_of(source, "cases", data.get("cases"), CASES, int)
+    transport = data.get("transport")
+    if transport not in (None, "bus", "direct"):
+        _err(source, "transport", f"{transport!r} is not one of ['bus', 'direct']")
+    fixed = data.get("fixed") or {}
+    if not isinstance(fixed, dict):
+        _err(source, "fixed", "expected a mapping of dotted keys to values")
+    fixed_items = tuple((_dotted(source, "fixed", k), v) for k, v in fixed.items())
+    metric = data.get("metric", "steady_max_error_m")
+    if metric not in METRICS:
+        _err(source, "metric", f"{metric!r} is not one of {list(METRICS)}")
+    bound = data.get("bound")
+    if bound is not None:
+        bound = _number(source, "bound", bound)
+    grid_data = data.get("grid") or {}
+    if not isinstance(grid_data, dict):
+        _err(source, "grid", "expected a mapping of dotted keys to lists of values")
+    grid = []
+    for name, values in grid_data.items():
+        _dotted(source, "grid", name)
+        if not isinstance(values, list) or not values:
+            _err(source, f"grid.{name}", "expected a non-empty list of values")
+        grid.append((name, tuple(values)))
+    samples, seed, dists = 1, 0, []
+    mc = data.get("monte_carlo")
+    if mc is not None:
+        if not isinstance(mc, dict):
+            _err(source, "monte_carlo", "expected a mapping with samples, seed and parameters")
+        for k in mc:
+            if k not in ("samples", "seed", "parameters"):
+                _err(source, f"monte_carlo.{k}", "unknown key; expected samples, seed, parameters")
+        samples = _int(source, "monte_carlo.samples", mc.get("samples"), 1)
+        seed = _int(source, "monte_carlo.seed", mc.get("seed", 0), 0)
+        params = mc.get("parameters")
+        if not isinstance(params, dict) or not params:
+            _err(source, "monte_carlo.parameters", "expected a mapping of dotted keys to distributions")
+        for name, d in params.items():
+            _dotted(source, "monte_carlo.parameters", name)
+            dists.append(_parse_distribution(source, "monte_carlo.parameters", name, d))
+    keys = [k for k, _ in grid] + [d.key for d in dists]
+    for k in keys:
+        if keys.count(k) > 1:
+            _err(source, k, "swept twice (grid and monte_carlo)")
+        if k in dict(fixed_items):
+            _err(source, f"fixed.{k}", "is also swept")
+    return SweepSpec(source, config, controllers, cases, transport, fixed_items, metric, bound,
+                     tuple(grid), samples, seed, tuple(dists))
+
+
+def read_spec(path: str | Path) -> SweepSpec:
+    return parse_spec(read_config_mapping(path), str(path))
+
+
+# --------------------------------------------------------------------------------------
+# Samples and the runs' configurations
+
+
+def draw(spec: SweepSpec) -> list[dict]:
+    """Monte-Carlo draws in a fixed order (sample by sample, parameter by parameter) from ``spec.seed``."""
+    if not spec.distributions:
+        return [{}]
+    rng = random.Random(spec.seed)
+    out = []
+    for _ in range(spec.samples):
+        values = {}
+        for d in spec.distributions:
+            if d.kind == "uniform":
+                x = rng.uniform(*d.args)
+            elif d.kind == "log-uniform":
+                x = math.exp(rng.uniform(math.log(d.args[0]), math.log(d.args[1])))
+            elif d.kind == "normal":
+                mean, std, lo, hi = d.args
+                x = rng.normalvariate(mean, std)
+                # Clipped, not redrawn: the draw sequence stays one number per parameter.
+                if lo is not None and x < lo:
+                    x = lo
+                if hi is not None and x > hi:
+                    x = hi
+            else:
+                x = d.args[rng.randrange(len(d.args))]
+            values[d.key] = x
+        out.append(values)
+    return out
+
+
+def samples_of(spec: SweepSpec) -> list[dict]:
+    """Every sample: each grid point (last key fastest) with every Monte-Carlo draw."""
+    points = [dict(zip([k for k, _ in spec.grid], combo))
+              for combo in itertools.product(*[v for _, v in spec.grid])]
+    return [{**g, **m} for g in points for m in draw(spec)]
+
+
+def set_path(data: dict, key: str, value) -> dict:
+    """``data`` with the dotted ``key`` set (new dicts along the path; refuses to set inside a value)."""
+    head, _, rest = key.partition(".")
+    out = dict(data)
+    if not rest:
+        out[head] = value
+        return out
+    child = out.get(head)
+    if child is None:
+        child = {}
+    elif not isinstance(child, dict):
+        raise ConfigError(key, f"cannot set inside {head!r}: it is a value, not a section")
+    try:
+        out[head] = set_path(child, rest, value)
+    except ConfigError as exc:
+        raise ConfigError(f"{head}.{exc.key_path}", exc.message) from None
+    return out
+
+
+_MISSING = object()
+
+
+def _current(cfg, key: str):
+    """The value at dotted ``key`` of a built configuration, or ``_MISSING`` when there is no such field."""
+    obj = cfg
+    for part in key.split("."):
+        if not is_dataclass(obj) or part not in {f.name for f in fields(obj)}:
+            return _MISSING
+        obj = getattr(obj, part)
+    return obj
+
+
+@dataclass(frozen=True)
+class Job:
+    index: int
+    sample: int
+    controller: str
+    case: int
+    transport: str
+    cfg: Any
+
+
+def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tuple[list[dict], list[Job]]:
+    """The samples and every run's validated configuration, in run order (sample, case, controller).
+
+    Raises :class:`ConfigError` naming the key path (and the sample) when a
+    run's configuration is invalid: nothing has run yet.
+    """
+    if config_path is None and spec.config is not None:
+        config_path = Path(spec.source).resolve().parent / spec.config
+    path = Path(config_path) if config_path is not None else DEFAULT_CONFIG
+    base = apply_sets(read_config_mapping(path), sets)
+    base["source_path"] = str(path)
+    for key, value in spec.fixed:
+        base = set_path(base, key, value)
+    base_cfg = build(Config, base)
+    current = {}
+    for key in spec.parameters:
+        current[key] = _current(base_cfg, key)
+        if current[key] is _MISSING:
+            build(Config, set_path(base, key, None))  # the schema names the unknown key, with a hint
+            raise ConfigError(key, "is not a configuration value")
+        if is_dataclass(current[key]):
+            raise ConfigError(key, "is a section; sweep one of its values (e.g. plant.mass_kg)")
+    samples = samples_of(spec)
+    jobs = []
+    for i, sample in enumerate(samples):
+        data = base
+        for key, value in sample.items():
+            was = current[key]
+            # An integer field takes the draw rounded (a uniform draw of substeps, say).
+            if isinstance(was, int) and not isinstance(was, bool) and isinstance(value, float):
+                value = sample[key] = int(round(value))
+            data = set_path(data, key, value)
+        try:
+            cfg = build(Config, data) if sample else base_cfg
+        except ConfigError as exc:
+            where = f"{spec.source}: sample {i} " + json.dumps(sample, default=str)
+            raise ConfigFileError(where, exc.key_path, exc.message) from None
+        transport = spec.transport or cfg.sim.transport
+        if transport == "bus" and cfg.loop.command_delay_cycles < 1:
+            raise ConfigError("loop.command_delay_cycles", "is 0: no bus can close a loop without delay; "
+                              "use transport: direct")
+        for case in spec.cases:
+            for name in spec.controllers:
+                jobs.append(Job(len(jobs), i, name, case, transport, cfg))
+    return samples, jobs
+
+
+# --------------------------------------------------------------------------------------
+# Running
+
+
+def run_job(job: Job) -> tuple[int, dict, float]:
+    """One run (in a worker): ``(index, metrics without wall time, wall time s)``."""
+    from runtime.sim.runs import simulate
+
+    t0 = time.perf_counter()
+    metrics = dict(simulate(job.cfg, job.controller, job.case, transport=job.transport).metrics)
+    metrics.pop("wall_time_s", None)
+    return job.index, metrics, time.perf_counter() - t0
+
+
+class Progress:
+    """A one-line progress bar on stderr (redrawn at most 10 times a second)."""
+
+    def __init__(self, total: int, enabled: bool, stream=None, label: str = "runs"):
+        self.total, self.enabled, self.label = total, enabled, label
+        self.stream = stream or sys.stderr
+        self.t0 = time.monotonic()
+        self.last = 0.0
+        self.done = 0
+
+    def update(self, done: int) -> None:
+        self.done = done
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if done < self.total and now - self.last < 0.1:
+            return
+        self.last = now
+        elapsed = now - self.t0
+        width = 30
+        filled = int(width * done / self.total) if self.total else width
+        eta = elapsed / done * (self.total - done) if done else 0.0
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} {self.label} "
+                          f"{elapsed:6.1f} s, eta {eta:5.1f} s ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple[list, int]:
+    """Every job on a process pool of ``workers`` (in this process for 1); results in job order."""
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    results: list = [None] * len(jobs)
+    if workers == 1:
+        for n, job in enumerate(jobs, 1):
+            results[job.index] = run_job(job)
+            progress.update(n)
+        return results, workers
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(workers) as pool:
+        futures = [pool.submit(run_job, job) for job in jobs]
+        for n, fut in enumerate(as_completed(futures), 1):
+            r = fut.result()
+            results[r[0]] = r
+            progress.update(n)
+    return results, workers
+
+
+def run_dask(jobs: list[Job], address, progress: Progress) -> tuple[list, int]:
+    """Every job on the Dask cluster at ``address`` (a scheduler address or a ``distributed.Client``)."""
+    from distributed import Client, as_completed
+
+    client = address if isinstance(address, Client) else Client(address, timeout="10s")
+    try:
+        workers = sum(client.nthreads().values()) or 1
+        futures = client.map(run_job, jobs, pure=False)
+        results: list = [None] * len(jobs)
+        for n, fut in enumerate(as_completed(futures), 1):
+            r = fut.result()
+            results[r[0]] = r
+            progress.update(n)
+        return results, workers
+    finally:
+        if client is not address:
+            client.close()
+
+
+# --------------------------------------------------------------------------------------
+# Records and summary
+
+
+def records(spec: SweepSpec, samples: list[dict], jobs: list[Job], results: list) -> list[dict]:
+    """One flat record per run, in run order: index, sample, controller, case, parameters, metrics, passed."""
+    out = []
+    for job, (index, metrics, _wall) in zip(jobs, results):
+        rec = {"run": index, "sample": job.sample, "controller": job.controller, "case": job.case}
+        for key in spec.parameters:
+            rec[key] = samples[job.sample][key]
+        for k, v in metrics.items():
+            if k not in ("controller", "case"):
+                rec[k] = v
+        value = metrics.get(spec.metric)
+        ok = not metrics.get("diverged") and value is not None and math.isfinite(value)
+        if spec.bound is not None:
+            ok = ok and value <= spec.bound
+        rec["passed"] = bool(ok)
+        out.append(rec)
+    return out
+
+
+def _ranks(x):
+    import numpy as np
+
+    x = np.asarray(x, dtype=float)
+    order = np.argsort(x, kind="mergesort")
+    ranks = np.empty(len(x))
+    ranks[order] = np.arange(len(x), dtype=float)
+    # Ties share their mean rank.
+    for v in np.unique(x):
+        tie = x == v
+        if tie.sum() > 1:
+            ranks[tie] = ranks[tie].mean()
+    return ranks
+
+
+def spearman(x, y) -> float | None:
+    """Rank correlation of two sequences (None when either is constant or shorter than 3)."""
+    import numpy as np
+
+    if len(x) < 3:
+        return None
+    rx, ry = _ranks(x), _ranks(y)
+    if rx.std() == 0.0 or ry.std() == 0.0:
+        return None
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def summarize(spec: SweepSpec, recs: list[dict]) -> dict:
+    """Pass rate, worst run and per-parameter sensitivity, per controller and case."""
+    metric = spec.metric
+    groups: dict[tuple[str, int], list[dict]] = {}
+    for r in recs:
+        groups.setdefault((r["controller"], r["case"]), []).append(r)
+    per_group = []
+    for (name, case), rs in groups.items():
+        values = [r[metric] if r[metric] is not None else math.inf for r in rs]
+        worst = max(range(len(rs)), key=lambda i: values[i])
+        sens = {}
+        for key in spec.parameters:
+            xs = [r[key] for r in rs]
+            if all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs):
+                rho = spearman(xs, values)
+                sens[key] = {"spearman": rho}
+            else:  # a choice of names: the median metric per value
+                by: dict = {}
+                for x, v in zip(xs, values):
+                    by.setdefault(str(x), []).append(v)
+                sens[key] = {"median_by_value": {k: sorted(v)[len(v) // 2] for k, v in by.items()}}
+        per_group.append({
+            "controller": name, "case": case, "runs": len(rs),
+            "passed": sum(r["passed"] for r in rs), "pass_rate": sum(r["passed"] for r in rs) / len(rs),
+            "median": sorted(values)[len(values) // 2],
+            "worst": {"run": rs[worst]["run"], metric: values[worst],
+                      "parameters": {k: rs[worst][k] for k in spec.parameters}},
+            "sensitivity": sens,
+        })
+    total_passed = sum(r["passed"] for r in recs)
+    return {"metric": metric, "bound": spec.bound, "runs": len(recs), "passed": total_passed,
+            "pass_rate": total_passed / len(recs) if recs else None, "groups": per_group}
+
+
+def format_table(spec: SweepSpec, recs: list[dict]) -> str:
+    keys = spec.parameters
+    head = ["run", "controller", "case", *keys, spec.metric, "rms_error_m", "diverged", "passed"]
+    rows = [[str(r["run"]), r["controller"], str(r["case"]), *[_cell(r[k]) for k in keys],
+             _cell(r[spec.metric]), _cell(r.get("rms_error_m")), str(r.get("diverged")), str(r["passed"])]
+            for r in recs]
+    widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h) for i, h in enumerate(head)]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths)), "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows]
+    return "\n".join(lines)
+
+
+def _cell(x) -> str:
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return "—" if x is None else str(x)
+
+
+def format_summary(summary: dict, spec: SweepSpec) -> str:
+    bound = "" if spec.bound is None else f" <= {spec.bound:g}"
+    lines = [f"{summary['runs']} runs, {summary['passed']} passed (not diverged{bound}): "
+             f"{100 * summary['pass_rate']:.1f} %"]
+    for g in summary["groups"]:
+        w = g["worst"]
+        params = ", ".join(f"{k}={_cell(v)}" for k, v in w["parameters"].items())
+        lines.append(f"  {g['controller']:6s} case {g['case']}: pass {100 * g['pass_rate']:5.1f} %, "
+                     f"median {_cell(g['median'])}, worst {_cell(w[spec.metric])} (run {w['run']}"
+                     + (f": {params}" if params else "") + ")")
+        for key, s in g["sensitivity"].items():
+            if "spearman" in s:
+                rho = s["spearman"]
+                lines.append(f"      {key}: rank correlation with {spec.metric} "
+                             + ("—" if rho is None else f"{rho:+.2f}"))
+            else:
+                lines.append(f"      {key}: median {spec.metric} by value "
+                             + ", ".join(f"{k} {_cell(v)}" for k, v in s["median_by_value"].items()))
+    return "\n".join(lines)
+
+
+def write_csv(recs: list[dict], stream) -> None:
+    if not recs:
+        return
+    w = csv.DictWriter(stream, fieldnames=list(recs[0]), lineterminator="\n")
+    w.writeheader()
+    for r in recs:
+        w.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+
+
+def write_figure(spec: SweepSpec, recs: list[dict], path: Path) -> Path:
+    """The metric against each numeric parameter, one panel per parameter, a colour per controller."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [k for k in spec.parameters
+            if all(isinstance(r[k], (int, float)) and not isinstance(r[k], bool) for r in recs)] or [None]
+    n = len(keys)
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    markers = dict(zip(spec.cases, "osD^"))
+    for ax, key in zip(axes.flat, keys):
+        for ci, name in enumerate(spec.controllers):
+            for case in spec.cases:
+                rs = [r for r in recs if r["controller"] == name and r["case"] == case]
+                ys = [r[spec.metric] for r in rs]
+                xs = [r[key] for r in rs] if key else [r["sample"] for r in rs]
+                ax.scatter(xs, ys, s=12, color=f"C{ci}", marker=markers[case], alpha=0.7,
+                           label=f"{name}, case {case}")
+        if spec.bound is not None:
+            ax.axhline(spec.bound, color="k", lw=0.8, ls="--", label="bound")
+        ax.set_yscale("log")
+        ax.set_xlabel(key or "sample")
+        ax.set_ylabel(spec.metric)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=7, frameon=False)
+    fig.suptitle(f"{Path(spec.source).name}: {len(recs)} runs", fontsize=10)
+    fig.tight_layout(rect=(0, 0.04 + 0.03 * ((len(labels) - 1) // 6), 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def sweep(spec: SweepSpec, *, config_path=None, sets=(), dask=None, jobs: int | None = None,
+          progress: bool = False) -> dict:
+    """Plan, run and summarise ``spec``: ``{"spec", "runs", "summary", "timing"}`` (timing alone varies)."""
+    samples, work = plan(spec, config_path, sets)
+    bar = Progress(len(work), progress)
+    wall0 = time.perf_counter()
+    try:
+        if dask is not None:
+            results, workers = run_dask(work, dask, bar)
+            engine = "dask"
+        else:
+            results, workers = run_local(work, jobs, bar)
+            engine = "process pool"
+    finally:
+        bar.close()
+    wall = time.perf_counter() - wall0
+    recs = records(spec, samples, work, results)
+    run_sum = sum(r[2] for r in results)
+    timing = {"engine": engine, "workers": workers, "wall_s": wall, "run_time_sum_s": run_sum,
+              "wall_per_run_s": wall / len(work),
+              # Worker time beyond the runs themselves, per run: dispatch, pickling, start-up.
+              "overhead_per_run_s": (wall * workers - run_sum) / len(work)}
+    return {"spec": spec.as_dict(), "runs": recs, "summary": summarize(spec, recs), "timing": timing}
+
+
+# --------------------------------------------------------------------------------------
+# The command
+
+
+def cmd_sweep(args) -> int:
+    spec = read_spec(args.spec)
+    if args.dask is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            print("arcnn-hil sweep: --dask needs the optional extra: pip install 'arcnn-hil[dask]'",
+                  file=sys.stderr)
+            return EXIT_CONFIG
+    show = not args.quiet and sys.stderr.isatty()
+    try:
+        out = sweep(spec, config_path=args.config, sets=args.sets or (), dask=args.dask, jobs=args.jobs,
+                    progress=show)
+    except OSError as exc:  # the Dask scheduler is not there
+        print(f"arcnn-hil sweep: cannot reach the Dask scheduler {args.dask!r}: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    recs, summary, timing = out["runs"], out["summary"], out["timing"]
+    if args.json:
+        json.dump(out, sys.stdout, indent=1, default=str)
+        sys.stdout.write("\n")
+    elif args.csv:
+        write_csv(recs, sys.stdout)
+    else:
+        print(format_table(spec, recs))
+        print()
+        print(format_summary(summary, spec))
+    if not args.quiet:
+        print(f"  {len(recs)} run(s) on {timing['engine']} ({timing['workers']} worker(s)) in "
+              f"{timing['wall_s']:.2f} s wall, {1e3 * timing['wall_per_run_s']:.1f} ms a run, "
+              f"overhead {1e3 * timing['overhead_per_run_s']:.1f} ms a run", file=sys.stderr)
+    if args.out:
+        d = Path(args.out)
+        d.mkdir(parents=True, exist_ok=True)
+        buf = io.StringIO()
+        write_csv(recs, buf)
+        (d / "runs.csv").write_text(buf.getvalue())
+        (d / "runs.json").write_text(json.dumps(recs, indent=1, default=str) + "\n")
+        (d / "summary.json").write_text(json.dumps({k: out[k] for k in ("spec", "summary", "timing")},
+                                                   indent=1, default=str) + "\n")
+        write_figure(spec, recs, d / "sweep.png")
+        if not args.quiet:
+            print(f"wrote runs.csv, runs.json, summary.json, sweep.png to {d}", file=sys.stderr)
+    return EXIT_OK

@@ -1,0 +1,199 @@
+"""`arcnn-hil sweep` (runtime/sim/sweep.py): the spec, the draws, the engines, the command."""
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import yaml
+
+from runtime.app import EXIT_CONFIG, EXIT_OK
+from runtime.cli import main
+from runtime.config.yamlsafe import ConfigFileError
+from runtime.errors import ConfigError
+from runtime.sim import sweep as sw
+
+SMALL = {  # 2 controllers x 1 case x 3 samples = 6 runs of 2 s, direct
+    "controllers": ["arc", "pid"],
+    "cases": [4],
+    "transport": "direct",
+    "fixed": {"sim.duration_s": 2.0, "sim.steady_start_s": 1.0},
+    "bound": 1.0e-3,
+    "monte_carlo": {"samples": 3, "seed": 7, "parameters": {
+        "plant.mass_kg": {"distribution": "uniform", "low": 30.0, "high": 50.0},
+        "plant.bulk_modulus_pa": {"distribution": "log-uniform", "low": 1.0e8, "high": 4.0e8},
+        "plant.substeps": {"distribution": "choice", "values": [1, 2]},
+    }},
+}
+
+
+def spec_of(data, source="spec.yaml"):
+    return sw.parse_spec(data, source)
+
+
+def write_spec(tmp_path, data, name="spec.yaml"):
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return p
+
+
+# --- the spec ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mutate, key, words", [
+    (lambda d: d.update(metrc="rms_error_m"), "metrc", "did you mean 'metric'"),
+    (lambda d: d["monte_carlo"]["parameters"]["plant.mass_kg"].update(distribution="gauss"),
+     "monte_carlo.parameters.plant.mass_kg.distribution", "not one of"),
+    (lambda d: d["monte_carlo"]["parameters"]["plant.mass_kg"].update(high=10.0),
+     "monte_carlo.parameters.plant.mass_kg.high", "must be above low"),
+    (lambda d: d["monte_carlo"]["parameters"]["plant.bulk_modulus_pa"].update(low=0.0),
+     "monte_carlo.parameters.plant.bulk_modulus_pa.low", "must be > 0"),
+    (lambda d: d["monte_carlo"].update(samples=0), "monte_carlo.samples", "integer >= 1"),
+    (lambda d: d.update(controllers=["arcnn", "lqr"]), "controllers[1]", "not one of"),
+    (lambda d: d.update(grid={"plant.mass_kg": [40.0]}), "plant.mass_kg", "swept twice"),
+    (lambda d: d.update(metric="wall_time_s"), "metric", "not one of"),
+])
+def test_bad_specs_name_their_key(mutate, key, words):
+    d = json.loads(json.dumps(SMALL))
+    mutate(d)
+    with pytest.raises(ConfigFileError) as e:
+        spec_of(d)
+    assert e.value.key_path == key and words in str(e.value)
+    assert str(e.value).startswith("spec.yaml: ")
+
+
+def test_draws_follow_the_seed_and_stay_in_their_ranges():
+    d = json.loads(json.dumps(SMALL))
+    d["monte_carlo"]["samples"] = 400
+    d["monte_carlo"]["parameters"]["plant.coulomb_friction_n"] = {
+        "distribution": "normal", "mean": 10.0, "std": 5.0, "min": 0.0}
+    a, b = sw.draw(spec_of(d)), sw.draw(spec_of(d))
+    assert a == b
+    d["monte_carlo"]["seed"] = 8
+    assert sw.draw(spec_of(d)) != a
+    mass = [s["plant.mass_kg"] for s in a]
+    k = [s["plant.bulk_modulus_pa"] for s in a]
+    f = [s["plant.coulomb_friction_n"] for s in a]
+    assert 30.0 <= min(mass) and max(mass) <= 50.0 and max(mass) - min(mass) > 15.0
+    assert 1e8 <= min(k) and max(k) <= 4e8
+    # Log-uniform: as many draws below the geometric mean (2e8) as above.
+    assert 150 < sum(x < 2e8 for x in k) < 250
+    assert min(f) == 0.0 and 9.0 < sorted(f)[200] < 11.0  # clipped at min, median near the mean
+    assert {s["plant.substeps"] for s in a} == {1, 2}
+
+
+def test_grid_times_draws_in_order():
+    spec = spec_of({"grid": {"controllers.pid.kp": [1.0, 2.0], "plant.mass_kg": [30.0, 40.0, 50.0]},
+                    "monte_carlo": {"samples": 2, "seed": 1, "parameters": {
+                        "plant.coulomb_friction_n": {"distribution": "uniform", "low": 5.0, "high": 15.0}}}})
+    samples = sw.samples_of(spec)
+    assert len(samples) == 12
+    assert [(s["controllers.pid.kp"], s["plant.mass_kg"]) for s in samples[::2]] == \
+        [(1.0, 30.0), (1.0, 40.0), (1.0, 50.0), (2.0, 30.0), (2.0, 40.0), (2.0, 50.0)]
+    assert samples[0]["plant.coulomb_friction_n"] == samples[2]["plant.coulomb_friction_n"]  # common draws
+
+
+def test_every_run_is_validated_before_any_runs():
+    d = json.loads(json.dumps(SMALL))
+    d["monte_carlo"]["parameters"]["plant.mass_kg"] = {"distribution": "uniform", "low": -5.0, "high": 1.0}
+    with pytest.raises(ConfigError) as e:
+        sw.plan(spec_of(d))
+    assert e.value.key_path == "plant.mass_kg" and "out of range" in str(e.value) and "sample 0" in str(e.value)
+    d["monte_carlo"]["parameters"] = {"plant.mas_kg": {"distribution": "uniform", "low": 30.0, "high": 50.0}}
+    with pytest.raises(ConfigError) as e:
+        sw.plan(spec_of(d))
+    assert e.value.key_path == "plant.mas_kg" and "did you mean 'mass_kg'" in str(e.value)
+
+
+def test_plan_rounds_integer_fields_and_applies_fixed_keys():
+    d = json.loads(json.dumps(SMALL))
+    d["monte_carlo"]["parameters"]["plant.substeps"] = {"distribution": "uniform", "low": 1.0, "high": 4.0}
+    samples, jobs = sw.plan(spec_of(d))
+    assert len(jobs) == 6 and [j.index for j in jobs] == list(range(6))
+    assert [(j.sample, j.controller) for j in jobs] == [(0, "arc"), (0, "pid"), (1, "arc"), (1, "pid"),
+                                                        (2, "arc"), (2, "pid")]
+    for j in jobs:
+        s = samples[j.sample]
+        assert isinstance(s["plant.substeps"], int) and j.cfg.plant.substeps == s["plant.substeps"]
+        assert j.cfg.plant.mass_kg == s["plant.mass_kg"]
+        assert j.cfg.sim.duration_s == 2.0 and j.transport == "direct"
+
+
+def test_spearman():
+    assert sw.spearman([1, 2, 3, 4], [10, 20, 30, 1000]) == pytest.approx(1.0)
+    assert sw.spearman([1, 2, 3, 4], [4, 3, 2, 1]) == pytest.approx(-1.0)
+    assert sw.spearman([1, 1, 1], [1, 2, 3]) is None
+    assert sw.spearman([1, 2, 3, 4], [1, 3, 2, math.inf]) == pytest.approx(0.8)
+
+
+# --- the engines ------------------------------------------------------------------------
+
+
+def comparable(out):
+    return {k: out[k] for k in ("spec", "runs", "summary")}
+
+
+def test_dask_local_cluster_gives_the_process_pool_results():
+    distributed = pytest.importorskip("distributed", reason="the 'dask' extra is not installed")
+    spec = spec_of(SMALL)
+    pool = sw.sweep(spec, jobs=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        on_dask = sw.sweep(spec, dask=client)
+    assert on_dask["timing"]["engine"] == "dask" and on_dask["timing"]["workers"] == 2
+    assert pool["timing"]["engine"] == "process pool" and pool["timing"]["workers"] == 2
+    assert comparable(on_dask) == comparable(pool)
+    # And the runs are real: six of them, each its own plant, the metric a finite error.
+    runs = pool["runs"]
+    assert [r["run"] for r in runs] == list(range(6))
+    assert len({r["plant.mass_kg"] for r in runs}) == 3
+    assert all(0.0 < r["steady_max_error_m"] < 0.1 for r in runs)
+    assert pool["summary"]["passed"] == sum(r["passed"] for r in runs)
+
+
+def test_one_process_gives_the_pool_results():
+    spec = spec_of(SMALL)
+    assert comparable(sw.sweep(spec, jobs=1)) == comparable(sw.sweep(spec, jobs=2))
+
+
+# --- the command ------------------------------------------------------------------------
+
+
+def test_cli_json_csv_and_outputs(tmp_path, capsys):
+    path = write_spec(tmp_path, SMALL)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--json", "--jobs", "1", "--out", str(out)]) == EXIT_OK
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    assert len(doc["runs"]) == 6 and doc["summary"]["runs"] == 6
+    assert "\r[" not in cap.err  # stderr is not a terminal here: no progress bar
+    assert "6 run(s) on process pool" in cap.err
+    assert {p.name for p in out.iterdir()} == {"runs.csv", "runs.json", "summary.json", "sweep.png"}
+    assert json.loads((out / "runs.json").read_text()) == doc["runs"]
+    assert main(["sweep", str(path), "--csv", "--jobs", "1", "--quiet"]) == EXIT_OK
+    cap = capsys.readouterr()
+    lines = cap.out.strip().splitlines()
+    assert len(lines) == 7 and lines[0].startswith("run,sample,controller,case,plant.mass_kg")
+    assert cap.err == ""
+
+
+def test_cli_bad_key_path_exits_2_naming_it(tmp_path, capsys):
+    d = json.loads(json.dumps(SMALL))
+    d["fixed"]["plant.supply_presure_pa"] = 7e6
+    assert main(["sweep", str(write_spec(tmp_path, d)), "--quiet"]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert "plant.supply_presure_pa: unknown key; did you mean 'supply_pressure_pa'" in err
+    assert err.count("\n") == 1
+
+
+def test_cli_set_overrides_the_config(tmp_path, capsys):
+    d = json.loads(json.dumps(SMALL))
+    d.pop("monte_carlo")
+    d["controllers"] = ["pid"]
+    path = write_spec(tmp_path, d)
+    assert main(["sweep", str(path), "--json", "--jobs", "1", "--quiet"]) == EXIT_OK
+    base = json.loads(capsys.readouterr().out)["runs"][0]
+    assert main(["sweep", str(path), "--json", "--jobs", "1", "--quiet",
+                 "--set", "controllers.pid.kp=1.0"]) == EXIT_OK
+    changed = json.loads(capsys.readouterr().out)["runs"][0]
+    assert changed["steady_max_error_m"] != base["steady_max_error_m"]
