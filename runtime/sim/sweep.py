@@ -30,8 +30,8 @@ The spec (YAML, read by the hardened reader like a configuration)::
         plant.spool_order: {distribution: choice, values: [none, first]}
 
 A parameter whose configuration field is an integer gets its draw rounded.
-Every run's configuration is built like a file's (the spec's ``fixed``, then
-``--set``, then the sample, onto the configuration file's mapping) and
+Every run's configuration is built like a file's (onto the configuration
+file's mapping: the spec's ``fixed``, then ``--set``, then the sample) and
 validated before anything runs: a bad key path or value exits 2 naming it.
 
 Engines: a local process pool (default; ``--jobs``), or an existing Dask
@@ -372,10 +372,11 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
     if config_path is None and spec.config is not None:
         config_path = Path(spec.source).resolve().parent / spec.config
     path = Path(config_path) if config_path is not None else DEFAULT_CONFIG
-    base = apply_sets(read_config_mapping(path), sets)
-    base["source_path"] = str(path)
+    base = read_config_mapping(path)
     for key, value in spec.fixed:
         base = set_path(base, key, value)
+    base = apply_sets(base, sets)  # the command line has the last word, but for the swept keys
+    base["source_path"] = str(path)
     base_cfg = build(Config, base)
     current = {}
     for key in spec.parameters:
@@ -469,10 +470,15 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
 
     with ProcessPoolExecutor(workers) as pool:
         futures = [pool.submit(run_job, job) for job in jobs]
-        for n, fut in enumerate(as_completed(futures), 1):
-            r = fut.result()
-            results[r[0]] = r
-            progress.update(n)
+        try:
+            for n, fut in enumerate(as_completed(futures), 1):
+                r = fut.result()
+                results[r[0]] = r
+                progress.update(n)
+        except BaseException:  # Ctrl-C or a failed run: do not wait for the runs not started
+            for fut in futures:
+                fut.cancel()
+            raise
     return results, workers
 
 
@@ -485,10 +491,14 @@ def run_dask(jobs: list[Job], address, progress: Progress) -> tuple[list, int]:
         workers = sum(client.nthreads().values()) or 1
         futures = client.map(run_job, jobs, pure=False)
         results: list = [None] * len(jobs)
-        for n, fut in enumerate(as_completed(futures), 1):
-            r = fut.result()
-            results[r[0]] = r
-            progress.update(n)
+        try:
+            for n, fut in enumerate(as_completed(futures), 1):
+                r = fut.result()
+                results[r[0]] = r
+                progress.update(n)
+        except BaseException:
+            client.cancel(futures)
+            raise
         return results, workers
     finally:
         if client is not address:
