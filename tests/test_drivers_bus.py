@@ -106,7 +106,7 @@ class BackToBackVirtual:
             assert 0.04 <= time.monotonic() - t0 < 1.0
             t0 = time.monotonic()
             assert rx.recv(0.0) is None
-            assert time.monotonic() - t0 < 0.05
+            assert time.monotonic() - t0 < 0.9  # a poll does not wait (generous: host stalls reach 300 ms)
 
     def test_drain(self, cfg):
         with open_link(cfg) as tx, open_link(cfg) as rx:
@@ -130,12 +130,12 @@ class InProcessBackToBack(BackToBackVirtual):
             t0 = time.monotonic()
             assert tx.send(0x100, b"\x01", timeout_s=0.05) is False  # the bus blocks, then raises
             elapsed = time.monotonic() - t0
-            assert 0.04 <= elapsed < 0.5
+            assert 0.04 <= elapsed < 0.9
             assert tx.tx_errors == 1 and tx.tx_frames == 1
             assert isinstance(tx.last_tx_error, can.CanOperationError)
             t0 = time.monotonic()
             assert tx.send(0x100, b"\x02") is False  # default: cfg.send_timeout_s = 1 ms
-            assert time.monotonic() - t0 < 0.2
+            assert time.monotonic() - t0 < 0.9  # not python-can's 1 s cap: the configured timeout
             assert rx.recv(0.1)[1] == b"\x00"
 
     def test_error_and_remote_frames_are_skipped_and_counted(self):

@@ -100,18 +100,18 @@ def namespace():
 
 
 def test_helper_runs_commands_concurrently_in_one_private_namespace(namespace):
-    import time
-
-    probe = ("import os, socket, time; time.sleep(0.5); "
-             "print(sorted(n for _, n in socket.if_nameindex()), os.readlink('/proc/self/ns/net'))")
-    t0 = time.monotonic()
+    # Each probe prints its CLOCK_MONOTONIC (system-wide) interval: the two
+    # intervals overlap when the helper runs them at the same time.
+    probe = ("import os, socket, time; t0 = time.monotonic(); time.sleep(0.5); "
+             "print(sorted(n for _, n in socket.if_nameindex()), os.readlink('/proc/self/ns/net'), "
+             "t0, time.monotonic())")
     a, b = run_in_netns([[sys.executable, "-c", probe]] * 2, timeout_s=10)
-    elapsed = time.monotonic() - t0
     assert a.returncode == b.returncode == 0, (a.stderr, b.stderr)
-    assert a.stdout == b.stdout               # the same namespace ...
+    (*a_ns, a0, a1), (*b_ns, b0, b1) = a.stdout.split(), b.stdout.split()
+    assert a_ns == b_ns                       # the same namespace ...
     assert a.stdout.startswith("['lo']")      # ... with nothing but lo ...
     assert os.readlink("/proc/self/ns/net") not in a.stdout  # ... and not ours
-    assert elapsed < 0.95                     # both slept at the same time
+    assert float(a0) < float(b1) and float(b0) < float(a1)  # both slept at the same time
     slow, = run_in_netns([[sys.executable, "-c", "import time; time.sleep(30)"]], timeout_s=0.5)
     assert slow.returncode == -9 and "killed after timeout" in slow.stderr
 
