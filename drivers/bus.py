@@ -287,6 +287,9 @@ class CanLink:
         # serialises it inside send() (1.2 µs of Message.__init__ saved a frame).
         self._tx_msg = (can.Message(is_extended_id=False, is_fd=self._fd, check=False)
                         if cfg.interface in _REUSES_TX_MESSAGE else None)
+        # Recorder of every counted frame (drivers.canlog.CanRecorder): None, or an
+        # object whose put(t_ns, can_id, data, is_rx) is real-time safe and never raises.
+        self.tap = None
         _live[id(self)] = self
 
     # -- loop path ----------------------------------------------------------------------
@@ -312,6 +315,8 @@ class CanLink:
             self.last_tx_error = exc
             return False
         self.tx_frames += 1
+        if self.tap is not None:
+            self.tap.put(self.clock_ns(), can_id, data, False)
         return True
 
     def recv(self, timeout_s: float) -> tuple[int, bytes, int] | None:
@@ -345,7 +350,10 @@ class CanLink:
         if (not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd))
                 and (ids is None or msg.arbitration_id in ids)):
             self.rx_frames += 1
-            return msg.arbitration_id, bytes(msg.data), t_rx
+            data = bytes(msg.data)
+            if self.tap is not None:
+                self.tap.put(t_rx, msg.arbitration_id, data, True)
+            return msg.arbitration_id, data, t_rx
         return self._recv_skipping(msg, t_rx, deadline)
 
     def _recv_skipping(self, msg, t_rx: int, deadline: int) -> tuple[int, bytes, int] | None:
@@ -363,7 +371,10 @@ class CanLink:
                 self.rx_foreign += 1
             else:
                 self.rx_frames += 1
-                return msg.arbitration_id, bytes(msg.data), t_rx
+                data = bytes(msg.data)
+                if self.tap is not None:
+                    self.tap.put(t_rx, msg.arbitration_id, data, True)
+                return msg.arbitration_id, data, t_rx
             skipped += 1
             left = deadline - t_rx
             if left > 0:
