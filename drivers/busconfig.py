@@ -92,7 +92,8 @@ class BusConfig:
     one process, whatever ``interface`` says (that one is for the daemons):
     lockstep simulation (``arcnn-hil sim`` over the bus) and ``arcnn-hil run``.
     ``arcnn_inproc`` (default) is the project's own bus (drivers/inproc.py);
-    ``virtual`` is python-can's, about 3x the cost per frame, kept to compare.
+    ``virtual`` is python-can's, several times the cost per frame
+    (benchmarks/bench_bus.py), kept to compare.
     """
 
     interface: str = field(default="virtual", metadata={"choices": INTERFACES})

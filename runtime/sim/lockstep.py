@@ -2,8 +2,8 @@
 
 The bus is ``bus.in_process_interface``: ``arcnn_inproc`` (drivers/inproc.py,
 the project's own python-can interface; default) or python-can's ``virtual``.
-Both give the same results bit for bit (tests/test_lockstep.py); ours costs a
-third per frame.
+Both give the same results bit for bit (tests/test_fingerprint.py); a lockstep
+run on ours takes less than half the CPU (benchmarks/bench_lockstep.py --virtual).
 
 Simulated time advances one period per SYNC.  Both nodes are the very code
 that runs in real time; only the clock (:class:`SimClock`, which also stamps
