@@ -18,14 +18,14 @@ fail-safe.
 
 SYNC is trusted no more than any frame: it carries E2E (CRC, alive counter,
 DLC) and its period counter may advance by at most ``max_sync_jump`` at a
-time.  A SYNC whose alive counter jumps by more than ``e2e.max_delta`` or
-whose period counter jumps by more than ``max_sync_jump`` is an emulator
-FAULT, not elapsed time: the frame is dropped (no sample, no leap of emulated
-time), ``sync_faults`` counts it, the next SYNC is taken as the new reference
+time, or by as many periods as the emulator's own clock saw pass since the
+previous SYNC (a real controller stall: the plant moves on through it).  A
+SYNC whose alive counter jumps by more than ``e2e.max_delta``, or whose
+period counter jumps further than both allow, is an emulator FAULT, not
+elapsed time: the frame is dropped (no sample, no leap of emulated time),
+``sync_faults`` counts it, the next SYNC is taken as the new reference
 without catching up, and the valve is held at its safe command until
-``max(1, e2e.resync_frames)`` good SYNCs have followed.  So a controller
-stall of more than ``max_sync_jump`` periods, too, centres the valve for a
-few periods instead of emulating the stall.  Corrupt and repeated SYNCs are only counted.  SYNCs that arrive in
+``max(1, e2e.resync_frames)`` good SYNCs have followed.  Corrupt and repeated SYNCs are only counted.  SYNCs that arrive in
 a burst (a queue of them after the emulator stalled) still advance the model
 one period each, but only the live ones are answered with sensor frames: a
 real sensor does not publish the past.
@@ -87,6 +87,7 @@ class EmulatorNode:
         self.position_offset_m = 0.0
         self.pressure_offset_pa = 0.0
         self.last_sync_counter = None
+        self.last_sync_rx_ns = None
         self.sync_codec = layout["sync"]
         if self.sync_codec.e2e is None:
             raise DriverConfigError("layout", "the SYNC frame needs E2E (counter, crc, data_id in the frame mapping)")
@@ -129,12 +130,23 @@ class EmulatorNode:
         if changed:
             self.send_status(now_ns)
 
+    def _stall_explains(self, delta: int, t_rx_ns: int) -> bool:
+        """A period-counter jump beyond ``max_sync_jump`` that the emulator's own clock confirms:
+        the controller really missed that many cycles (a host stall), so the plant keeps moving
+        through them as a real one would.  Half a period of receipt jitter either way is allowed;
+        a jump near the counter's wrap cannot be told from a wrap and is refused."""
+        if delta < 1 or self.last_sync_rx_ns is None:
+            return False
+        elapsed = (t_rx_ns - self.last_sync_rx_ns) / self.sample_period_ns
+        return delta <= elapsed + 1.5 and elapsed < SYNC_PERIOD_MODULO - 2
+
     def _sync_fault(self, now_ns: int) -> None:
         """Drop this SYNC, hold the valve safe, re-lock on whatever SYNC comes next (without a leap)."""
         self.sync_faults += 1
         self.fault_syncs_left = self.sync_fault_hold
         self.sync_check.reset()
         self.last_sync_counter = None
+        self.last_sync_rx_ns = None
         self._fail_safe_now(FAULT, now_ns)
 
     def on_frame(self, can_id: int, data: bytes, t_rx_ns: int) -> None:
@@ -160,13 +172,15 @@ class EmulatorNode:
         gap = 0
         if last is not None and status != OK_SYNC:
             delta = (counter - last) % SYNC_PERIOD_MODULO
-            if not 1 <= delta <= self.max_sync_jump:
-                # A valid frame whose period counter leaps (or stands still):
-                # forged or broken; never emulated time.
+            if not 1 <= delta <= self.max_sync_jump and not self._stall_explains(delta, t_rx_ns):
+                # A valid frame whose period counter leaps (or stands still)
+                # without the time having passed: forged or broken; never
+                # emulated time.
                 self._sync_fault(t_rx_ns)
                 return
             gap = delta - 1
         self.last_sync_counter = counter
+        self.last_sync_rx_ns = t_rx_ns
         if self.fault_syncs_left:
             self.fault_syncs_left -= 1
         # Periods since the previous SYNC; the first of them was integrated

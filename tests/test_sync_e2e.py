@@ -94,12 +94,25 @@ def test_sync_jumps_up_to_the_maximum_are_missed_periods(rig_cfg, jump):
         assert em.catch_up_periods == jump - 1
 
 
-def test_sync_jump_above_the_maximum_from_a_stalled_controller(rig_cfg):
+def test_a_stall_longer_than_the_maximum_jump_is_emulated_when_the_time_passed(rig_cfg):
+    """A controller stall: the counter leaps, and the emulator's own clock saw the periods pass,
+    so the plant moves on through them (holding, then centring the valve) instead of faulting."""
     with armed_rig(rig_cfg) as rig:
         em = rig.emulator
-        rig.k += rig.cfg.emulator.max_sync_jump  # one more missed than allowed
+        missed = rig.cfg.emulator.max_sync_jump + 5
+        rig.k += missed  # the simulated clock moves on with k
         rig.step()
-        assert em.sync_faults == 1 and em.state == FAULT and em.catch_up_periods == 0
+        assert em.sync_faults == 0 and em.catch_up_periods == missed
+
+
+def test_sync_jump_above_the_maximum_without_the_time_is_a_fault(rig_cfg):
+    with armed_rig(rig_cfg) as rig:
+        em = rig.emulator
+        rig.step()
+        # The next SYNC claims max_sync_jump + 1 periods passed; the clock says one did.
+        rig.injector.frame(em.sync_id, forged_sync(rig, rig.cfg.emulator.max_sync_jump + 2))
+        rig.step()
+        assert em.sync_faults >= 1 and em.catch_up_periods == 0
 
 
 def test_a_thousand_forged_syncs_do_not_drive_the_axis(rig_cfg):
