@@ -93,7 +93,7 @@ THIRD_PARTY = {
     "runtime.record": {"yaml"},
     "runtime.record.reader": {"numpy"},
     "drivers": {"can", "yaml"},
-    "runtime.sim": {"numpy", "matplotlib"},
+    "runtime.sim": {"numpy", "matplotlib", "distributed"},  # distributed: `sweep --dask` (optional extra)
     "runtime": set(),
 }
 

@@ -1,4 +1,9 @@
-"""Lockstep: the emulator node and the controller node on python-can's in-process bus.
+"""Lockstep: the emulator node and the controller node on an in-process CAN bus.
+
+The bus is ``bus.in_process_interface``: ``arcnn_inproc`` (drivers/inproc.py,
+the project's own python-can interface; default) or python-can's ``virtual``.
+Both give the same results bit for bit (tests/test_fingerprint.py); a lockstep
+run on ours takes less than half the CPU (benchmarks/bench_lockstep.py --virtual).
 
 Simulated time advances one period per SYNC.  Both nodes are the very code
 that runs in real time; only the clock (:class:`SimClock`, which also stamps
@@ -14,6 +19,7 @@ one-cycle delay; longer delays are emulated inside the emulator node.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import os
@@ -37,9 +43,9 @@ class SimClock:
 
     def __init__(self, t_ns: int = 0):
         self.t_ns = t_ns
-
-    def now_ns(self) -> int:
-        return self.t_ns
+        # ``now_ns()`` is read about ten times a cycle: a C-level attribute read
+        # (functools.partial of getattr) instead of a Python method call.
+        self.now_ns = functools.partial(getattr, self, "t_ns")
 
 
 def sim_supervisor_config(cfg):
@@ -52,7 +58,7 @@ def sim_supervisor_config(cfg):
 
 
 class LockstepRig:
-    """Both nodes on a fresh virtual channel, with a simulated clock."""
+    """Both nodes on a fresh in-process channel, with a simulated clock."""
 
     def __init__(self, cfg, controller_name: str, case: int, supervisor_cfg=None,
                  emulator_cfg=None):
@@ -64,7 +70,7 @@ class LockstepRig:
         self.period_ns = int(round(cfg.loop.period_s * 1e9))
         layout = layout_for(cfg)
         channel = f"arcnn-lockstep-{os.getpid()}-{next(_channel_ids)}"
-        bus_cfg = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
+        bus_cfg = cfg.bus.in_process(channel)
         self.control = ControlSide(cfg, controller_name)
         emu_cfg = emulator_cfg or dataclasses.replace(cfg.emulator, mode="sync")
         self.emu_link = open_link(bus_cfg, rx_ids=emulator_rx_ids(layout), clock_ns=self.clock.now_ns)
@@ -82,9 +88,9 @@ class LockstepRig:
 
     def step(self) -> float:
         """One period: returns the command the controller sent."""
-        self.clock.t_ns = self.k * self.period_ns
-        self.emulator.service(self.clock.t_ns)  # free-running mode: its own sample clock
-        u = self.node.cycle(self.k, self.clock.t_ns)
+        self.clock.t_ns = t_ns = self.k * self.period_ns
+        self.emulator.service(t_ns)  # free-running mode: its own sample clock
+        u = self.node.cycle(self.k, t_ns)
         self.emulator.poll()  # latch the command before the next sample
         self.k += 1
         return u
@@ -109,29 +115,38 @@ def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
     """
     wall0 = time.perf_counter()
     n = int(round(cfg.sim.duration_s / cfg.loop.period_s))
-    record = cycle_rec = None
+    sim_record = cycle_rec = None
     with LockstepRig(cfg, controller_name, case) as rig:
         rec = Recorder(n, rig.control.controller)
         if cfg.record.dir:
             from runtime.sim.record import SimRecording
 
             columns, dtypes = record_columns(rig.control.controller, truth=True)
-            record = SimRecording(cfg, controller_name, case, "bus", columns, dtypes, n, link=rig.ctrl_link)
-            cycle_rec = CycleRecorder(rig.node, record, loop=False, truth=emulator_truth(rig.emulator))
+            sim_record = SimRecording(cfg, controller_name, case, "bus", columns, dtypes, n, link=rig.ctrl_link)
+            cycle_rec = CycleRecorder(rig.node, sim_record, loop=False, truth=emulator_truth(rig.emulator))
         ts = cfg.loop.period_s
-        period_ns = rig.period_ns
         sensors = rig.node.sensors
         limit_u = cfg.sim.divergence_command_v * 1e3
+        # LockstepRig.step, inlined with its look-ups hoisted (the run is 20 000 of them).
+        clock, emulator, node, supervisor = rig.clock, rig.emulator, rig.node, rig.supervisor
+        plant, control, period_ns = rig.plant, rig.control, rig.period_ns
+        service, cycle, poll, record = emulator.service, node.cycle, emulator.poll, rec.record
+        isfinite = math.isfinite
         for k in range(n):
-            pos_seq, prs_seq = sensors.position_seq, sensors.pressure_seq
-            u = rig.step()
-            y, v, p1, p2 = rig.emulator.sample_state
-            rec.record(k * ts, y, v, p1, p2, rig.plant, rig.control, u)
+            clock.t_ns = t_ns = k * period_ns
+            service(t_ns)  # the emulator's timers (command loss; free-running samples)
             if cycle_rec is not None:
-                cycle_rec.put(k, k * period_ns, sensors.position_seq != pos_seq and sensors.pressure_seq != prs_seq)
-            if not math.isfinite(u) or abs(u) > limit_u or rig.supervisor.fault:
+                pos_seq, prs_seq = sensors.position_seq, sensors.pressure_seq
+            u = cycle(k, t_ns)
+            poll()
+            rig.k = k + 1
+            y, v, p1, p2 = emulator.sample_state
+            record(k * ts, y, v, p1, p2, plant, control, u)
+            if cycle_rec is not None:
+                cycle_rec.put(k, t_ns, sensors.position_seq != pos_seq and sensors.pressure_seq != prs_seq)
+            if not isfinite(u) or abs(u) > limit_u or supervisor.fault:
                 break
     result = finish(rec.result(controller_name, case, "bus"), cfg, wall0)
-    if record is not None:
-        record.close(result.metrics)
+    if sim_record is not None:
+        sim_record.close(result.metrics)
     return result
