@@ -17,6 +17,7 @@ import pytest
 
 from drivers.canlog import read_frames
 from runtime.config.tree import load_config
+from runtime.errors import ConfigError
 from runtime.frames import layout_for
 from runtime.record.reader import read_records
 from runtime.rt.recording import LoopRecording, records_base
@@ -255,6 +256,8 @@ def test_where_records_go(tmp_path, monkeypatch):
     assert records_base(small_cfg(dir="/data/rec"), env=env) == Path("/data/rec")
     assert records_base(cfg, env={"ARCNN_HIL_RECORD_DIR": str(tmp_path)}) == tmp_path
     assert records_base(cfg, env={}) == Path("runs")
+    with pytest.raises(ConfigError, match="StateDirectory="):  # a unit without a state directory
+        records_base(cfg, env={"INVOCATION_ID": "x"})
 
 
 def test_no_record_writes_nothing(tmp_path):

@@ -74,8 +74,9 @@ class ControllerNodeConfig:
 class RecordConfig:
     """Run records (docs/records.md): where they go, the CAN log format, segments, retention.
 
-    ``dir`` empty: ``$STATE_DIRECTORY`` under systemd, else
-    ``$ARCNN_HIL_RECORD_DIR``, else ``./runs``; ``--record DIR`` overrides it,
+    ``dir`` empty: ``$STATE_DIRECTORY/records`` under systemd, else
+    ``$ARCNN_HIL_RECORD_DIR``, else ``./runs`` (a unit without
+    ``StateDirectory=`` is refused, exit 2); ``--record DIR`` overrides it,
     ``--no-record`` (or ``enabled: false``) turns records off.  ``sim`` writes
     records only with ``--out``.  A daemon starts a new segment when it is
     armed again and every ``segment_minutes`` (0: only at arming), and keeps

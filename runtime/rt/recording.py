@@ -59,7 +59,13 @@ def records_base(cfg, override: str | None = None, env=os.environ) -> Path:
     state = env.get("STATE_DIRECTORY", "").split(":")[0]
     if state:
         return Path(state) / "records"
-    return Path(env.get(RECORD_DIR_ENV) or "runs")
+    if env.get(RECORD_DIR_ENV):
+        return Path(env[RECORD_DIR_ENV])
+    if env.get("INVOCATION_ID"):
+        # A unit's working directory is / (read-only under ProtectSystem=): say so, not a traceback.
+        raise ConfigError("record.dir", "running under systemd without StateDirectory=: give the unit a "
+                          "StateDirectory=, set record.dir, or pass --no-record")
+    return Path("runs")
 
 
 class _Segment:
