@@ -142,3 +142,42 @@ def test_the_tape_link_hands_out_what_the_rig_received_then_nothing():
     assert link.sent == [(0x201, b"w", b"v")] and not link.misaligned
     link.send(0x080, b"s")  # the tape holds a receipt here: the replayed node left the recorded sequence
     assert link.misaligned and link.misaligned[0][:2] == (3, 0x080)
+
+
+def test_each_re_arming_segment_replays_on_its_own(tmp_path):
+    """A tracking limit that trips at once, reset by SIGUSR1 again and again: every re-arming starts a
+    segment that holds its arming, and each replays alone, bit for bit."""
+    import os
+    import signal
+    import time
+
+    base = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "3", "--record", str(base),
+                             "--set", "supervisor.tracking_error_limit_m=2e-6"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        time.sleep(1.0)
+        for _ in range(3):
+            proc.send_signal(signal.SIGUSR1)  # fault reset: the supervisor re-arms, trips again
+            time.sleep(0.5)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err[-2000:]
+    segs = find_records(base)
+    reasons = [json.loads((s / "summary.json").read_text())["record"]["reason"] for s in segs]
+    assert reasons[0] == "start" and reasons.count("arming") >= 2, (reasons, err[-3000:])
+    last_state = None
+    for s, reason in zip(segs, reasons):
+        rows = read_records(s / "signals.npy.xz").records
+        if reason == "arming":
+            # The cut falls before the cycle that arms: the previous segment ends unarmed, this one
+            # holds the arming (its first row, or a few cycles in).
+            assert last_state != 3 and (rows["state"] == 3).any()
+            first_armed = int(np.flatnonzero(rows["state"] == 3)[0])
+            assert rows["stepped"][first_armed] == 1 and not (rows["state"][:first_armed] == 3).any()
+        last_state = int(rows["state"][-1])
+        res = replay(s)
+        assert res["segments"] == [s.name] and res["match"], res

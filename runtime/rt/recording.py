@@ -161,6 +161,7 @@ class LoopRecording:
         log.info("record: %s (signal log, %s)", rec.path,
                  f"CAN log {rec.can_log_path.name}" if link is not None else "no CAN log")
         self._retention()
+        self._prepare_spare()  # set-up time: a re-arming in the first second finds it ready
 
     @property
     def path(self) -> Path:
@@ -174,6 +175,9 @@ class LoopRecording:
 
     def before_cycle(self, sup=None) -> None:
         """Switch to the spare segment when one is due. Real-time safe (attribute assignments)."""
+        if sup is not None and sup.armed:
+            self.active.armed_seen = True  # (whether or not a spare is ready yet)
+            sup = None
         seg = self.spare
         if seg is None:
             return
@@ -182,9 +186,7 @@ class LoopRecording:
             return
         if sup is None or not self.segments:
             return
-        if sup.armed:
-            self.active.armed_seen = True
-        elif (self.active.armed_seen and sup.enable_requested and sup.state in (State.WAIT_SENSORS, State.READY)
+        if (self.active.armed_seen and sup.enable_requested and sup.state in (State.WAIT_SENSORS, State.READY)
               and sup.valid_cycles + 1 >= self.arm_after):
             # This cycle may arm: cut here, so the new segment holds the arming.
             self._switch(seg, "arming")
