@@ -17,7 +17,10 @@ from runtime.sim import SIGNALS, RunResult
 # Keys of each run's JSON object; other tools read them, so only ever add.
 JSON_KEYS = ("controller", "case", "case_name", "transport", "steady_max_error_m", "rms_error_m",
              "max_abs_command_v", "diverged", "paper_steady_max_error_m", "ratio_to_paper",
-             "valve_saturated_fraction", "wall_time_s")
+             "valve_saturated_fraction", "wall_time_s",
+             # Steady-window honesty (runtime/steadiness.py); `diverged` includes a limit cycle.
+             "runaway", "limit_cycle", "steady_saturated_fraction", "saturation_entries_per_s",
+             "oscillation_command_v", "oscillation_error_m", "oscillation_frequency_hz", "valve_limit_v")
 
 
 def _fmt(x, spec=".2e"):

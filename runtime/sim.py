@@ -27,6 +27,7 @@ from runtime.control.arcnn import ArcnnController
 from runtime.control.pid import PidController
 from runtime.control.velocity import VelocityObserver
 from runtime.control.trajectories import Reference, make_trajectory
+from runtime.steadiness import steady_window_checks
 
 CONTROLLERS = ("arcnn", "arc", "pid")
 CASES = (1, 2, 3, 4)
@@ -130,6 +131,9 @@ def compute_metrics(result: RunResult, cfg: Config) -> dict:
     diverged = (not finite or float(np.max(np.abs(err))) > cfg.sim.divergence_error_m
                 or max_abs_u > cfg.sim.divergence_command_v)
     paper = PAPER_STEADY_MAX_ERROR_M.get((result.controller, result.case))
+    limit = command_limit_v(cfg, result.controller)
+    steady_checks = steady_window_checks(t, err, u, cfg.loop.period_s, cfg.sim.steady_start_s, limit)
+    runaway = bool(diverged)
     return {
         "controller": result.controller,
         "case": result.case,
@@ -138,12 +142,24 @@ def compute_metrics(result: RunResult, cfg: Config) -> dict:
         "steady_max_error_m": steady_max,
         "rms_error_m": float(np.sqrt(np.mean(e_ss * e_ss))) if e_ss.size else math.inf,
         "max_abs_command_v": max_abs_u,
-        "diverged": bool(diverged),
+        # A runaway or a limit cycle (runtime/steadiness.py): either way not a working loop.
+        "diverged": runaway or steady_checks["limit_cycle"],
+        "runaway": runaway,
         "paper_steady_max_error_m": paper,
         "ratio_to_paper": (steady_max / paper) if paper else None,
-        "valve_saturated_fraction": float(np.mean(np.abs(u) >= cfg.controllers.arcnn.valve_limit_v - 1e-9))
-        if cfg.controllers.arcnn.valve_limit_v > 0 else 0.0,
+        # Over the whole run, start-up included (kept for old readers).
+        "valve_saturated_fraction": float(np.mean(np.abs(u) >= limit * (1.0 - 1e-9))) if limit > 0 else 0.0,
+        "valve_limit_v": limit,
+        **steady_checks,
     }
+
+
+def command_limit_v(cfg: Config, controller: str) -> float:
+    """The limit the command of ``controller`` saturates at: its own, else the plant's valve (0: none)."""
+    c = cfg.controllers
+    own = {"arcnn": c.arcnn.valve_limit_v, "arc": c.arc_effective().valve_limit_v,
+           "pid": c.pid.valve_limit_v}.get(controller, 0.0)
+    return own if own > 0.0 else cfg.plant.valve_input_limit_v
 
 
 class Recorder:

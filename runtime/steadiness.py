@@ -1,0 +1,106 @@
+"""Steady-window honesty checks of a closed-loop run: saturation and limit cycles.
+
+A run is not healthy just because its error stayed below a divergence
+threshold: a loop that bangs the valve between its limits, or that sustains
+an oscillation well above its noise, tracks "within bounds" and is broken.
+:func:`steady_window_checks` looks at the steady window of the command and
+the error and reports
+
+- ``steady_saturated_fraction``: share of steady samples with the command on
+  the valve limit;
+- ``saturation_entries_per_s``: how often the command *enters* the limit; a
+  reference that is simply demanding saturates at its own pace (a few times
+  per period of the motion), a limit cycle tens of times per second;
+- ``oscillation_*``: the strongest spectral line of the command and of the
+  error above ``min_frequency_hz``, with its ratio to the median of the band
+  (the noise floor), measured in both halves of the window.  "Sustained"
+  means both halves show the same line.
+
+Thresholds (documented in docs/controller.md, tested in tests/test_metrics.py):
+
+- saturation limit cycle: more than 1 % of the steady samples saturated *and*
+  more than 1 entry per second;
+- oscillation: a line at least 10× the band's median amplitude in both
+  halves, at the same frequency within 10 %, and larger than an absolute floor
+  (0.05 × valve limit, or 0.5 V without a limit, for the command; 2 µm for the
+  error).  For white noise the largest of ~2500 bins is about 3.4× the
+  median, so 10× is "well above the noise"; the floors keep a clean loop's
+  tiny, structured residue (quantisation, friction reversals) from counting.
+
+Pure numpy on recorded arrays; not on any loop path.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+SATURATED_FRACTION_LIMIT = 0.01
+SATURATION_ENTRIES_PER_S_LIMIT = 1.0
+LINE_TO_FLOOR_RATIO = 10.0
+COMMAND_LINE_FLOOR_FRACTION = 0.05
+COMMAND_LINE_FLOOR_V = 0.5
+ERROR_LINE_FLOOR_M = 2e-6
+MIN_FREQUENCY_HZ = 5.0
+
+
+def _line(x: np.ndarray, ts: float, f_lo: float) -> tuple[float, float, float]:
+    """(amplitude, frequency, ratio to the band median) of the strongest line above ``f_lo``."""
+    n = len(x)
+    if n < 64:
+        return 0.0, 0.0, 0.0
+    x = x - np.mean(x)
+    w = np.hanning(n)
+    amp = 2.0 * np.abs(np.fft.rfft(x * w)) / np.sum(w)  # a sine of amplitude A peaks near A
+    f = np.fft.rfftfreq(n, ts)
+    band = f >= f_lo
+    if np.count_nonzero(band) < 8:
+        return 0.0, 0.0, 0.0
+    a = amp[band]
+    k = int(np.argmax(a))
+    floor = float(np.median(a))
+    # Hann spreads a line over ~3 bins: sum them in power for the amplitude.
+    peak = float(np.sqrt(np.sum(a[max(0, k - 1): k + 2] ** 2) / 1.5))
+    return peak, float(f[band][k]), (peak / floor if floor > 0.0 else np.inf)
+
+
+def _sustained_line(x: np.ndarray, ts: float, f_lo: float, floor: float) -> tuple[bool, float, float]:
+    half = len(x) // 2
+    a1, f1, r1 = _line(x[:half], ts, f_lo)
+    a2, f2, r2 = _line(x[half:], ts, f_lo)
+    same = f1 > 0.0 and abs(f1 - f2) <= 0.1 * max(f1, f2)
+    found = (same and min(r1, r2) >= LINE_TO_FLOOR_RATIO and min(a1, a2) >= floor)
+    return bool(found), min(a1, a2), 0.5 * (f1 + f2)
+
+
+def steady_window_checks(t: np.ndarray, error_m: np.ndarray, command_v: np.ndarray, period_s: float,
+                         steady_start_s: float, valve_limit_v: float,
+                         min_frequency_hz: float = MIN_FREQUENCY_HZ) -> dict:
+    """The steady-window keys of ``sim --json`` (see the module docstring)."""
+    steady = t >= steady_start_s - 1e-12
+    e = np.asarray(error_m[steady], dtype=float)
+    u = np.asarray(command_v[steady], dtype=float)
+    if not (len(u) and np.all(np.isfinite(u)) and np.all(np.isfinite(e))):
+        # A run that did not reach (or survive) its steady window is a runaway, not a cycle.
+        return {"steady_saturated_fraction": None, "saturation_entries_per_s": None,
+                "oscillation_command_v": None, "oscillation_error_m": None, "oscillation_frequency_hz": None,
+                "limit_cycle": False}
+    duration = len(u) * period_s
+    if valve_limit_v > 0.0:
+        sat = np.abs(u) >= valve_limit_v * (1.0 - 1e-9)
+        frac = float(np.mean(sat))
+        entries = int(np.count_nonzero(sat[1:] & ~sat[:-1]))
+    else:
+        frac, entries = 0.0, 0
+    rate = entries / duration if duration > 0 else 0.0
+    u_floor = COMMAND_LINE_FLOOR_FRACTION * valve_limit_v if valve_limit_v > 0.0 else COMMAND_LINE_FLOOR_V
+    u_line, u_amp, u_f = _sustained_line(u, period_s, min_frequency_hz, u_floor)
+    e_line, e_amp, e_f = _sustained_line(e, period_s, min_frequency_hz, ERROR_LINE_FLOOR_M)
+    saturating = frac > SATURATED_FRACTION_LIMIT and rate > SATURATION_ENTRIES_PER_S_LIMIT
+    freq = u_f if u_line else (e_f if e_line else None)
+    return {
+        "steady_saturated_fraction": frac,
+        "saturation_entries_per_s": rate,
+        "oscillation_command_v": u_amp,
+        "oscillation_error_m": e_amp,
+        "oscillation_frequency_hz": freq,
+        "limit_cycle": bool(saturating or u_line or e_line),
+    }
