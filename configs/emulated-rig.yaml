@@ -1,7 +1,8 @@
 # The default: an emulated rig as a CAN loop closes it.
 # 1 kHz, one cycle of command delay, quantised sensors, ±10 V valve, and the
 # rig ARCNN (docs/controller.md): indirect adaptation from filtered
-# prediction errors, valve-gain estimate θ̂5, RBF network at the valve input.
+# prediction errors (mass, friction, offset; valve gain, leakage), RBF
+# network at the valve input fitted to what those leave unexplained.
 name: emulated-rig
 loop:
   period_s: 1.0e-3
@@ -15,6 +16,13 @@ sensors:
   velocity_resolution_m_s: 1.0e-6
   pressure_full_scale_pa: 10.0e6
   pressure_bits: 16
+model:
+  # What the controller is told about the loop (docs/controller.md §6); the
+  # emulator's true values are plant.spool_*, sensors.latency_samples and
+  # loop.command_delay_cycles.
+  spool_order: none
+  sensor_latency_cycles: 0
+  command_delay_cycles: 1
 controllers:
   # ARC = this ARCNN with the network removed: the comparison is the network alone.
   arc_from_arcnn: true
@@ -22,22 +30,31 @@ controllers:
     k1: 250.0
     k2: 400.0
     k3: 50.0
-    theta_min: [60.0, -20.0, -50.0, 4.0e-12]
-    theta_max: [100.0, 20.0, 50.0, 10.0e-12]
-    theta_init: [60.0, 0.0, 0.0, 4.0e-12]
-    adaptation: indirect
-    estimator_filter_rad_s: 30.0
-    estimator_force_gain: [100.0, 100.0, 100.0]
-    estimator_memory_s: 5.0
-    estimator_valve_gain_p0: 1.0
-    estimator_leakage_p0: 1.0
-    estimator_network_gain: 10.0
-    estimator_network_leakage: 0.1
-    valve_gain_adaptation: true
+    # Physical and wide: B, Af, Ct >= 0; 10x the paper's nominal values above.
+    theta_min: [0.0, 0.0, -500.0, 0.0]
+    theta_max: [800.0, 100.0, 500.0, 7.0e-11]
+    theta_init: [60.0, 5.0, 0.0, 4.0e-12]
+    valve_gain_estimate: true
     valve_gain_init: 1.0
     valve_gain_min: 0.2
     valve_gain_max: 2.0
     valve_limit_v: 10.0
+    force_loop_phase_margin_deg: 35.0
+    adaptation: indirect
+    indirect:
+      filter_rad_s: 30.0
+      memory_s: 5.0
+      estimate_mass: true
+      mass_range: [0.25, 4.0]
+      mass_p0: 100.0
+      force_p0: [100.0, 100.0, 100.0]
+      valve_gain_p0: 1.0
+      leakage_p0: 100.0
+      network_gain: 10.0
+      network_leakage: 0.1
+      network_normalisation: 1.0
+      network_dead_zone_v: 0.0
+      predict: latency
     network:
       channel: input
       # ξ = (position / 1 m, velocity / 1 m/s): the paper's workspace on [-1, 1]².

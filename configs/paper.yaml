@@ -23,12 +23,14 @@ controllers:
     theta_min: [60.0, -20.0, -50.0, 4.0e-12]
     theta_max: [100.0, 20.0, 50.0, 10.0e-12]
     theta_init: [60.0, 0.0, 0.0, 4.0e-12]
-    gamma: [50.0, 20.0, 1.0e-15, 1.0e-10]
+    adaptation: direct
+    direct:
+      gamma: [50.0, 20.0, 1.0e-15, 1.0e-10]   # Γ1
+      network_gain: 10.0                      # Γ2 = diag(10, ..., 10)
     network:
       channel: force
       centres: [[-0.8, -0.8], [-0.4, -0.4], [0.0, 0.0], [0.4, 0.4], [0.8, 0.8]]
       width: 5.0
-      gain: 10.0
       initial_weight: 10.0
       # Not given by the paper; ±100 N is wide against W(0) = 10 N.
       weight_min: -100.0
@@ -40,7 +42,9 @@ controllers:
     theta_min: [60.0, -20.0, -50.0, 4.0e-12]
     theta_max: [100.0, 20.0, 50.0, 10.0e-12]
     theta_init: [60.0, 0.0, 0.0, 4.0e-12]
-    gamma: [100.0, 30.0, 50.0, 1.0e-30]
+    adaptation: direct
+    direct:
+      gamma: [100.0, 30.0, 50.0, 1.0e-30]
     network:
       channel: none
   pid:

@@ -21,7 +21,6 @@ from plant_emulator.sensors import SensorConfig
 from runtime.configschema import ConfigError, build, fail
 from runtime.control.arcnn import ArcnnConfig
 from runtime.control.model import NominalModel
-from runtime.control.network import NetworkConfig
 from runtime.control.pid import PidConfig
 from runtime.control.velocity import VelocityConfig
 from runtime.node import ControllerNodeConfig
@@ -55,17 +54,27 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class ControllersConfig:
-    """All three controllers; ``arc_from_arcnn`` makes ARC = ARCNN minus its network."""
+    """All three controllers; ``arc_from_arcnn`` makes ARC = ARCNN minus its network.
+
+    ``arc`` is read only when ``arc_from_arcnn`` is false (and then required).
+    """
 
     arcnn: ArcnnConfig = ArcnnConfig()
-    arc: ArcnnConfig = ArcnnConfig()
+    arc: ArcnnConfig | None = None
     arc_from_arcnn: bool = True
     pid: PidConfig = PidConfig()
     velocity: VelocityConfig = VelocityConfig()
 
+    def __post_init__(self) -> None:
+        if self.arc_from_arcnn and self.arc is not None:
+            fail("arc", "is ignored while arc_from_arcnn is true (ARC = arcnn without its network); "
+                 "remove it or set arc_from_arcnn: false")
+        if not self.arc_from_arcnn and self.arc is None:
+            fail("arc", "is required when arc_from_arcnn is false")
+
     def arc_effective(self) -> ArcnnConfig:
         if self.arc_from_arcnn:
-            return dataclasses.replace(self.arcnn, network=NetworkConfig(channel="none"))
+            return self.arcnn.without_network()
         return self.arc
 
 

@@ -41,7 +41,7 @@ PAPER_STEADY_MAX_ERROR_M = {
 
 SIGNALS = ("t", "position_m", "reference_m", "error_m", "velocity_m_s", "p1_pa", "p2_pa",
            "command_v", "valve_input_v", "z1", "z2", "z3", "theta1", "theta2", "theta3",
-           "theta4", "valve_gain_hat", "disturbance_true", "disturbance_estimate")
+           "theta4", "valve_gain_hat", "disturbance_true", "disturbance_estimate", "mass_hat")
 
 
 def make_controller(cfg: Config, name: str):
@@ -180,6 +180,7 @@ class Recorder:
             command_v, a.last_valve_input, c.z1, c.z2, c.z3,
             th[0] if th else np.nan, th[1] if th else np.nan, th[2] if th else np.nan,
             th[3] if th else np.nan, c.valve_gain_hat, plant.case_fn(0.0, y, v), c.disturbance_estimate,
+            getattr(c, "mass_hat", np.nan),
         )
         self.k += 1
 

@@ -19,6 +19,8 @@ class NetworkConfig:
     ``channel``: ``force`` (the paper: the network's output is a force added
     to ``α2``), ``input`` (the rig design: a valve-input-equivalent disturbance
     in volts added at the valve, see docs/controller.md) or ``none`` (ARC).
+    The learning rate belongs to the adaptation design (``direct.network_gain``
+    is the paper's Γ2, ``indirect.network_gain`` the rig estimator's).
     Node inputs are ``ξᵢ = xᵢ / input_scale[i]`` with ``x = (position,
     velocity)``.  Centres are either listed (``centres``, points in ξ) or
     the tensor grid of ``grid`` (one list of ξ values per input); a grid
@@ -30,7 +32,6 @@ class NetworkConfig:
     centres: tuple[tuple[float, float], ...] = ()
     grid: tuple[tuple[float, ...], ...] = ()
     width: float = field(default=5.0, metadata={"range_open": (0.0, 1e6)})
-    gain: float = field(default=10.0, metadata={"range": (0.0, 1e12)})
     initial_weight: float = 10.0
     weight_min: float = -100.0
     weight_max: float = 100.0

@@ -1,0 +1,244 @@
+"""The rig ARC/ARCNN: the paper's control law with indirect adaptation (docs/controller.md §2–§6).
+
+Pure math, real-time safe :meth:`IndirectArcnn.step`.
+
+Per sample:
+
+1. the estimator (:class:`runtime.control.estimation.IndirectEstimator`)
+   takes the sample: mass, θ1..θ3 from the force equation; θ5, θ4 from the
+   pressure equation; the network from what those leave unexplained;
+2. the predictor carries the sample over the told sensor latency (and, with
+   ``indirect.predict: latency_and_delay``, the command delay) through the
+   nominal model with the current estimates and the commands in flight;
+3. the paper's control law (eq. 16, 29, 30) with the estimated mass, and the
+   valve inversion ``u = (N/g3 − Ŵᵀh)/θ̂5``.
+"""
+from __future__ import annotations
+
+import math
+
+from runtime.control.arcnn import ArcnnConfig, loop_gain_scale
+from runtime.control.estimation import IndirectEstimator
+from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel
+from runtime.control.network import RbfNetwork
+from runtime.control.trajectories import Reference
+from runtime.control.valve import CommandHistory, g3_of
+
+_atan = math.atan
+_sqrt = math.sqrt
+
+
+class IndirectArcnn:
+    """Rig ARCNN (``network.channel: input``) or rig ARC (``none``)."""
+
+    name = "arcnn"
+
+    def __init__(self, cfg: ArcnnConfig, model: NominalModel, reference: Reference, period_s: float,
+                 loop_delay_cycles: int = 0):
+        ind = cfg.indirect
+        self.cfg = cfg
+        self.reference = reference
+        self.ts = period_s
+        self.a1, self.a2 = model.area1_m2, model.area2_m2
+        self.v01, self.v02 = model.chamber1_dead_volume_m3, model.chamber2_dead_volume_m3
+        self.be = model.bulk_modulus_pa
+        self.ps, self.pr = model.supply_pressure_pa, model.return_pressure_pa
+        self.g = model.flow_gain
+        net = cfg.network
+        self.net_channel = net.channel
+        self.net = RbfNetwork(net) if net.channel == "input" else None
+        if self.net is None:
+            self.name = "arc"
+        self.w_hat = [0.0] * (self.net.n if self.net else 0)
+        self.theta_hat = [0.0] * 4
+        self.latency = lat = model.latency_cycles(period_s)
+        self.delay = dly = model.delay_cycles(period_s, loop_delay_cycles)
+        self.horizon = {"none": 0, "latency": lat, "latency_and_delay": lat + dly}[ind.predict]
+        self.history = CommandHistory(lat + dly + 1)
+        self.estimator = IndirectEstimator(cfg, model, len(self.w_hat), period_s, self.history, lat + dly + 1)
+        self.spool = self.estimator.spool
+        self._spool_dynamic = model.spool_order != "none"
+        self.gain_scale = s = loop_gain_scale(cfg, model, self.spool, period_s, lat + dly - self.horizon)
+        self.k1, self.k2, self.k3 = s * cfg.k1, s * cfg.k2, s * cfg.k3
+        self._k1k2 = self.k1 * self.k2
+        self._geometry = (self.a1, self.a2, self.a1 * self.a1, self.a2 * self.a2, self.be, self.v01, self.v02)
+        self._valve_limit = cfg.valve_limit_v
+        self.reset(0.0, 0.0)
+
+    def reset(self, t0: float, position_m: float) -> None:
+        """Start the reference at ``t0`` from ``position_m`` and restore initial estimates."""
+        self.reference.origin_s = t0
+        self.reference.offset_m = position_m
+        self.estimator.reset()
+        self.history.reset()
+        self.w_hat[:] = [0.0] * len(self.w_hat)
+        self.mass_hat, th1, th2, th3 = self.estimator.force_estimates()
+        self.valve_gain_hat, th4 = self.estimator.flow_estimates()
+        self.theta_hat[:] = (th1, th2, th3, th4)
+        self.z1 = self.z2 = self.z3 = 0.0
+        self.alpha2 = 0.0
+        self.da_dt = self.da_dx1 = self.da_dx2 = 0.0
+        self.disturbance_estimate = 0.0
+        self.reference_position = position_m
+        self.raw_command = 0.0
+        self.saturated = False
+
+    def notice_gap(self, periods: int) -> None:
+        """``periods`` samples were missed: restart the estimator's filters (estimates kept)."""
+        self.estimator.restart()
+
+    def _predict(self, x1: float, x2: float, p1: float, p2: float, m: float, th1: float, th2: float,
+                 th3: float, th4: float, kv: float, wh: float) -> tuple[float, float, float, float]:
+        """The state ``horizon`` periods after the sample, from the commands in flight. Real-time safe.
+
+        Euler steps of one period of eq. 1–2 with the current estimates; the
+        opening is θ̂5 times the spool twin's position (its mean over the
+        step) plus the network's valve-input estimate.
+        """
+        ts = self.ts
+        a1, a2, _, _, be, v01, v02 = self._geometry
+        ps, pr, g = self.ps, self.pr, self.g
+        sp = self.spool
+        p00, p01, p10, p11 = sp._phi
+        g0, g1 = sp._gam
+        xs, xr = sp.position, sp.rate
+        hist = self.history
+        first = self.latency + self.delay
+        dynamic = self._spool_dynamic
+        for i in range(self.horizon):
+            u = hist.sent(first - i)
+            if dynamic:
+                xs_new = p00 * xs + p01 * xr + g0 * u
+                xr = p10 * xs + p11 * xr + g1 * u
+                opening = kv * 0.5 * (xs + xs_new) + wh
+                xs = xs_new
+            else:
+                opening = kv * u + wh
+            if opening >= 0.0:
+                r1 = _sqrt(ps - p1) if p1 < ps else 0.0
+                r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
+            else:
+                r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
+                r2 = _sqrt(ps - p2) if p2 < ps else 0.0
+            ctpl = th4 * (p1 - p2)
+            dp1 = be / (v01 + a1 * x1) * (-a1 * x2 - ctpl + g * r1 * opening)
+            dp2 = be / (v02 - a2 * x1) * (a2 * x2 + ctpl - g * r2 * opening)
+            acc = (a1 * p1 - a2 * p2 - th1 * x2 - th2 * TWO_OVER_PI * _atan(1000.0 * x2) - th3) / m
+            x1 += ts * x2 + 0.5 * ts * ts * acc
+            x2 += ts * acc
+            p1 += ts * dp1
+            p2 += ts * dp2
+            p1 = ps if p1 > ps else (pr if p1 < pr else p1)
+            p2 = ps if p2 > ps else (pr if p2 < pr else p2)
+        return x1, x2, p1, p2
+
+    def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
+        """Valve command (V) for the sample received at ``t``. Real-time safe."""
+        k1, k2, k3, k1k2 = self.k1, self.k2, self.k3, self._k1k2
+        a1, a2, a1a1, a2a2, be, v01, v02 = self._geometry
+        ts = self.ts
+        est = self.estimator
+        net = self.net
+
+        # 1. Estimates from the sample (all channels are equally old).
+        v1 = v01 + a1 * x1
+        v2 = v02 - a2 * x1
+        x3 = a1 * p1 - a2 * p2
+        pl = p1 - p2
+        sf = TWO_OVER_PI * _atan(1000.0 * x2)
+        fc = (a1a1 / v1 + a2a2 / v2) * be * x2
+        fu = (a1 / v1 + a2 / v2) * be * pl
+        h = ()
+        wv = self.w_hat
+        if net is not None:
+            net.evaluate(x1, x2, False)
+            h = net.h
+        m_old = self.mass_hat
+        th = self.theta_hat
+        th1_old, th2_old, th3_old = th[0], th[1], th[2]
+        est.update(x2, x3, sf, fc, fu, p1, p2, v1, v2, h, wv)
+        m, th1, th2, th3 = est.force_estimates()
+        kv, th4 = est.flow_estimates()
+        inv_ts = 1.0 / ts
+        rate_m = (m - m_old) * inv_ts
+        rate1 = (th1 - th1_old) * inv_ts
+        rate2 = (th2 - th2_old) * inv_ts
+        rate3 = (th3 - th3_old) * inv_ts
+        wh = 0.0
+        if net is not None:
+            for j in net._index:
+                wh += wv[j] * h[j]
+
+        # 2. Bridge the told latency (and delay): the state when the command acts.
+        horizon = self.horizon
+        if horizon:
+            x1, x2, p1, p2 = self._predict(x1, x2, p1, p2, m, th1, th2, th3, th4, kv, wh)
+            v1 = v01 + a1 * x1
+            v2 = v02 - a2 * x1
+            x3 = a1 * p1 - a2 * p2
+            pl = p1 - p2
+            sf = TWO_OVER_PI * _atan(1000.0 * x2)
+            fc = (a1a1 / v1 + a2a2 / v2) * be * x2
+            fu = (a1 / v1 + a2 / v2) * be * pl
+            if net is not None:
+                net.evaluate(x1, x2, False)
+                wh = 0.0
+                for j in net._index:
+                    wh += wv[j] * h[j]
+        ref = self.reference
+        shift = (horizon - self.latency) * ts  # the predicted state's instant, in loop time
+        yd, yd1, yd2, yd3 = ref.trajectory.eval(t + shift - ref.origin_s)
+        yd += ref.offset_m
+        w = 1000.0 * x2
+        dsf = SF_SLOPE0 / (1.0 + w * w)
+
+        # 3. The paper's law (eq. 16, 29, 30) with the estimated mass m̂.
+        z1 = x1 - yd
+        e2 = x2 - yd1
+        z2 = e2 + k1 * z1
+        x2eq_dot = yd2 - k1 * e2
+        th1x2 = th1 * x2
+        th2sf = th2 * sf
+        alpha2 = m * x2eq_dot + th1x2 + th2sf + th3 - k2 * z2
+        da_dx1 = -k1k2
+        da_dx2 = -m * k1 + th1 + th2 * dsf - k2
+        x2dot_hat = (x3 - th1x2 - th2sf - th3) / m
+        z3 = x3 - alpha2
+        da_dt = m * (yd3 + k1 * yd2) + k2 * (yd2 + k1 * yd1)
+        # ∂α2/∂(m̂, θ̂1, θ̂2, θ̂3) = (ẋ2eq, x2, Sf, 1), times the estimates' motion.
+        alpha2c_dot = (da_dt + da_dx1 * x2 + da_dx2 * x2dot_hat
+                       + x2eq_dot * rate_m + x2 * rate1 + sf * rate2 + rate3)
+        numerator = fc + th4 * fu + alpha2c_dot - k3 * z3
+        # The valve opening the model asks for is θ̂5·u + Ŵᵀh = N/g3: its
+        # direction (the numerator's sign, g3 > 0) picks R1, R2 in eq. 6.
+        g3 = g3_of(p1, p2, v1, v2, numerator >= 0.0, self.ps, self.pr, a1, a2, self.g, self.be)
+        u_raw = (numerator / g3 - wh) / kv
+        lim = self._valve_limit
+        u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
+        self.history.push(u)
+
+        self.z1, self.z2, self.z3 = z1, z2, z3
+        self.alpha2 = alpha2
+        self.da_dt, self.da_dx1, self.da_dx2 = da_dt, da_dx1, da_dx2
+        self.raw_command = u_raw
+        self.saturated = u != u_raw
+        self.mass_hat = m
+        self.valve_gain_hat = kv
+        th[0], th[1], th[2], th[3] = th1, th2, th3, th4
+        self.disturbance_estimate = wh
+        # What the record compares the true position with: the reference at t.
+        self.reference_position = yd if shift == 0.0 else ref.eval(t)[0]
+        return u
+
+    def diagnostics(self) -> dict:
+        """A copy of the diagnostic state, for tools and records (allocates)."""
+        est = self.estimator
+        return {
+            "z1": self.z1, "z2": self.z2, "z3": self.z3,
+            "theta_hat": list(self.theta_hat), "w_hat": list(self.w_hat),
+            "mass_hat": self.mass_hat, "valve_gain_hat": self.valve_gain_hat,
+            "disturbance_estimate": self.disturbance_estimate, "disturbance_unit": "V",
+            "saturated": self.saturated, "gain_scale": self.gain_scale,
+            "force_excitation": est.force.excitation, "flow_excitation": est.flow.excitation,
+            "force_error": est.force_error, "flow_error": est.flow_error,
+        }
