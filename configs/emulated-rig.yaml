@@ -27,9 +27,9 @@ controllers:
   # ARC = this ARCNN with the network removed: the comparison is the network alone.
   arc_from_arcnn: true
   arcnn:
-    k1: 250.0
-    k2: 400.0
-    k3: 50.0
+    k1: 100.0
+    k2: 2000.0
+    k3: 250.0
     # Physical and wide: B, Af, Ct >= 0; 10x the paper's nominal values above.
     theta_min: [0.0, 0.0, -500.0, 0.0]
     theta_max: [800.0, 100.0, 500.0, 7.0e-11]
@@ -55,6 +55,8 @@ controllers:
       network_normalisation: 1.0
       network_dead_zone_v: 0.0
       predict: latency
+      # α-β observer of the chamber pressures for the law (1 = raw measurements).
+      pressure_observer_gain: 0.2
     network:
       channel: input
       # ξ = (position / 1 m, velocity / 1 m/s): the paper's workspace on [-1, 1]².

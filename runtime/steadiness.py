@@ -22,8 +22,9 @@ Thresholds (documented in docs/controller.md, tested in tests/test_metrics.py):
   more than 1 entry per second;
 - oscillation: a line at least 10× the band's median amplitude in both
   halves, at the same frequency within 10 %, and larger than an absolute floor
-  (0.05 × valve limit, or 0.5 V without a limit, for the command; 2 µm for the
-  error).  For white noise the largest of ~2500 bins is about 3.4× the
+  (0.05 × valve limit, or 0.5 V without a limit, for the command; for the
+  error 2 µm and 5 % of the steady maximum error, so that a ripple has to be
+  a visible part of the error, not a trace on it).  For white noise the largest of ~2500 bins is about 3.4× the
   median, so 10× is "well above the noise"; the floors keep a clean loop's
   tiny, structured residue (quantisation, friction reversals) from counting.
 
@@ -39,6 +40,7 @@ LINE_TO_FLOOR_RATIO = 10.0
 COMMAND_LINE_FLOOR_FRACTION = 0.05
 COMMAND_LINE_FLOOR_V = 0.5
 ERROR_LINE_FLOOR_M = 2e-6
+ERROR_LINE_FLOOR_FRACTION = 0.05
 MIN_FREQUENCY_HZ = 5.0
 
 
@@ -93,7 +95,8 @@ def steady_window_checks(t: np.ndarray, error_m: np.ndarray, command_v: np.ndarr
     rate = entries / duration if duration > 0 else 0.0
     u_floor = COMMAND_LINE_FLOOR_FRACTION * valve_limit_v if valve_limit_v > 0.0 else COMMAND_LINE_FLOOR_V
     u_line, u_amp, u_f = _sustained_line(u, period_s, min_frequency_hz, u_floor)
-    e_line, e_amp, e_f = _sustained_line(e, period_s, min_frequency_hz, ERROR_LINE_FLOOR_M)
+    e_floor = max(ERROR_LINE_FLOOR_M, ERROR_LINE_FLOOR_FRACTION * float(np.max(np.abs(e))))
+    e_line, e_amp, e_f = _sustained_line(e, period_s, min_frequency_hz, e_floor)
     saturating = frac > SATURATED_FRACTION_LIMIT and rate > SATURATION_ENTRIES_PER_S_LIMIT
     freq = u_f if u_line else (e_f if e_line else None)
     return {

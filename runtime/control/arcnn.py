@@ -86,6 +86,9 @@ class IndirectAdaptation:
     # What the state predictor bridges (docs/controller.md §6): the told
     # sensor latency ("latency"), latency and command delay, or nothing.
     predict: str = field(default="latency", metadata={"choices": ("none", "latency", "latency_and_delay")})
+    # Pressures seen by the control law: model prediction from the previous
+    # sample plus this share of the innovation (1: the raw measurement).
+    pressure_observer_gain: float = field(default=1.0, metadata={"range": (1e-4, 1.0)})
 
     def __post_init__(self) -> None:
         lo, hi = self.mass_range

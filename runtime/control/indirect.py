@@ -63,6 +63,8 @@ class IndirectArcnn:
         self._k1k2 = self.k1 * self.k2
         self._geometry = (self.a1, self.a2, self.a1 * self.a1, self.a2 * self.a2, self.be, self.v01, self.v02)
         self._valve_limit = cfg.valve_limit_v
+        self._observer_gain = a = ind.pressure_observer_gain
+        self._observer_beta = a * a / (2.0 - a)  # critically damped α-β pair
         self.reset(0.0, 0.0)
 
     def reset(self, t0: float, position_m: float) -> None:
@@ -82,18 +84,25 @@ class IndirectArcnn:
         self.reference_position = position_m
         self.raw_command = 0.0
         self.saturated = False
+        self._observer_started = False
+        self._x1_prev = self._x2_prev = self._p1_hat = self._p2_hat = self._wh_prev = 0.0
+        self._b1 = self._b2 = 0.0
 
     def notice_gap(self, periods: int) -> None:
         """``periods`` samples were missed: restart the estimator's filters (estimates kept)."""
         self.estimator.restart()
+        self._observer_started = False
+        self._b1 = self._b2 = 0.0
 
     def _predict(self, x1: float, x2: float, p1: float, p2: float, m: float, th1: float, th2: float,
-                 th3: float, th4: float, kv: float, wh: float) -> tuple[float, float, float, float]:
-        """The state ``horizon`` periods after the sample, from the commands in flight. Real-time safe.
+                 th3: float, th4: float, kv: float, wh: float, xs: float, xr: float, first: int,
+                 steps: int) -> tuple[float, float, float, float, float, float]:
+        """The state ``steps`` periods on, from the commands in flight. Real-time safe.
 
         Euler steps of one period of eq. 1–2 with the current estimates; the
-        opening is θ̂5 times the spool twin's position (its mean over the
-        step) plus the network's valve-input estimate.
+        command acting over step ``i`` was sent ``first − i`` cycles ago; the
+        opening is θ̂5 times the spool twin's position (``xs``, ``xr`` at the
+        start; its mean over the step) plus the network's valve-input estimate.
         """
         ts = self.ts
         a1, a2, _, _, be, v01, v02 = self._geometry
@@ -101,11 +110,9 @@ class IndirectArcnn:
         sp = self.spool
         p00, p01, p10, p11 = sp._phi
         g0, g1 = sp._gam
-        xs, xr = sp.position, sp.rate
         hist = self.history
-        first = self.latency + self.delay
         dynamic = self._spool_dynamic
-        for i in range(self.horizon):
+        for i in range(steps):
             u = hist.sent(first - i)
             if dynamic:
                 xs_new = p00 * xs + p01 * xr + g0 * u
@@ -130,7 +137,7 @@ class IndirectArcnn:
             p2 += ts * dp2
             p1 = ps if p1 > ps else (pr if p1 < pr else p1)
             p2 = ps if p2 > ps else (pr if p2 < pr else p2)
-        return x1, x2, p1, p2
+        return x1, x2, p1, p2, xs, xr
 
     def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
         """Valve command (V) for the sample received at ``t``. Real-time safe."""
@@ -156,6 +163,7 @@ class IndirectArcnn:
         m_old = self.mass_hat
         th = self.theta_hat
         th1_old, th2_old, th3_old = th[0], th[1], th[2]
+        xs_prev, xr_prev = self.spool.position, self.spool.rate
         est.update(x2, x3, sf, fc, fu, p1, p2, v1, v2, h, wv)
         m, th1, th2, th3 = est.force_estimates()
         kv, th4 = est.flow_estimates()
@@ -169,10 +177,36 @@ class IndirectArcnn:
             for j in net._index:
                 wh += wv[j] * h[j]
 
-        # 2. Bridge the told latency (and delay): the state when the command acts.
+        # 2. Pressures for the law: observed, so that pressure-sensor noise is
+        # not fed back as force at the force loop's gain.  An α-β observer per
+        # chamber: the model's one-period prediction from the last estimate
+        # plus a flow-bias state (what the model misses: unmodelled flow, a
+        # wrong θ̂5 early on), corrected by α and β of the innovation.
+        lp = self._observer_gain
+        if lp < 1.0:
+            if self._observer_started:
+                _, _, q1, q2, _, _ = self._predict(self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, m, th1,
+                                                   th2, th3, th4, kv, self._wh_prev, xs_prev, xr_prev,
+                                                   self.latency + self.delay + 1, 1)
+                b1, b2 = self._b1, self._b2
+                q1 += b1
+                q2 += b2
+                i1, i2 = p1 - q1, p2 - q2
+                lb = self._observer_beta
+                self._b1, self._b2 = b1 + lb * i1, b2 + lb * i2
+                p1 = q1 + lp * i1
+                p2 = q2 + lp * i2
+                x3 = a1 * p1 - a2 * p2
+                pl = p1 - p2
+                fu = (a1 / v1 + a2 / v2) * be * pl
+            self._observer_started = True
+            self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, self._wh_prev = x1, x2, p1, p2, wh
+        # 3. Bridge the told latency (and delay): the state when the command acts.
         horizon = self.horizon
+        xs, xr = self.spool.position, self.spool.rate
         if horizon:
-            x1, x2, p1, p2 = self._predict(x1, x2, p1, p2, m, th1, th2, th3, th4, kv, wh)
+            x1, x2, p1, p2, xs, xr = self._predict(x1, x2, p1, p2, m, th1, th2, th3, th4, kv, wh, xs, xr,
+                                                   self.latency + self.delay, horizon)
             v1 = v01 + a1 * x1
             v2 = v02 - a2 * x1
             x3 = a1 * p1 - a2 * p2
@@ -192,7 +226,7 @@ class IndirectArcnn:
         w = 1000.0 * x2
         dsf = SF_SLOPE0 / (1.0 + w * w)
 
-        # 3. The paper's law (eq. 16, 29, 30) with the estimated mass m̂.
+        # 4. The paper's law (eq. 16, 29, 30) with the estimated mass m̂.
         z1 = x1 - yd
         e2 = x2 - yd1
         z2 = e2 + k1 * z1
