@@ -30,6 +30,8 @@ class DirectArcnn:
     """ARCNN (``network.channel: force``) or ARC (``none``) with the paper's laws."""
 
     name = "arcnn"
+    signal_names = ("z1", "z2", "z3", "theta1", "theta2", "theta3", "theta4", "valve_gain_hat",
+                    "disturbance_estimate")
 
     def __init__(self, cfg: ArcnnConfig, model: NominalModel, reference: Reference, period_s: float):
         d = cfg.direct
@@ -203,6 +205,12 @@ class DirectArcnn:
                 self.valve_gain_hat = lo if x < lo else (hi if x > hi else x)
         self.disturbance_estimate = wh + th3
         return u
+
+    def signal_values(self) -> tuple[float, ...]:
+        """The values of :attr:`signal_names` (allocates one tuple; recorder only)."""
+        th = self.theta_hat
+        return (self.z1, self.z2, self.z3, th[0], th[1], th[2], th[3], self.valve_gain_hat,
+                self.disturbance_estimate)
 
     def diagnostics(self) -> dict:
         """A copy of the diagnostic state, for tools and records (allocates)."""

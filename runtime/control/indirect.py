@@ -32,6 +32,8 @@ class IndirectArcnn:
     """Rig ARCNN (``network.channel: input``) or rig ARC (``none``)."""
 
     name = "arcnn"
+    signal_names = ("z1", "z2", "z3", "theta1", "theta2", "theta3", "theta4", "valve_gain_hat",
+                    "disturbance_estimate", "mass_hat")
 
     def __init__(self, cfg: ArcnnConfig, model: NominalModel, reference: Reference, period_s: float,
                  loop_delay_cycles: int = 0):
@@ -263,6 +265,12 @@ class IndirectArcnn:
         # What the record compares the true position with: the reference at t.
         self.reference_position = yd if shift == 0.0 else ref.eval(t)[0]
         return u
+
+    def signal_values(self) -> tuple[float, ...]:
+        """The values of :attr:`signal_names` (allocates one tuple; recorder only)."""
+        th = self.theta_hat
+        return (self.z1, self.z2, self.z3, th[0], th[1], th[2], th[3], self.valve_gain_hat,
+                self.disturbance_estimate, self.mass_hat)
 
     def diagnostics(self) -> dict:
         """A copy of the diagnostic state, for tools and records (allocates)."""
