@@ -67,9 +67,16 @@ controllers:
       # Volts at the valve input: a quarter of the ±10 V range.
       weight_min: -2.5
       weight_max: 2.5
+  # The rig PID (docs/controller.md §9), not the paper's kp = 200, kd = 50
+  # (those limit-cycle at ±10 V through this loop; configs/paper.yaml keeps
+  # them): velocity feed-forward A·βe·(1/V1 + 1/V2)·A / g3(balanced) =
+  # 2.67 V per m/s, and the best case-1 gains whose doubles still show no
+  # limit cycle (6 dB of gain margin).
   pid:
-    kp: 200.0
-    kd: 50.0
+    kp: 30.0
+    ki: 0.0
+    kd: 10.0
+    velocity_feedforward_v_per_m_s: 2.67
     valve_limit_v: 10.0
   velocity:
     source: measured

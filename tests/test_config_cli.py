@@ -32,7 +32,7 @@ def rig_data():
     (lambda d: d["controllers"]["arcnn"]["network"].update(channel="both"), "controllers.arcnn.network.channel", "not one of"),
     (lambda d: d["sim"].update(steady_start_s=30.0), "sim.steady_start_s", "must be below duration_s"),
     (lambda d: d.update(layout={"can_ids": {"valve": 0x900}}), "layout.can_ids.valve", "11-bit"),
-    (lambda d: d["controllers"]["arcnn"].update(theta_init=[50.0, 0.0, 0.0, 4e-12]), "controllers.arcnn.theta_init", "outside"),
+    (lambda d: d["controllers"]["arcnn"].update(theta_init=[900.0, 0.0, 0.0, 4e-12]), "controllers.arcnn.theta_init", "outside"),
     (lambda d: d["loop"].update(command_delay_cycles=0), "loop.command_delay_cycles", "use --direct" ),
 ])
 def test_bad_values_name_their_key_path_and_range(tmp_path, mutate, key_path, words):

@@ -6,13 +6,8 @@ allocate nothing but floats.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
 from runtime.control.model import NominalModel
 from runtime.control.valve import SpoolModel, g3_of
-
-if TYPE_CHECKING:
-    from runtime.control.arcnn import ArcnnConfig
 
 LEAKAGE_UNIT = 1e-12  # θ4 is estimated in units of 1e-12 m⁵/(N·s) to keep regressors of order one
 
@@ -143,7 +138,7 @@ class IndirectEstimator:
     ``latency + delay + 1`` cycles ago (``history.sent``).
     """
 
-    def __init__(self, cfg: ArcnnConfig, model: NominalModel, n_weights: int, period_s: float,
+    def __init__(self, cfg: "ArcnnConfig", model: NominalModel, n_weights: int, period_s: float,
                  history, lag_cycles: int):
         ind = cfg.indirect
         lam = ind.filter_rad_s

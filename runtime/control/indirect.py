@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import math
 
-from runtime.control.arcnn import ArcnnConfig, loop_gain_scale
 from runtime.control.estimation import IndirectEstimator
+from runtime.control.shaping import loop_gain_scale
 from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel
 from runtime.control.network import RbfNetwork
 from runtime.control.trajectories import Reference
@@ -35,7 +35,7 @@ class IndirectArcnn:
     signal_names = ("z1", "z2", "z3", "theta1", "theta2", "theta3", "theta4", "valve_gain_hat",
                     "disturbance_estimate", "mass_hat")
 
-    def __init__(self, cfg: ArcnnConfig, model: NominalModel, reference: Reference, period_s: float,
+    def __init__(self, cfg: "ArcnnConfig", model: NominalModel, reference: Reference, period_s: float,
                  loop_delay_cycles: int = 0):
         ind = cfg.indirect
         self.cfg = cfg

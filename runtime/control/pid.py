@@ -10,17 +10,24 @@ from runtime.control.trajectories import Reference
 
 @dataclass(frozen=True)
 class PidConfig:
-    """PID on ``e = x1d - x1`` (V/m, V/(m·s), V/(m/s)); the paper's gains by default."""
+    """PID on ``e = x1d - x1`` (V/m, V/(m·s), V/(m/s)); the paper's gains by default.
+
+    ``velocity_feedforward_v_per_m_s`` adds ``kff·ẋ1d``: the command a
+    flow-controlled valve needs for the reference velocity (about
+    ``A/(g·√(Ps/2))`` per m/s; the rig baseline's, docs/controller.md §9).
+    The paper's PID has none (0).
+    """
 
     kp: float = field(default=200.0, metadata={"range": (0.0, 1e9)})
     ki: float = field(default=0.0, metadata={"range": (0.0, 1e9)})
     kd: float = field(default=50.0, metadata={"range": (0.0, 1e9)})
     integral_limit_v: float = field(default=10.0, metadata={"range": (0.0, 1e6)})
+    velocity_feedforward_v_per_m_s: float = field(default=0.0, metadata={"range": (0.0, 1e6)})
     valve_limit_v: float = field(default=0.0, metadata={"range": (0.0, 1000.0)})
 
 
 class PidController:
-    """The paper's baseline: ``u = kp·e + ki·∫e + kd·ė`` with ``e = x1d − x1``.
+    """The paper's baseline: ``u = kp·e + ki·∫e + kd·ė (+ kff·ẋ1d)`` with ``e = x1d − x1``.
 
     Gains are read from ``cfg`` once, at construction.
     """
@@ -33,6 +40,7 @@ class PidController:
         self.reference = reference
         self.ts = period_s
         self._kp, self._ki, self._kd = cfg.kp, cfg.ki, cfg.kd
+        self._kff = cfg.velocity_feedforward_v_per_m_s
         self._integral_limit = cfg.integral_limit_v
         self._valve_limit = cfg.valve_limit_v
         self.reset(0.0, 0.0)
@@ -62,6 +70,8 @@ class PidController:
             x = self.integral + ki * e * self.ts
             self.integral = -lim_i if x < -lim_i else (lim_i if x > lim_i else x)
         u_raw = self._kp * e + self.integral + self._kd * ed
+        if self._kff:
+            u_raw += self._kff * yd1
         lim = self._valve_limit
         u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
         self.z1 = -e
