@@ -95,8 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_handler("runtime.rt.emulated:cmd_run"))
 
     from runtime.rt import latency_test  # standard library only: cheap
+    from runtime.sim import robustness  # imports only runtime.app and runtime.errors at the top
 
     latency_test.register(sub)
+    robustness.register(sub)
     return p
 
 

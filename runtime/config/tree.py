@@ -51,6 +51,21 @@ class SimConfig:
             fail("steady_start_s", f"must be below duration_s = {self.duration_s}")
 
 
+@dataclass(frozen=True)
+class RobustnessConfig:
+    """What ``arcnn-hil robustness`` expects of this configuration (read by nothing else).
+
+    ``paper``: every ARCNN row within the paper's figure; ``bounded``: the
+    loop must only stay stable and bounded (steady maximum error at most
+    ``bounded_error_m``), for rows that tell the controller something wrong
+    on purpose (a latency off by one cycle).  ``note`` is printed with the row.
+    """
+
+    expect: str = field(default="paper", metadata={"choices": ("paper", "bounded")})
+    bounded_error_m: float = field(default=5e-3, metadata={"range_open": (0.0, 1.0)})
+    note: str = ""
+
+
 def _arc_effective(self) -> ArcnnConfig:
     """ARC's settings: ARCNN's minus the network when ``arc_from_arcnn``, else its own section."""
     if self.arc_from_arcnn:
@@ -103,6 +118,7 @@ class Config:
     emulator: EmulatorConfig = EmulatorConfig()
     node: ControllerNodeConfig = ControllerNodeConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    robustness: RobustnessConfig = RobustnessConfig()
     source_path: str = ""
 
     def __post_init__(self) -> None:
