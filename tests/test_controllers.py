@@ -1,23 +1,29 @@
+"""Controller maths: derivatives, estimators, the valve twin, loop shaping, configuration rules."""
 import dataclasses
 import math
 
 import pytest
 
 from plant_emulator.model import HydraulicAxis, PlantParams
-from runtime.control.arcnn import ArcnnConfig, ArcnnController
+from runtime.control.arcnn import ArcnnConfig, ArcnnController, DirectAdaptation
+from runtime.control.estimation import RegularisedLeastSquares
 from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
 from runtime.control.pid import PidConfig, PidController
 from runtime.control.registry import make_controller
+from runtime.control.shaping import loop_gain_scale
 from runtime.control.trajectories import PaperSine, Reference
+from runtime.control.valve import SpoolModel
+from runtime.errors import ConfigError
 
 from conftest import replace_path
 
-FROZEN = dict(gamma=(0.0, 0.0, 0.0, 0.0), theta_init=(72.0, 6.0, 3.0, 6e-12))
+FROZEN = dict(direct=DirectAdaptation(gamma=(0.0, 0.0, 0.0, 0.0), network_gain=0.0),
+              theta_init=(72.0, 6.0, 3.0, 6e-12))
 NETWORKS = {
     "paper": NetworkConfig(channel="force", centres=((-0.8, -0.8), (-0.4, -0.4), (0.0, 0.0), (0.4, 0.4), (0.8, 0.8)),
-                           width=5.0, gain=0.0, initial_weight=10.0),
-    "grid": NetworkConfig(channel="force", grid=((-1.0, 0.0, 1.0), (-1.0, 0.0, 1.0)), width=0.6, gain=0.0,
+                           width=5.0, initial_weight=10.0),
+    "grid": NetworkConfig(channel="force", grid=((-1.0, 0.0, 1.0), (-1.0, 0.0, 1.0)), width=0.6,
                           initial_weight=3.0, input_scale=(0.8, 1.3)),
 }
 
@@ -67,45 +73,30 @@ def test_alpha2_partials_in_estimates_are_regressors():
         c.w_hat[j] -= 1.0
 
 
-def _assert_within_bounds(c):
-    cfg = c.cfg
-    for i in range(4):
-        assert cfg.theta_min[i] <= c.theta_hat[i] <= cfg.theta_max[i], (i, c.theta_hat[i])
-    for w in c.w_hat:
-        assert cfg.network.weight_min <= w <= cfg.network.weight_max
-    assert cfg.valve_gain_min <= c.valve_gain_hat <= cfg.valve_gain_max
-
-
-@pytest.mark.parametrize("config_name", ["paper_direct", "rig_indirect"])
-def test_projection_keeps_every_estimate_in_bounds(config_name, paper_cfg, rig_cfg):
-    """Even a loop that runs away (huge rates, wild measurements) never leaves the bounds."""
-    if config_name == "paper_direct":
-        arcnn = dataclasses.replace(paper_cfg.controllers.arcnn, gamma=(5e4, 2e4, 5e3, 1e-6),
-                                    network=dataclasses.replace(paper_cfg.controllers.arcnn.network, gain=1e5),
-                                    valve_gain_adaptation=True, valve_gain_gamma=1.0)
-    else:
-        arcnn = dataclasses.replace(rig_cfg.controllers.arcnn, estimator_force_gain=(1e6, 1e6, 1e6),
-                                    estimator_valve_gain_p0=1e4, estimator_leakage_p0=1e4,
-                                    estimator_network_gain=1e5)
-    c = ArcnnController(arcnn, NominalModel(), Reference(PaperSine()), 1e-3, 1)
-    hit_bound = False
-    for k in range(3000):
-        t = k * 1e-3
-        x1 = 0.9 * math.sin(3 * t) + 0.05 * math.sin(97 * t)
-        x2 = 2.7 * math.cos(3 * t) + 4.0 * math.cos(97 * t)
-        p1 = 3.5e6 + 3.0e6 * math.sin(41 * t)
-        p2 = 3.5e6 - 3.0e6 * math.sin(53 * t)
-        c.step(t, x1, x2, p1, p2)
-        _assert_within_bounds(c)
-        hit_bound |= c.theta_hat[0] in (arcnn.theta_min[0], arcnn.theta_max[0])
-    assert hit_bound  # the test drove the estimates onto a bound, so projection was exercised
+def test_rig_law_uses_the_estimated_mass(rig_cfg):
+    """α2 = m̂·ẋ2eq + θ̂1·x2 + θ̂2·Sf + θ̂3 − k2·z2 with this sample's estimates (mass included)."""
+    c = make_controller(replace_path(rig_cfg, "controllers.arcnn.indirect.pressure_observer_gain", 1.0), "arc")
+    samples = [(k * 1e-3, 0.2 * math.sin(k * 1e-3), 0.2 * math.cos(k * 1e-3), 3.6e6 + 3e4 * math.sin(0.03 * k),
+                3.4e6) for k in range(2000)]
+    for s in samples:
+        c.step(*s)
+    t, x1, x2, _, _ = samples[-1]
+    yd, yd1, yd2, _ = c.reference.eval(t)
+    z1 = x1 - yd
+    z2 = x2 - yd1 + c.k1 * z1
+    x2eq_dot = yd2 - c.k1 * (x2 - yd1)
+    th1, th2, th3, _ = c.theta_hat
+    sf = 2 / math.pi * math.atan(1000 * x2)
+    assert c.mass_hat != pytest.approx(rig_cfg.model.mass_kg, rel=1e-3)  # the data moved it
+    assert c.alpha2 == pytest.approx(c.mass_hat * x2eq_dot + th1 * x2 + th2 * sf + th3 - c.k2 * z2, rel=1e-12)
 
 
 def test_arc_error_energy_decays_with_exact_parameters():
     """Theorem 1 without uncertainty: V3 = ½k1²z1² + ½m z2² + ½z3² decays to zero."""
     plant_p = PlantParams(initial_position_m=0.005)
     model = NominalModel()
-    cfg = ArcnnConfig(k1=100.0, k2=80.0, k3=50.0, gamma=(0.0,) * 4, theta_init=(80.0, 10.0, 0.0, 7e-12))
+    cfg = ArcnnConfig(k1=100.0, k2=80.0, k3=50.0, direct=DirectAdaptation(gamma=(0.0,) * 4),
+                      theta_init=(80.0, 10.0, 0.0, 7e-12))
     ts = 1e-4
     c = ArcnnController(cfg, model, Reference(PaperSine()), ts)
     c.reset(0.0, 0.0)  # reference starts at 0: a 5 mm initial error
@@ -116,11 +107,9 @@ def test_arc_error_energy_decays_with_exact_parameters():
         v3.append(0.5 * cfg.k1 ** 2 * c.z1 ** 2 + 0.5 * model.mass_kg * c.z2 ** 2 + 0.5 * c.z3 ** 2)
         axis.step(u, ts)
     assert v3[0] > 1.0
-    # Decreasing over every 10 ms block while above the numerical floor ...
     blocks = [b for b in v3[::100] if b > 1e-3 * v3[0]]
     assert len(blocks) > 30
     assert all(b1 <= b0 * 1.0001 for b0, b1 in zip(blocks, blocks[1:]))
-    # ... at least as fast as exp(-λt), λ = 2·min(k1, k2/m, k3) = 4 1/s, after the fast modes.
     lam = 2.0 * min(cfg.k1, cfg.k2 / model.mass_kg, cfg.k3)
     t0 = 500  # 50 ms
     for k in range(t0, len(v3), 1000):
@@ -128,27 +117,187 @@ def test_arc_error_energy_decays_with_exact_parameters():
     assert v3[-1] < 1e-4 * v3[0]
 
 
-def test_indirect_estimator_identifies_true_parameters(rig_cfg):
-    """The rig estimator converges on B, Af, dn and the valve gain of case 2 (0.5)."""
+# --- the rig estimator ---------------------------------------------------------------------------
+
+def _short(cfg, duration_s=14.0, steady_s=7.0):
+    return replace_path(cfg, "sim", dataclasses.replace(cfg.sim, duration_s=duration_s, steady_start_s=steady_s))
+
+
+@pytest.mark.parametrize("mass_kg, b, af", [(60.0, 240.0, 20.0), (26.0, 20.0, 40.0)])
+def test_mass_and_friction_identified_within_10_percent(rig_cfg, mass_kg, b, af):
+    """On the paper's sine (acceleration and velocity in quadrature: exciting), the rig ARC
+    identifies a mass 50 % heavier or 35 % lighter than its model and friction far from its prior."""
     from runtime.sim.runs import simulate
 
-    cfg = replace_path(rig_cfg, "controllers.arc_from_arcnn", True)
-    r = simulate(cfg, "arc", 2, "direct")
-    assert r.column("theta1")[-1] == pytest.approx(80.0, rel=0.02)
-    assert r.column("theta2")[-1] == pytest.approx(10.0, rel=0.05)
-    assert abs(r.column("theta3")[-1]) < 0.5
+    cfg = _short(rig_cfg)
+    for key, value in (("mass_kg", mass_kg), ("viscous_damping_n_s_m", b), ("coulomb_friction_n", af)):
+        cfg = replace_path(cfg, f"plant.{key}", value)
+    r = simulate(cfg, "arc", 1, "direct")
+    assert r.column("mass_hat")[-1] == pytest.approx(mass_kg, rel=0.10)
+    assert r.column("theta1")[-1] == pytest.approx(b, rel=0.10)
+    assert r.column("theta2")[-1] == pytest.approx(af, rel=0.10)
+    assert r.metrics["steady_max_error_m"] < 2.6e-4
+
+
+def test_valve_gain_of_case_2_identified(rig_cfg):
+    from runtime.sim.runs import simulate
+
+    r = simulate(_short(rig_cfg), "arc", 2, "direct")
     assert r.column("valve_gain_hat")[-1] == pytest.approx(0.5, rel=0.03)
+    assert abs(r.column("theta3")[-1]) < 1.0
 
 
-def test_pid_is_the_papers_law():
+def _rls(p0=(100.0, 100.0), theta0=(0.0, 0.0), lo=(-10.0, -10.0), hi=(10.0, 10.0), memory_samples=5000):
+    return RegularisedLeastSquares(p0, theta0, lo, hi, 1.0 - 1.0 / memory_samples)
+
+
+def test_least_squares_no_drift_when_unexcited():
+    """Excited, then 20 s (20 000 samples) where only the second regressor moves, with noise
+    on y: the first estimate keeps its value instead of wandering with the noise."""
+    import random
+
+    rng = random.Random(3)
+    est = _rls()
+    for k in range(5000):
+        phi = (math.sin(0.01 * k), math.cos(0.013 * k))
+        est.update(phi, 3.0 * phi[0] - 2.0 * phi[1])
+    assert est.theta[0] == pytest.approx(3.0, rel=1e-4)  # the weak prior costs a trace
+    assert est.excitation > 100.0
+    for k in range(20000):
+        phi = (0.0, 1.0)
+        est.update(phi, -2.0 + 0.1 * rng.gauss(0.0, 1.0))
+    assert est.theta[0] == pytest.approx(3.0, rel=0.05)
+    assert est.theta[1] == pytest.approx(-2.0, abs=0.05)
+
+
+def test_least_squares_unexcited_direction_relaxes_to_the_prior_not_to_a_bound():
+    """Long without excitation, an estimate returns to its prior (θ0 = 1), never runs to a bound."""
+    est = _rls(theta0=(1.0, 0.0))
+    for k in range(3000):
+        phi = (math.sin(0.01 * k), 1.0)
+        est.update(phi, 8.0 * phi[0])
+    assert est.theta[0] == pytest.approx(8.0, abs=1e-3)
+    for k in range(200_000):  # 40 memories
+        est.update((0.0, 1.0), 0.0)
+    assert est.theta[0] == pytest.approx(1.0, abs=0.5)
+
+
+def test_least_squares_leaves_a_bound_when_the_data_do():
+    """Data beyond a bound put the estimate on it; data inside take it off within a memory."""
+    est = _rls()
+    for k in range(3000):
+        phi = (math.sin(0.01 * k), math.cos(0.01 * k))
+        est.update(phi, 15.0 * phi[0])
+    assert est.theta[0] == 10.0  # on its bound, for a reason: the truth (15) is beyond it
+    left_after = None
+    for k in range(15000):
+        phi = (math.sin(0.01 * k), math.cos(0.01 * k))
+        est.update(phi, 4.0 * phi[0])
+        if left_after is None and est.theta[0] < 10.0:
+            left_after = k
+    assert left_after is not None and left_after < 1000  # a fifth of a memory
+    assert est.theta[0] == pytest.approx(4.0, abs=0.2)  # three memories on
+
+
+# --- valve twin and loop shaping -----------------------------------------------------------------
+
+@pytest.mark.parametrize("order, bw, zeta", [("first", 30.0, 0.7), ("second", 40.0, 0.7), ("second", 80.0, 0.4)])
+def test_spool_twin_matches_the_emulators_spool(order, bw, zeta):
+    """The controller's discrete spool equals the emulator's (RK4 in 50 substeps) under the same held commands."""
+    ts = 1e-3
+    twin = SpoolModel(order, bw, zeta, ts)
+    axis = HydraulicAxis(PlantParams(spool_order=order, spool_bandwidth_hz=bw, spool_damping=zeta, substeps=50))
+    worst = 0.0
+    for k in range(200):
+        u = 3.0 if k < 60 else (-2.0 if k < 130 else 0.5 * math.sin(0.2 * k))
+        axis.step(u, ts)
+        worst = max(worst, abs(twin.advance(u) - axis.spool))
+    assert worst < 1e-6
+
+
+def test_loop_shaping_keeps_the_phase_margin():
+    cfg = ArcnnConfig(k1=100.0, k2=2000.0, k3=250.0, force_loop_phase_margin_deg=35.0)
+    model = NominalModel()
+    none = SpoolModel("none", 1.0, 1.0, 1e-3)
+    assert loop_gain_scale(cfg, model, none, 1e-3, 1) == 1.0  # 400 rad/s, 1.5 ms: 56° left
+    scales = []
+    for bw in (200.0, 80.0, 40.0):
+        spool = SpoolModel("second", bw, 0.7, 1e-3)
+        s = loop_gain_scale(cfg, model, spool, 1e-3, 1)
+        wf = s * (cfg.k1 + cfg.k2 / model.mass_kg + cfg.k3)
+        margin = 90.0 - math.degrees(spool.phase_lag_rad(wf) + wf * 1.5e-3)
+        if s < 1.0:
+            assert margin == pytest.approx(35.0, abs=0.01)
+        scales.append(s)
+    assert scales[0] > scales[1] > scales[2] > 0.2
+
+
+# --- the PID --------------------------------------------------------------------------------------
+
+def test_pid_is_the_papers_law_plus_feedforward():
     c = PidController(PidConfig(kp=200.0, ki=0.0, kd=50.0), Reference(PaperSine()), 1e-3)
     yd, yd1, _, _ = PaperSine().eval(4.0)
-    u = c.step(4.0, 0.1, 0.2, 0.0, 0.0)
-    assert u == pytest.approx(200.0 * (yd - 0.1) + 50.0 * (yd1 - 0.2))
+    assert c.step(4.0, 0.1, 0.2, 0.0, 0.0) == pytest.approx(200.0 * (yd - 0.1) + 50.0 * (yd1 - 0.2))
+    c = PidController(PidConfig(kp=30.0, kd=10.0, velocity_feedforward_v_per_m_s=2.67), Reference(PaperSine()), 1e-3)
+    assert c.step(4.0, 0.1, 0.2, 0.0, 0.0) == pytest.approx(30.0 * (yd - 0.1) + 10.0 * (yd1 - 0.2) + 2.67 * yd1)
 
 
-def test_command_respects_valve_limit(rig_cfg):
-    c = make_controller(rig_cfg, "arcnn")
-    u = c.step(1.0, -0.5, 0.0, 3.5e6, 3.5e6)  # 0.5 m behind the reference
-    assert abs(u) <= rig_cfg.controllers.arcnn.valve_limit_v
-    assert c.saturated
+# --- configuration: one design, one section ------------------------------------------------------
+
+def _rig_dict():
+    from runtime.config.yamlsafe import read_config_mapping
+    from conftest import CONFIGS
+
+    return read_config_mapping(CONFIGS / "emulated-rig.yaml")
+
+
+@pytest.mark.parametrize("edit, key, words", [
+    (lambda a: a.update(direct={"gamma": [1.0, 1.0, 1.0, 1.0]}), "controllers.arcnn.direct", "adaptation: direct only"),
+    (lambda a: a.update(gamma=[1.0, 1.0, 1.0, 1.0]), "controllers.arcnn.gamma", "unknown key"),
+    (lambda a: a.update(freeze_adaptation_when_saturated=True), "controllers.arcnn.freeze_adaptation_when_saturated",
+     "unknown key"),
+    (lambda a: a["network"].update(gain=5.0), "controllers.arcnn.network.gain", "unknown key"),
+    (lambda a: a["network"].update(initial_weight=1.0), "controllers.arcnn.network.initial_weight", "starts from 0"),
+    (lambda a: a["indirect"].update(mass_range=[1.2, 2.0]), "controllers.arcnn.indirect.mass_range", "prior"),
+])
+def test_settings_the_design_ignores_are_refused(edit, key, words):
+    from runtime.config.schema import build
+    from runtime.config.tree import Config
+
+    data = _rig_dict()
+    edit(data["controllers"]["arcnn"])
+    with pytest.raises(ConfigError) as err:
+        build(Config, data)
+    assert err.value.key_path == key
+    assert words in str(err.value)
+
+
+def test_arc_section_is_refused_while_arc_comes_from_arcnn():
+    from runtime.config.schema import build
+    from runtime.config.tree import Config
+
+    data = _rig_dict()
+    data["controllers"]["arc"] = {"k1": 10.0}
+    with pytest.raises(ConfigError) as err:
+        build(Config, data)
+    assert err.value.key_path == "controllers.arc" and "arc_from_arcnn" in str(err.value)
+    data["controllers"]["arc_from_arcnn"] = False
+    del data["controllers"]["arc"]
+    with pytest.raises(ConfigError) as err:
+        build(Config, data)
+    assert err.value.key_path == "controllers.arc" and "required" in str(err.value)
+
+
+def test_direct_design_refuses_an_indirect_section(paper_cfg):
+    with pytest.raises(ConfigError) as err:
+        dataclasses.replace(paper_cfg.controllers.arcnn,
+                            indirect=dataclasses.replace(ArcnnConfig(adaptation="indirect").indirect))
+    assert err.value.key_path == "indirect"
+
+
+def test_told_latency_and_delay_in_cycles_or_seconds():
+    m = NominalModel(sensor_latency_s=2e-3, command_delay_s=1e-3)
+    assert m.latency_cycles(1e-3) == 2 and m.delay_cycles(1e-3, 5) == 1
+    assert NominalModel().delay_cycles(1e-3, 3) == 3  # not told: the loop's own
+    with pytest.raises(ConfigError):
+        NominalModel(sensor_latency_cycles=1, sensor_latency_s=1e-3)

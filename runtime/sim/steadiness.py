@@ -8,7 +8,7 @@ the error and reports
 
 - ``steady_saturated_fraction``: share of steady samples with the command on
   the valve limit;
-- ``saturation_entries_per_s``: how often the command *enters* the limit; a
+- ``saturation_entries_per_s``: how often the command *enters* a limit; a
   reference that is simply demanding saturates at its own pace (a few times
   per period of the motion), a limit cycle tens of times per second;
 - ``oscillation_*``: the strongest spectral line of the command and of the
@@ -87,9 +87,11 @@ def steady_window_checks(t: np.ndarray, error_m: np.ndarray, command_v: np.ndarr
                 "limit_cycle": False}
     duration = len(u) * period_s
     if valve_limit_v > 0.0:
-        sat = np.abs(u) >= valve_limit_v * (1.0 - 1e-9)
-        frac = float(np.mean(sat))
-        entries = int(np.count_nonzero(sat[1:] & ~sat[:-1]))
+        on = valve_limit_v * (1.0 - 1e-9)
+        high, low = u >= on, u <= -on
+        frac = float(np.mean(high | low))
+        # Entries into either limit: a bang-bang between them enters one each swing.
+        entries = int(np.count_nonzero(high[1:] & ~high[:-1]) + np.count_nonzero(low[1:] & ~low[:-1]))
     else:
         frac, entries = 0.0, 0
     rate = entries / duration if duration > 0 else 0.0

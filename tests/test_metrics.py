@@ -1,0 +1,96 @@
+"""Steady-window honesty of `sim --json`: limit cycles and saturation are seen, clean runs are not flagged."""
+import numpy as np
+import pytest
+
+from runtime.sim.steadiness import steady_window_checks
+
+TS = 1e-3
+T = np.arange(0.0, 20.0, TS)
+STEADY = 10.0
+RNG = np.random.default_rng(7)
+
+
+def clean_run():
+    """A healthy rig run: 10 µm error at the trajectory's 0.16 Hz, quantisation-size noise, 3 V command."""
+    e = 1e-5 * np.sin(T) + 1e-6 * RNG.standard_normal(len(T))
+    u = 3.0 * np.cos(T) + 0.05 * RNG.standard_normal(len(T))
+    return e, u
+
+
+def test_clean_run_is_not_a_limit_cycle():
+    e, u = clean_run()
+    m = steady_window_checks(T, e, u, TS, STEADY, 10.0)
+    assert not m["limit_cycle"]
+    assert m["steady_saturated_fraction"] == 0.0
+
+
+def test_demanding_reference_saturating_at_its_own_pace_is_not_a_limit_cycle():
+    """A reference that needs the full valve at its peaks saturates twice a period, not tens of times a second."""
+    u = np.clip(12.0 * np.cos(T), -10.0, 10.0)
+    e = 1e-5 * np.sin(T)
+    m = steady_window_checks(T, e, u, TS, STEADY, 10.0)
+    assert m["steady_saturated_fraction"] > 0.2
+    assert not m["limit_cycle"]
+
+
+def test_bang_bang_at_the_valve_limit_is_a_limit_cycle():
+    """The issue's case: ±10 V at 45 Hz on top of the motion."""
+    e, u = clean_run()
+    u = np.clip(u + 12.0 * np.sign(np.sin(2 * np.pi * 45.0 * T)), -10.0, 10.0)
+    m = steady_window_checks(T, e, u, TS, STEADY, 10.0)
+    assert m["limit_cycle"]
+    assert m["steady_saturated_fraction"] > 0.3
+    assert m["saturation_entries_per_s"] > 40.0
+
+
+@pytest.mark.parametrize("amplitude_v, expected", [(0.8, True), (0.1, False)])
+def test_unsaturated_command_oscillation(amplitude_v, expected):
+    """A sustained 48 Hz line in the command (the issue's ARC with spool and noise: 0.8 V) is a cycle; 0.1 V is not."""
+    e, u = clean_run()
+    u = u + amplitude_v * np.sin(2 * np.pi * 48.0 * T)
+    m = steady_window_checks(T, e, u, TS, STEADY, 10.0)
+    assert m["limit_cycle"] is expected
+    if expected:
+        assert m["oscillation_frequency_hz"] == pytest.approx(48.0, abs=0.5)
+
+
+def test_oscillation_that_stops_halfway_is_not_sustained():
+    e, u = clean_run()
+    burst = np.where((T >= 10.0) & (T < 14.0), 2.0 * np.sin(2 * np.pi * 30.0 * T), 0.0)
+    m = steady_window_checks(T, e, u + burst, TS, STEADY, 10.0)
+    assert not m["limit_cycle"]
+
+
+def test_error_oscillation_well_above_noise():
+    """A 6 Hz, 50 µm error oscillation with a quiet command (a low-frequency mode) is a cycle."""
+    e, u = clean_run()
+    m = steady_window_checks(T, e + 5e-5 * np.sin(2 * np.pi * 6.0 * T), u, TS, STEADY, 10.0)
+    assert m["limit_cycle"]
+
+
+def test_runaway_is_not_called_a_limit_cycle():
+    e, u = clean_run()
+    e[15000:] = np.inf
+    m = steady_window_checks(T, e, u, TS, STEADY, 10.0)
+    assert not m["limit_cycle"] and m["steady_saturated_fraction"] is None
+
+
+def short(sim):
+    import dataclasses
+
+    return dataclasses.replace(sim, duration_s=6.0, steady_start_s=3.0)
+
+
+def test_sim_metrics_report_a_limit_cycle_of_the_paper_pid_in_the_rig_loop(rig_cfg):
+    """End to end: the paper's PID gains through the rig loop chatter at ±10 V (the issue's complaint)."""
+    from conftest import replace_path
+    from runtime.sim.runs import simulate
+
+    cfg = replace_path(rig_cfg, "controllers.pid", replace_path(rig_cfg.controllers.pid, "kp", 200.0))
+    cfg = replace_path(cfg, "controllers.pid.kd", 50.0)
+    cfg = replace_path(cfg, "controllers.pid.velocity_feedforward_v_per_m_s", 0.0)
+    cfg = replace_path(cfg, "sim", short(rig_cfg.sim))
+    m = simulate(cfg, "pid", 1, "direct").metrics
+    assert m["limit_cycle"] and m["diverged"] and not m["runaway"]
+    rig = simulate(replace_path(rig_cfg, "sim", short(rig_cfg.sim)), "pid", 1, "direct").metrics
+    assert not rig["limit_cycle"] and not rig["diverged"]
