@@ -195,7 +195,7 @@ def test_least_squares_leaves_a_bound_when_the_data_do():
         est.update(phi, 4.0 * phi[0])
         if left_after is None and est.theta[0] < 10.0:
             left_after = k
-    assert left_after is not None and left_after < 1000  # a fifth of a memory
+    assert left_after is not None and left_after < 2500  # as soon as the weighted data say < 10: within half a memory
     assert est.theta[0] == pytest.approx(4.0, abs=0.2)  # three memories on
 
 
