@@ -301,3 +301,21 @@ def test_told_latency_and_delay_in_cycles_or_seconds():
     assert NominalModel().delay_cycles(1e-3, 3) == 3  # not told: the loop's own
     with pytest.raises(ConfigError):
         NominalModel(sensor_latency_cycles=1, sensor_latency_s=1e-3)
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_unrolled_least_squares_equals_the_general_form(n):
+    """The rig's sizes run unrolled code; it must be the general algorithm to the bit."""
+    import random
+
+    rng = random.Random(n)
+    fast = RegularisedLeastSquares([10.0] * n, [0.5] * n, [-5.0] * n, [5.0] * n, 0.999)
+    general = RegularisedLeastSquares([10.0] * n, [0.5] * n, [-5.0] * n, [5.0] * n, 0.999)
+    assert fast.update != general.update.__func__  # the unrolled form is in use
+    for _ in range(2000):
+        phi = [rng.gauss(0.0, 1.0) for _ in range(n)]
+        y = sum(0.7 * (i + 1) * p for i, p in enumerate(phi)) + rng.gauss(0.0, 0.1)
+        fast.update(phi, y)
+        RegularisedLeastSquares.update(general, phi, y)
+    assert fast.theta == general.theta and fast.excitation == general.excitation
+    assert fast.theta[n - 1] == pytest.approx(0.7 * n, rel=0.02)

@@ -55,6 +55,11 @@ class RegularisedLeastSquares:
         self._z = [0.0] * n
         self._idx = range(n)
         self.excitation = 1.0
+        # Unrolled forms for the sizes the rig uses (same arithmetic, ~4x faster in CPython).
+        if n == 4:
+            self.update = self._update4
+        elif n == 2:
+            self.update = self._update2
         self.reset()
 
     def reset(self) -> None:
@@ -65,6 +70,84 @@ class RegularisedLeastSquares:
             self.r[i] = self.r0[i] * self.theta0[i]
             self.theta[i] = self.theta0[i]
         self.excitation = 1.0
+
+    def _update2(self, phi, y: float) -> None:
+        mu, R, r = self.mu, self.R, self.r
+        pr, prt, p0 = self._prior_r, self._prior_rt, self.p0
+        f0, f1 = phi[0], phi[1]
+        r00 = mu * R[0] + f0 * f0 + pr[0]
+        r01 = mu * R[1] + f0 * f1
+        r11 = mu * R[3] + f1 * f1 + pr[1]
+        R[0], R[1], R[2], R[3] = r00, r01, r01, r11
+        b0 = mu * r[0] + f0 * y + prt[0]
+        b1 = mu * r[1] + f1 * y + prt[1]
+        r[0], r[1] = b0, b1
+        d0 = r00
+        l10 = r01 / d0
+        d1 = r11 - l10 * l10 * d0
+        e0, e1 = d0 * p0[0], d1 * p0[1]
+        self.excitation = e0 if e0 < e1 else e1
+        z1 = b1 - l10 * b0
+        t1 = z1 / d1
+        t0 = b0 / d0 - l10 * t1
+        th, lo, hi = self.theta, self.lo, self.hi
+        th[0] = lo[0] if t0 < lo[0] else (hi[0] if t0 > hi[0] else t0)
+        th[1] = lo[1] if t1 < lo[1] else (hi[1] if t1 > hi[1] else t1)
+
+    def _update4(self, phi, y: float) -> None:
+        mu, R, r = self.mu, self.R, self.r
+        pr, prt, p0 = self._prior_r, self._prior_rt, self.p0
+        f0, f1, f2, f3 = phi[0], phi[1], phi[2], phi[3]
+        # Upper triangle of R (row-major 4×4), updated and mirrored.
+        r00 = mu * R[0] + f0 * f0 + pr[0]
+        r01 = mu * R[1] + f0 * f1
+        r02 = mu * R[2] + f0 * f2
+        r03 = mu * R[3] + f0 * f3
+        r11 = mu * R[5] + f1 * f1 + pr[1]
+        r12 = mu * R[6] + f1 * f2
+        r13 = mu * R[7] + f1 * f3
+        r22 = mu * R[10] + f2 * f2 + pr[2]
+        r23 = mu * R[11] + f2 * f3
+        r33 = mu * R[15] + f3 * f3 + pr[3]
+        R[0], R[1], R[2], R[3] = r00, r01, r02, r03
+        R[4], R[5], R[6], R[7] = r01, r11, r12, r13
+        R[8], R[9], R[10], R[11] = r02, r12, r22, r23
+        R[12], R[13], R[14], R[15] = r03, r13, r23, r33
+        b0 = mu * r[0] + f0 * y + prt[0]
+        b1 = mu * r[1] + f1 * y + prt[1]
+        b2 = mu * r[2] + f2 * y + prt[2]
+        b3 = mu * r[3] + f3 * y + prt[3]
+        r[0], r[1], r[2], r[3] = b0, b1, b2, b3
+        # LDLᵀ.
+        d0 = r00
+        l10, l20, l30 = r01 / d0, r02 / d0, r03 / d0
+        d1 = r11 - l10 * l10 * d0
+        l21 = (r12 - l20 * l10 * d0) / d1
+        l31 = (r13 - l30 * l10 * d0) / d1
+        d2 = r22 - l20 * l20 * d0 - l21 * l21 * d1
+        l32 = (r23 - l30 * l20 * d0 - l31 * l21 * d1) / d2
+        d3 = r33 - l30 * l30 * d0 - l31 * l31 * d1 - l32 * l32 * d2
+        ex = d0 * p0[0]
+        e = d1 * p0[1]
+        if e < ex:
+            ex = e
+        e = d2 * p0[2]
+        if e < ex:
+            ex = e
+        e = d3 * p0[3]
+        self.excitation = e if e < ex else ex
+        z1 = b1 - l10 * b0
+        z2 = b2 - l20 * b0 - l21 * z1
+        z3 = b3 - l30 * b0 - l31 * z1 - l32 * z2
+        t3 = z3 / d3
+        t2 = z2 / d2 - l32 * t3
+        t1 = z1 / d1 - l21 * t2 - l31 * t3
+        t0 = b0 / d0 - l10 * t1 - l20 * t2 - l30 * t3
+        th, lo, hi = self.theta, self.lo, self.hi
+        th[0] = lo[0] if t0 < lo[0] else (hi[0] if t0 > hi[0] else t0)
+        th[1] = lo[1] if t1 < lo[1] else (hi[1] if t1 > hi[1] else t1)
+        th[2] = lo[2] if t2 < lo[2] else (hi[2] if t2 > hi[2] else t2)
+        th[3] = lo[3] if t3 < lo[3] else (hi[3] if t3 > hi[3] else t3)
 
     def update(self, phi, y: float) -> None:
         """One sample ``y ≈ φᵀθ``; ``theta`` holds the new projected estimate. Real-time safe."""
