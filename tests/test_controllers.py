@@ -319,3 +319,35 @@ def test_unrolled_least_squares_equals_the_general_form(n):
         RegularisedLeastSquares.update(general, phi, y)
     assert fast.theta == general.theta and fast.excitation == general.excitation
     assert fast.theta[n - 1] == pytest.approx(0.7 * n, rel=0.02)
+
+
+def test_rig_g3_follows_the_sign_of_the_command_sent(rig_cfg):
+    """Spec §4: g3 (R1, R2 of eq. 6) for the direction of the command about to be sent, also when the
+    network's valve-input estimate Ŵᵀh makes that sign differ from the numerator's."""
+    import random
+
+    from runtime.control.valve import g3_of
+
+    cfg = replace_path(rig_cfg, "controllers.arcnn.indirect", dataclasses.replace(
+        rig_cfg.controllers.arcnn.indirect, network_gain=0.0, network_leakage=0.0, pressure_observer_gain=1.0))
+    c = make_controller(cfg, "arcnn")
+    rng = random.Random(5)
+    m = cfg.model
+    flipped = 0
+    for k in range(3000):
+        if k % 100 == 0:
+            c.w_hat[:] = [rng.uniform(-2.5, 2.5) for _ in c.w_hat]
+        t = 10.0 + k * 1e-3
+        yd, yd1, _, _ = c.reference.eval(t)
+        x1, x2 = yd + rng.gauss(0.0, 1e-5), yd1 + rng.gauss(0.0, 1e-4)
+        dp = rng.gauss(0.0, 2e5)
+        p1, p2 = 3.5e6 + dp, 3.5e6 - dp
+        u = c.step(t, x1, x2, p1, p2)
+        v1, v2 = m.chamber1_dead_volume_m3 + m.area1_m2 * x1, m.chamber2_dead_volume_m3 - m.area2_m2 * x1
+        expected = g3_of(p1, p2, v1, v2, c.raw_command >= 0.0, m.supply_pressure_pa, m.return_pressure_pa,
+                         m.area1_m2, m.area2_m2, m.flow_gain, m.bulk_modulus_pa)
+        if c.raw_command != 0.0:
+            assert c.g3 == expected
+        flipped += (c.raw_command >= 0.0) != (c.valve_gain_hat * c.raw_command + c.disturbance_estimate >= 0.0)
+        assert u == c.raw_command or abs(c.raw_command) > 10.0
+    assert flipped > 20  # the case the rule is about did occur

@@ -85,6 +85,7 @@ class IndirectArcnn:
         self.disturbance_estimate = 0.0
         self.reference_position = position_m
         self.raw_command = 0.0
+        self.g3 = 0.0
         self.saturated = False
         self._observer_started = False
         self._x1_prev = self._x2_prev = self._p1_hat = self._p2_hat = self._wh_prev = 0.0
@@ -245,10 +246,21 @@ class IndirectArcnn:
         alpha2c_dot = (da_dt + da_dx1 * x2 + da_dx2 * x2dot_hat
                        + x2eq_dot * rate_m + x2 * rate1 + sf * rate2 + rate3)
         numerator = fc + th4 * fu + alpha2c_dot - k3 * z3
-        # The valve opening the model asks for is θ̂5·u + Ŵᵀh = N/g3: its
-        # direction (the numerator's sign, g3 > 0) picks R1, R2 in eq. 6.
-        g3 = g3_of(p1, p2, v1, v2, numerator >= 0.0, self.ps, self.pr, a1, a2, self.g, self.be)
+        # g3 for the sign of the command actually sent (spec §4): start from the
+        # numerator's sign and re-evaluate once if the command comes out the
+        # other way.  If neither direction is consistent, the request lies in
+        # the flow map's jump at zero command (g3 differs by direction and
+        # Ŵᵀh ≠ 0): the nearest the valve can give is no command at all.
+        positive = numerator >= 0.0
+        g3 = g3_of(p1, p2, v1, v2, positive, self.ps, self.pr, a1, a2, self.g, self.be)
         u_raw = (numerator / g3 - wh) / kv
+        if (u_raw >= 0.0) != positive:
+            g3_other = g3_of(p1, p2, v1, v2, not positive, self.ps, self.pr, a1, a2, self.g, self.be)
+            u_other = (numerator / g3_other - wh) / kv
+            if (u_other >= 0.0) != positive:
+                g3, u_raw = g3_other, u_other
+            else:
+                u_raw = 0.0
         lim = self._valve_limit
         u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
         self.history.push(u)
@@ -257,6 +269,7 @@ class IndirectArcnn:
         self.alpha2 = alpha2
         self.da_dt, self.da_dx1, self.da_dx2 = da_dt, da_dx1, da_dx2
         self.raw_command = u_raw
+        self.g3 = g3
         self.saturated = u != u_raw
         self.mass_hat = m
         self.valve_gain_hat = kv
