@@ -215,21 +215,27 @@ def test_spool_twin_matches_the_emulators_spool(order, bw, zeta):
     assert worst < 1e-6
 
 
-def test_loop_shaping_keeps_the_phase_margin():
+def test_loop_shaping_keeps_phase_and_gain_margin():
+    """The scaled force loop L = (ωF/s)·S·e^(−sτ) keeps 35° of phase and 6 dB of gain margin, one of them exactly."""
     cfg = ArcnnConfig(k1=100.0, k2=2000.0, k3=250.0, force_loop_phase_margin_deg=35.0)
     model = NominalModel()
+    tau = 1.5e-3
     none = SpoolModel("none", 1.0, 1.0, 1e-3)
-    assert loop_gain_scale(cfg, model, none, 1e-3, 1) == 1.0  # 400 rad/s, 1.5 ms: 56° left
-    scales = []
-    for bw in (200.0, 80.0, 40.0):
-        spool = SpoolModel("second", bw, 0.7, 1e-3)
+    assert loop_gain_scale(cfg, model, none, 1e-3, 1) == 1.0  # 400 rad/s, 1.5 ms: 56° and 8 dB left
+    scales = {}
+    for bw, zeta in ((200.0, 0.7), (80.0, 0.7), (40.0, 0.7), (40.0, 0.4)):
+        spool = SpoolModel("second", bw, zeta, 1e-3)
         s = loop_gain_scale(cfg, model, spool, 1e-3, 1)
         wf = s * (cfg.k1 + cfg.k2 / model.mass_kg + cfg.k3)
-        margin = 90.0 - math.degrees(spool.phase_lag_rad(wf) + wf * 1.5e-3)
-        if s < 1.0:
-            assert margin == pytest.approx(35.0, abs=0.01)
-        scales.append(s)
-    assert scales[0] > scales[1] > scales[2] > 0.2
+        pm = 90.0 - math.degrees(spool.phase_lag_rad(wf) + wf * tau)
+        w = 1.0
+        while spool.phase_lag_rad(w) + w * tau < math.pi / 2:  # phase crossover, 1 rad/s steps
+            w += 1.0
+        gm = w / (wf * spool.gain(w))
+        assert pm >= 35.0 - 0.01 and gm >= 2.0 * (1 - 1e-2)
+        assert s == 1.0 or abs(pm - 35.0) < 0.01 or abs(gm - 2.0) < 0.02
+        scales[(bw, zeta)] = s
+    assert scales[(200.0, 0.7)] > scales[(80.0, 0.7)] > scales[(40.0, 0.7)] > scales[(40.0, 0.4)] > 0.1
 
 
 # --- the PID --------------------------------------------------------------------------------------

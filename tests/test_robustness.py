@@ -6,7 +6,7 @@ import pytest
 
 from runtime.cli import main
 from runtime.config.tree import load_config
-from runtime.sim.robustness import error_bound_m, judge, suite_files
+from runtime.sim.robustness import error_bound_m, judge, paper_figure_m, suite_files
 
 from conftest import CONFIGS
 
@@ -88,7 +88,7 @@ def _row(controller, err, **kw):
     (_row("arcnn", 2.5e-5), "x ARC"),  # ARC at 2e-5 below: 1.25 × ARC
 ])
 def test_judge_names_each_failure(row, reason):
-    rows = judge([row, _row("arc", 2e-5, bound_m=1.5e-3)])
+    rows = judge([row, _row("arc", 2e-5, bound_m=None)])
     assert not rows[0]["pass"]
     assert any(reason in r for r in rows[0]["reasons"])
     assert rows[1]["pass"]
@@ -101,7 +101,8 @@ def test_arcnn_within_a_sensor_lsb_of_arc_passes():
 
 
 def test_error_bounds(rig_cfg):
-    assert error_bound_m(rig_cfg, "arcnn", 1) == 2.6e-4
-    assert error_bound_m(rig_cfg, "arc", 3) == 1.5e-3
-    assert error_bound_m(rig_cfg, "arc", 2) == 2.6e-2  # the paper: ARC beats PID (2.6e-2) in case 2
-    assert error_bound_m(rig_cfg, "pid", 1) is None
+    """The issue's pass mark: ARCNN within the paper's figure; ARC and PID judged on stability and valve."""
+    assert error_bound_m(rig_cfg, "arcnn", 1) == 2.6e-4 and error_bound_m(rig_cfg, "arcnn", 4) == 1e-3
+    assert error_bound_m(rig_cfg, "arc", 3) is None and error_bound_m(rig_cfg, "pid", 1) is None
+    assert paper_figure_m("arc", 3) == 1.5e-3
+    assert paper_figure_m("arc", 2) == 2.6e-2  # the paper: ARC beats PID (2.6e-2) in case 2

@@ -96,6 +96,15 @@ class SpoolModel:
         self.rate = p10 * x + p11 * r + g1 * u
         return self.position
 
+    def gain(self, omega: float) -> float:
+        """|S(jω)| of the spool (for the loop-shaping rule)."""
+        r = omega / self.omega
+        if self.order == "first":
+            return 1.0 / math.sqrt(1.0 + r * r)
+        if self.order == "second":
+            return 1.0 / math.sqrt((1.0 - r * r) ** 2 + (2.0 * self.damping * r) ** 2)
+        return 1.0
+
     def phase_lag_rad(self, omega: float) -> float:
         """Phase lag of the spool at ``omega`` rad/s (for the loop-shaping rule)."""
         if self.order == "first":

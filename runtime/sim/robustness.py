@@ -11,11 +11,11 @@ Pass mark per row (docs/controller.md §10):
 - not diverged: no runaway and no limit cycle (runtime/sim/steadiness.py);
 - the command within the valve limit: at most 1 % of the steady window on
   the limit (the limit-cycle test's own threshold);
-- the error: ARCNN at most the paper's figure for its case (2.6e-4, 3e-4,
-  5e-4, 1e-3 m); ARC at most the paper's ARC figure (cases 1, 3, 4; in case
-  2, where the paper gives only a figure, its PID figure); PID no bound; a
-  configuration with ``robustness.expect: bounded`` only needs
-  ``robustness.bounded_error_m``;
+- the error (ARCNN rows): at most the paper's ARCNN figure for its case
+  (2.6e-4, 3e-4, 5e-4, 1e-3 m), or ``robustness.bounded_error_m`` for a
+  configuration with ``robustness.expect: bounded``.  ARC and PID rows are
+  judged on stability and the valve only; the paper's figure for them is
+  shown beside their error (``paper_m``);
 - ARCNN against ARC on the same configuration and case (when both ran): at
   most 1.1 × ARC + 1 µm (one position-sensor LSB: differences below it are
   not measured, they are quantisation).
@@ -49,15 +49,23 @@ def suite_files(suite: Path) -> list[Path]:
 
 
 def error_bound_m(cfg, controller: str, case: int) -> float | None:
-    """The steady maximum error a row must stay within (None: no bound)."""
+    """The steady maximum error a row must stay within (None: no bound; only ARCNN rows have one)."""
     from runtime.sim.metrics import PAPER_STEADY_MAX_ERROR_M
 
+    if controller != "arcnn":
+        return None
     if cfg.robustness.expect == "bounded":
         return cfg.robustness.bounded_error_m
+    return PAPER_STEADY_MAX_ERROR_M[("arcnn", case)]
+
+
+def paper_figure_m(controller: str, case: int) -> float | None:
+    """The paper's steady maximum error for this controller and case (ARC case 2: its PID figure,
+    which the paper says ARC beats), for reference beside the row's own."""
+    from runtime.sim.metrics import PAPER_STEADY_MAX_ERROR_M
+
     if controller == "arc" and case == 2:
         return PAPER_ARC_CASE2_BOUND_M
-    if controller == "pid":
-        return None
     return PAPER_STEADY_MAX_ERROR_M.get((controller, case))
 
 
@@ -113,6 +121,7 @@ def run_suite(suite: Path, controllers, cases, jobs: int | None, transport: str 
                     "config": path.stem, "path": str(path), "name": cfg.name, "note": cfg.robustness.note,
                     "expect": cfg.robustness.expect, "controller": name, "case": case,
                     "steady_max_error_m": m["steady_max_error_m"], "bound_m": error_bound_m(cfg, name, case),
+                    "paper_m": paper_figure_m(name, case),
                     "rms_error_m": m["rms_error_m"], "max_abs_command_v": m["max_abs_command_v"],
                     "valve_limit_v": m["valve_limit_v"],
                     "steady_saturated_fraction": m["steady_saturated_fraction"],
@@ -141,8 +150,12 @@ def run_many_configs(work, jobs: int | None):
     return results
 
 
+def _short(x) -> str:
+    return f"{x:.1e}" if x else "—"
+
+
 def format_rows(rows: list[dict]) -> str:
-    head = (f"{'configuration':30s} {'ctrl':5s} {'case':>4s}  {'steady max |e|':>14s}  {'bound':>8s}  "
+    head = (f"{'configuration':30s} {'ctrl':5s} {'case':>4s}  {'steady max |e|':>14s}  {'paper':>8s}  {'bound':>8s}  "
             f"{'ratio':>5s}  {'NN/ARC':>6s}  {'max |u|':>7s}  {'sat %':>5s}  {'cycle':>5s}  result")
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -153,7 +166,7 @@ def format_rows(rows: list[dict]) -> str:
         sat_s = f"{100 * sat:5.1f}" if sat is not None else "    —"
         lines.append(
             f"{r['config'][:30]:30s} {r['controller']:5s} {r['case']:>4d}  {r['steady_max_error_m']:14.2e}  "
-            f"{(f'{bound:.1e}' if bound else '—'):>8s}  {ratio}  {nn}  {r['max_abs_command_v']:7.2f}  {sat_s}  "
+            f"{_short(r.get('paper_m')):>8s}  {_short(bound):>8s}  {ratio}  {nn}  {r['max_abs_command_v']:7.2f}  {sat_s}  "
             f"{('yes' if r['limit_cycle'] else 'no'):>5s}  "
             + ("PASS" if r["pass"] else "FAIL: " + "; ".join(r["reasons"])))
     n_pass = sum(r["pass"] for r in rows)
