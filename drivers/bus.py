@@ -57,12 +57,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import can
 
-from drivers import BusLoadError, BusOpenError, DriverConfigError, LayoutError
+from drivers import BusLoadError, BusOpenError, LayoutError
+# The section's dataclass lives in a module without python-can (start-up cost);
+# re-exported here, where it always was.
+from drivers.busconfig import IN_PROCESS_INTERFACES, BusConfig
 from drivers.inproc import INPROC_INTERFACE
 
 __all__ = [
@@ -95,6 +97,7 @@ __all__ = [
     "CAN_ERR_CRTL_TX_PASSIVE",
     "CAN_ERR_CRTL_ACTIVE",
     "INPROC_INTERFACE",
+    "IN_PROCESS_INTERFACES",
 ]
 
 #: Interface names python-can knows (``can.interfaces.VALID_INTERFACES``); includes
@@ -105,13 +108,11 @@ INTERFACES: tuple[str, ...] = tuple(sorted(can.interfaces.VALID_INTERFACES))
 _NO_BITRATE = frozenset({"virtual", INPROC_INTERFACE, "udp_multicast", "socketcan"})
 # In-process interfaces: FD is a ``protocol`` argument, there is no ``fd``.
 _IN_PROCESS = frozenset({"virtual", INPROC_INTERFACE})
+# Interfaces whose send() is done with the Message when it returns (it is copied
+# into each receiver's queue, or serialised into a socket): CanLink reuses one.
+_REUSES_TX_MESSAGE = frozenset({"virtual", INPROC_INTERFACE, "socketcan", "udp_multicast"})
 # Frames recv() skips after its deadline before giving up (bounds a flood of foreign IDs).
 _MAX_SKIP = 256
-_RESERVED_KWARGS = frozenset({
-    "interface", "bustype", "channel", "bitrate", "fd", "data_bitrate",
-    "receive_own_messages", "can_filters", "ignore_config", "config_context",
-    "ignore_rx_error_frames",  # bus-off and error-passive are only seen in error frames
-})
 
 # Error classes of a SocketCAN error frame (linux/can/error.h), in its can_id.
 CAN_ERR_TX_TIMEOUT = 0x001
@@ -145,43 +146,6 @@ _ERROR_CLASS_COUNTERS = (
 #: ``CanLink.error_state`` values: the CAN fault-confinement states, in order of severity.
 ERROR_ACTIVE, ERROR_WARNING, ERROR_PASSIVE, BUS_OFF = 0, 1, 2, 3
 ERROR_STATE_NAMES = ("active", "warning", "passive", "bus_off")
-
-
-@dataclass(frozen=True)
-class BusConfig:
-    """Config section ``bus``: which CAN interface and how to use it.
-
-    ``send_timeout_s`` bounds every send (``CanLink.send``'s default).
-    ``bus_load_limit_pct`` is the start-up budget :func:`check_bus_load`
-    enforces.  ``kwargs`` are extra python-can keyword arguments for the
-    interface (e.g. ``{rx_queue_size: 64}`` for ``virtual``).
-    """
-
-    interface: str = field(default="virtual", metadata={"choices": INTERFACES})
-    channel: str = "arcnn0"
-    bitrate: int = field(default=1_000_000, metadata={"range": (10_000, 1_000_000)})
-    fd: bool = False
-    data_bitrate: int | None = field(default=None, metadata={"range": (100_000, 12_000_000)})
-    send_timeout_s: float = field(default=1e-3, metadata={"range": (1e-6, 1.0)})
-    bus_load_limit_pct: float = field(default=60.0, metadata={"range": (1.0, 100.0)})
-    receive_own_messages: bool = False
-    kwargs: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.data_bitrate is not None and not self.fd:
-            raise DriverConfigError("data_bitrate", "only meaningful with fd: true")
-        if self.data_bitrate is not None and self.data_bitrate < self.bitrate:
-            raise DriverConfigError("data_bitrate", f"{self.data_bitrate} is below the nominal bitrate {self.bitrate}")
-        if self.interface == "udp_multicast" and self.receive_own_messages:
-            raise DriverConfigError("receive_own_messages", "udp_multicast does not implement it (python-can)")
-        if not self.channel:
-            raise DriverConfigError("channel", "must not be empty")
-        for key in self.kwargs:
-            if not isinstance(key, str) or not key.isidentifier():
-                raise DriverConfigError(f"kwargs.{key}", "not a keyword argument name")
-            if key in _RESERVED_KWARGS:
-                raise DriverConfigError(f"kwargs.{key}", "set by the bus section itself; "
-                                        "use the field of that name (or it is not configurable)")
 
 
 # Strong references on purpose: a link that is dropped without close() stays
@@ -296,6 +260,7 @@ class CanLink:
     def __init__(self, bus: can.BusABC, cfg: BusConfig, rx_ids: frozenset[int] | None,
                  clock_ns: Callable[[], int] = time.monotonic_ns):
         self.bus = bus
+        self._bus_recv = bus.recv  # bound once: recv() is the hottest call of a loop
         self.clock_ns = clock_ns
         self.cfg = cfg
         self.interface = cfg.interface
@@ -318,6 +283,13 @@ class CanLink:
             setattr(self, name, 0)
         self.last_tx_error: BaseException | None = None
         self.last_rx_error: BaseException | None = None
+        # The one Message every send fills in, where the interface copies or
+        # serialises it inside send() (1.2 µs of Message.__init__ saved a frame).
+        self._tx_msg = (can.Message(is_extended_id=False, is_fd=self._fd, check=False)
+                        if cfg.interface in _REUSES_TX_MESSAGE else None)
+        # Recorder of every counted frame (drivers.canlog.CanRecorder): None, or an
+        # object whose put(t_ns, can_id, data, is_rx) is real-time safe and never raises.
+        self.tap = None
         _live[id(self)] = self
 
     # -- loop path ----------------------------------------------------------------------
@@ -329,7 +301,13 @@ class CanLink:
         and never raises for bus errors.  Real-time safe: no logging, no
         blocking without a timeout.
         """
-        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=self._fd, check=False)
+        msg = self._tx_msg
+        if msg is None:
+            msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=self._fd, check=False)
+        else:  # one writer thread, and the interface keeps no reference (_REUSES_TX_MESSAGE)
+            msg.arbitration_id = can_id
+            msg.data = bytearray(data)
+            msg.dlc = len(data)
         try:
             self.bus.send(msg, self.send_timeout_s if timeout_s is None else timeout_s)
         except (can.CanError, OSError) as exc:
@@ -337,6 +315,8 @@ class CanLink:
             self.last_tx_error = exc
             return False
         self.tx_frames += 1
+        if self.tap is not None:
+            self.tap.put(self.clock_ns(), can_id, data, False)
         return True
 
     def recv(self, timeout_s: float) -> tuple[int, bytes, int] | None:
@@ -350,13 +330,59 @@ class CanLink:
         ``timeout_s`` 0 polls; it is required (no "wait forever").  Never raises (backend errors count ``rx_errors`` and return
         None).  Real-time safe: no logging, no blocking beyond the timeout.
         """
+        if timeout_s > 0:
+            deadline = self.clock_ns() + int(timeout_s * 1e9)
+            wait = timeout_s
+        else:
+            deadline = 0
+            wait = 0.0
+        try:
+            msg = self._bus_recv(wait)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.rx_errors += 1
+            self.last_rx_error = exc
+            return None
+        if msg is None:
+            return None
+        t_rx = self.clock_ns()
+        # Fast path: the first frame is a wanted one (nearly always, in a loop).
+        ids = self.rx_ids
+        if (not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd))
+                and (ids is None or msg.arbitration_id in ids)):
+            self.rx_frames += 1
+            data = bytes(msg.data)
+            if self.tap is not None:
+                self.tap.put(t_rx, msg.arbitration_id, data, True)
+            return msg.arbitration_id, data, t_rx
+        return self._recv_skipping(msg, t_rx, deadline)
+
+    def _recv_skipping(self, msg, t_rx: int, deadline: int) -> tuple[int, bytes, int] | None:
+        """:meth:`recv` from a frame that may be skipped on: count it, read on until the deadline."""
         bus_recv = self.bus.recv
         ids = self.rx_ids
         mono = self.clock_ns
-        deadline = mono() + int(timeout_s * 1e9) if timeout_s > 0 else 0
-        remaining = timeout_s if timeout_s > 0 else 0.0
         skipped = 0
         while True:
+            if msg.is_error_frame:
+                self._error_frame(msg.arbitration_id, msg.data)
+            elif msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd):
+                self.rx_ignored += 1
+            elif ids is not None and msg.arbitration_id not in ids:
+                self.rx_foreign += 1
+            else:
+                self.rx_frames += 1
+                data = bytes(msg.data)
+                if self.tap is not None:
+                    self.tap.put(t_rx, msg.arbitration_id, data, True)
+                return msg.arbitration_id, data, t_rx
+            skipped += 1
+            left = deadline - t_rx
+            if left > 0:
+                remaining = left * 1e-9
+            elif skipped < _MAX_SKIP:
+                remaining = 0.0  # past the deadline: only take what is already queued
+            else:
+                return None
             try:
                 msg = bus_recv(remaining)
             except (can.CanError, OSError, ValueError) as exc:
@@ -366,23 +392,6 @@ class CanLink:
             if msg is None:
                 return None
             t_rx = mono()
-            if msg.is_error_frame:
-                self._error_frame(msg.arbitration_id, msg.data)
-            elif msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd):
-                self.rx_ignored += 1
-            elif ids is not None and msg.arbitration_id not in ids:
-                self.rx_foreign += 1
-            else:
-                self.rx_frames += 1
-                return msg.arbitration_id, bytes(msg.data), t_rx
-            skipped += 1
-            left = deadline - t_rx
-            if left > 0:
-                remaining = left * 1e-9
-            elif skipped < _MAX_SKIP:
-                remaining = 0.0  # past the deadline: only take what is already queued
-            else:
-                return None
 
     def _error_frame(self, classes: int, data) -> None:
         """Decode one SocketCAN error frame into the error state. Real-time safe: ints only."""

@@ -12,7 +12,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from drivers.bus import BusConfig
+from drivers.busconfig import BusConfig
 from drivers.e2e import E2EConfig
 from drivers.layout import LayoutConfig
 from plant_emulator.config import EmulatorConfig, PlantParams, SensorConfig

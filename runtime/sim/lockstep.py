@@ -1,4 +1,9 @@
-"""Lockstep: the emulator node and the controller node on python-can's in-process bus.
+"""Lockstep: the emulator node and the controller node on an in-process CAN bus.
+
+The bus is ``bus.in_process_interface``: ``arcnn_inproc`` (drivers/inproc.py,
+the project's own python-can interface; default) or python-can's ``virtual``.
+Both give the same results bit for bit (tests/test_fingerprint.py); a lockstep
+run on ours takes less than half the CPU (benchmarks/bench_lockstep.py --virtual).
 
 Simulated time advances one period per SYNC.  Both nodes are the very code
 that runs in real time; only the clock (:class:`SimClock`, which also stamps
@@ -14,6 +19,7 @@ one-cycle delay; longer delays are emulated inside the emulator node.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import os
@@ -36,9 +42,9 @@ class SimClock:
 
     def __init__(self, t_ns: int = 0):
         self.t_ns = t_ns
-
-    def now_ns(self) -> int:
-        return self.t_ns
+        # ``now_ns()`` is read about ten times a cycle: a C-level attribute read
+        # (functools.partial of getattr) instead of a Python method call.
+        self.now_ns = functools.partial(getattr, self, "t_ns")
 
 
 def sim_supervisor_config(cfg):
@@ -51,7 +57,7 @@ def sim_supervisor_config(cfg):
 
 
 class LockstepRig:
-    """Both nodes on a fresh virtual channel, with a simulated clock."""
+    """Both nodes on a fresh in-process channel, with a simulated clock."""
 
     def __init__(self, cfg, controller_name: str, case: int, supervisor_cfg=None,
                  emulator_cfg=None):
@@ -63,7 +69,7 @@ class LockstepRig:
         self.period_ns = int(round(cfg.loop.period_s * 1e9))
         layout = layout_for(cfg)
         channel = f"arcnn-lockstep-{os.getpid()}-{next(_channel_ids)}"
-        bus_cfg = dataclasses.replace(cfg.bus, interface="virtual", channel=channel, kwargs={})
+        bus_cfg = cfg.bus.in_process(channel)
         self.control = ControlSide(cfg, controller_name)
         emu_cfg = emulator_cfg or dataclasses.replace(cfg.emulator, mode="sync")
         self.emu_link = open_link(bus_cfg, rx_ids=emulator_rx_ids(layout), clock_ns=self.clock.now_ns)
@@ -81,9 +87,9 @@ class LockstepRig:
 
     def step(self) -> float:
         """One period: returns the command the controller sent."""
-        self.clock.t_ns = self.k * self.period_ns
-        self.emulator.service(self.clock.t_ns)  # free-running mode: its own sample clock
-        u = self.node.cycle(self.k, self.clock.t_ns)
+        self.clock.t_ns = t_ns = self.k * self.period_ns
+        self.emulator.service(t_ns)  # free-running mode: its own sample clock
+        u = self.node.cycle(self.k, t_ns)
         self.emulator.poll()  # latch the command before the next sample
         self.k += 1
         return u
@@ -107,10 +113,19 @@ def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
         rec = Recorder(n, rig.control.controller)
         ts = cfg.loop.period_s
         limit_u = cfg.sim.divergence_command_v * 1e3
+        # LockstepRig.step, inlined with its look-ups hoisted (the run is 20 000 of them).
+        clock, emulator, node, supervisor = rig.clock, rig.emulator, rig.node, rig.supervisor
+        plant, control, period_ns = rig.plant, rig.control, rig.period_ns
+        service, cycle, poll, record = emulator.service, node.cycle, emulator.poll, rec.record
+        isfinite = math.isfinite
         for k in range(n):
-            u = rig.step()
-            y, v, p1, p2 = rig.emulator.sample_state
-            rec.record(k * ts, y, v, p1, p2, rig.plant, rig.control, u)
-            if not math.isfinite(u) or abs(u) > limit_u or rig.supervisor.fault:
+            clock.t_ns = t_ns = k * period_ns
+            service(t_ns)  # the emulator's timers (command loss; free-running samples)
+            u = cycle(k, t_ns)
+            poll()
+            rig.k = k + 1
+            y, v, p1, p2 = emulator.sample_state
+            record(k * ts, y, v, p1, p2, plant, control, u)
+            if not isfinite(u) or abs(u) > limit_u or supervisor.fault:
                 break
     return finish(rec.result(controller_name, case, "bus"), cfg, wall0)
