@@ -298,10 +298,6 @@ class IndirectEstimator:
         self.prev_g3h[:] = [0.0] * self.n
 
     # -- estimates ---------------------------------------------------------
-    @property
-    def mass(self) -> float:
-        return self.force.theta[0] if self.estimate_mass else self.m_nominal
-
     def force_estimates(self) -> tuple[float, float, float, float]:
         """``(m̂, θ̂1, θ̂2, θ̂3)``."""
         th = self.force.theta
