@@ -143,8 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     st.set_defaults(func=_handler("runtime.rt.status:cmd_status"))
 
     from runtime.rt import latency_test  # standard library only: cheap
+    from runtime.sim import robustness  # imports only runtime.app and runtime.errors at the top
 
     latency_test.register(sub)
+    robustness.register(sub)
     return p
 
 
