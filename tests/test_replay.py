@@ -153,7 +153,7 @@ def test_each_re_arming_segment_replays_on_its_own(tmp_path):
 
     base = tmp_path / "runs"
     proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "3", "--record", str(base),
-                             "--set", "supervisor.tracking_error_limit_m=2e-6"], stdout=subprocess.PIPE,
+                             "--set", "supervisor.tracking_error_limit_m=1e-7"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         time.sleep(1.0)
