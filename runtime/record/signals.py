@@ -234,8 +234,14 @@ class SignalWriter:
         self.poll_s = poll_s
         self.max_block_rows = max(1, min(max_block_rows, capacity_rows))
         # Normal mode with a short nice_len: preset 6's ratio at about preset 1's cost (measured).
+        # The dictionary need not exceed a block; preset 1's 1 MiB makes each block's compressor
+        # allocate ~10 MB, which a daemon under mlockall faults in (and with a low
+        # MALLOC_TRIM_THRESHOLD_ gives back) every flush: thousands of missed deadlines (measured).
+        dict_size = 4096
+        while dict_size < min(self.max_block_rows * self.row_bytes, 1 << 18):
+            dict_size <<= 1
         lzma2 = {"id": lzma.FILTER_LZMA2, "preset": preset, "lc": 0, "lp": 2, "pb": 2,
-                 "mode": lzma.MODE_NORMAL, "mf": lzma.MF_BT4, "nice_len": 16}
+                 "mode": lzma.MODE_NORMAL, "mf": lzma.MF_BT4, "nice_len": 16, "dict_size": dict_size}
         self._filters = ([{"id": lzma.FILTER_DELTA, "dist": self.row_bytes}, lzma2]
                          if self.row_bytes <= 256 else [lzma2])
         self.dropped = 0
