@@ -56,7 +56,12 @@ controllers:
     source: measured
     bandwidth_hz: 40.0
 trajectory:
+  # The paper's x1d (±1 m): its own soft start 1 - exp(-0.01 t³) starts it
+  # from rest; bounds 1.25 m/s and 1.61 m/s², far beyond a rig's first
+  # motion (the defaults; configs/rig.yaml), so the limits are raised here.
   kind: paper
+  velocity_limit_m_s: 1.5
+  acceleration_limit_m_s2: 2.0
 sim:
   duration_s: 20.0
   steady_start_s: 10.0

@@ -16,6 +16,9 @@ sensors:
   pressure_bits: 0
 controllers:
   arc_from_arcnn: false
+  # No valve limit in the paper (valve_limit_v 0 everywhere): allowed only
+  # with this flag, which `control` and `run` refuse (no valve is unlimited).
+  valve_unlimited: true
   arcnn:
     k1: 250.0
     k2: 100.0
@@ -49,6 +52,10 @@ controllers:
     kd: 50.0
 trajectory:
   kind: paper
+  # The paper's ±1 m sine is far beyond a rig's first motion (the defaults,
+  # 5 cm/s and 0.5 m/s²): its bounds are 1.25 m/s and 1.61 m/s².
+  velocity_limit_m_s: 1.5
+  acceleration_limit_m_s2: 2.0
 sim:
   # The paper's loop has no transport delay, which no bus can give: simulate
   # it directly (`--bus` is refused with this config for the same reason).

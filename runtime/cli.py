@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
     except ConfigError as exc:
         print(f"arcnn-hil: configuration error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+        return getattr(exc, "exit_code", EXIT_CONFIG)  # runtime.app.BusLoadExceeded: 3
     except KeyboardInterrupt:
         print("arcnn-hil: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -2,12 +2,25 @@
 
 Validated once at start-up (runtime.config.schema): a bad value is reported
 with its key path and allowed range, and every command exits non-zero before
-it touches a bus.
+it touches a bus.  Three levels of checks:
+
+- each section's own ranges and ``__post_init__`` (schema metadata);
+- :func:`check_whole`, run by :class:`Config` itself: rules across sections
+  that hold for any tree (safe commands inside the valve limits, timeouts of
+  at least a few periods, the reference inside the supervisor's envelope,
+  the samples a simulation records);
+- :func:`validate_whole`, run by :func:`load_config` on every file: what a
+  file must say explicitly to be safe (every controller's valve limit, a
+  reference within the first-motion limits, whose defaults are a rig's).
+
+The layout and the bus load need files and the bus section:
+runtime.app.check_layout_and_bus, run by every subcommand.
 """
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +37,7 @@ from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
 from runtime.control.registry import REGISTRY
 from runtime.control.supervisor import SupervisorConfig
-from runtime.control.trajectories import TrajectoryConfig
+from runtime.control.trajectories import TrajectoryConfig, reference_bounds
 from runtime.control.velocity import VelocityConfig
 from runtime.errors import ConfigError
 from runtime.frames import LOGICAL_FRAMES
@@ -34,6 +47,20 @@ CONFIG_DIR = PACKAGE_ROOT / "configs"
 if not CONFIG_DIR.is_dir():  # a non-editable install ships them as a package
     from arcnn_hil_configs import CONFIG_DIR
 DEFAULT_CONFIG = CONFIG_DIR / "emulated-rig.yaml"
+
+#: Most samples one simulated run records (``sim.duration_s / loop.period_s``).
+#: Each sample is a row of about 25 float64 signals, so 2 M samples are about
+#: 400 MB per run (and ``sim`` runs one per core at once); checked before
+#: anything is allocated.  2000 s at 1 kHz, 200 s at 10 kHz.
+MAX_SIM_SAMPLES = 2_000_000
+#: A safe command holds the spool at (or near) its null: at most this
+#: fraction of the valve's limit (a null-bias offset, never a motion command).
+SAFE_COMMAND_FRACTION = 0.1
+#: Safe-command bound when no valve limit is configured at all (idealised configs).
+SAFE_COMMAND_NO_LIMIT_V = 1.0
+#: The emulator's command timeout and the supervisor's sensor timeout span at
+#: least this many sample periods: one late frame must not trip them.
+MIN_TIMEOUT_PERIODS = 3
 
 
 @dataclass(frozen=True)
@@ -60,12 +87,19 @@ def _arc_effective(self) -> ArcnnConfig:
     return self.arc
 
 
+#: The registered controllers' names (runtime.control.registry), for the floors above.
+CONTROLLER_NAMES: tuple[str, ...] = tuple(REGISTRY)
+
 # One section per registered controller (runtime.control.registry), plus the
 # velocity source they share and ARC's link to ARCNN.
 ControllersConfig = dataclasses.make_dataclass(
     "ControllersConfig",
     [(name, spec.config_type, field(default_factory=spec.config_type)) for name, spec in REGISTRY.items()]
     + [("arc_from_arcnn", bool, field(default=True)),
+       # The paper's idealised loop has no valve limit; every other file must
+       # give each controller's valve_limit_v (validate_whole).  Refused by
+       # the subcommands that drive a valve in real time (runtime.app).
+       ("valve_unlimited", bool, field(default=False)),
        ("velocity", VelocityConfig, field(default_factory=VelocityConfig))],
     frozen=True,
     namespace={"arc_effective": _arc_effective,
@@ -93,6 +127,7 @@ class Config:
     source_path: str = ""
 
     def __post_init__(self) -> None:
+        check_whole(self)
         for name in self.layout.can_ids:
             if name not in LOGICAL_FRAMES:
                 close = difflib.get_close_matches(name, list(LOGICAL_FRAMES), n=1)
@@ -101,6 +136,106 @@ class Config:
         if self.sim.transport == "bus" and self.loop.command_delay_cycles < 1:
             fail("loop.command_delay_cycles", "a CAN loop has at least one cycle of delay; "
                  "set sim.transport: direct for a delay-free idealised loop")
+
+
+def valve_limits(cfg: Config) -> dict[str, float]:
+    """Each registered controller's valve limit (V; 0 = none), by the key path that sets it."""
+    out = {}
+    for name in REGISTRY:
+        if name == "arc" and cfg.controllers.arc_from_arcnn:
+            continue  # ARC = ARCNN minus its network: ARCNN's limit
+        section = getattr(cfg.controllers, name)
+        if hasattr(section, "valve_limit_v"):
+            out[f"controllers.{name}.valve_limit_v"] = section.valve_limit_v
+    return out
+
+
+def _safe_bound(limit_v: float) -> tuple[float, str]:
+    if limit_v > 0.0:
+        return SAFE_COMMAND_FRACTION * limit_v, f"{SAFE_COMMAND_FRACTION:.0%} of the valve limit {limit_v:g} V"
+    return SAFE_COMMAND_NO_LIMIT_V, "no valve limit configured"
+
+
+def check_whole(cfg: Config) -> None:
+    """Rules across sections that every tree must meet (also after ``dataclasses.replace``).
+
+    Pure and cheap: no files.  Each failure names the key that is out of
+    line and what is allowed, in one line.
+    """
+    period = cfg.loop.period_s
+    sup, emu = cfg.supervisor, cfg.emulator
+    limits = [v for v in valve_limits(cfg).values() if v > 0.0]
+    ctrl_limit = min(limits) if limits else 0.0
+    # Safe commands: the spool's null, inside every limit that applies to them.
+    bound, why = _safe_bound(ctrl_limit)
+    if not (math.isfinite(sup.safe_command_v) and abs(sup.safe_command_v) <= bound):
+        fail("supervisor.safe_command_v", f"{sup.safe_command_v!r} V; allowed [{-bound:g}, {bound:g}] V ({why})")
+    plant_limit = cfg.plant.valve_input_limit_v or ctrl_limit
+    bound, why = _safe_bound(plant_limit)
+    if not (math.isfinite(emu.safe_command_v) and abs(emu.safe_command_v) <= bound):
+        fail("emulator.safe_command_v", f"{emu.safe_command_v!r} V; allowed [{-bound:g}, {bound:g}] V ({why})")
+    # The supervisor's envelope: non-empty ranges, timeouts of a few cycles.
+    if not sup.position_min_m < sup.position_max_m:
+        fail("supervisor.position_min_m", f"{sup.position_min_m!r} m; allowed: below position_max_m "
+             f"= {sup.position_max_m!r} m (the axis could never arm)")
+    if not sup.pressure_min_pa < sup.pressure_max_pa:
+        fail("supervisor.pressure_min_pa", f"{sup.pressure_min_pa!r} Pa; allowed: below pressure_max_pa "
+             f"= {sup.pressure_max_pa!r} Pa")
+    if sup.sensor_timeout_s < MIN_TIMEOUT_PERIODS * period:
+        fail("supervisor.sensor_timeout_s", f"{sup.sensor_timeout_s!r} s; allowed at least "
+             f"{MIN_TIMEOUT_PERIODS} loop periods ({MIN_TIMEOUT_PERIODS * period:g} s)")
+    if not sup.arm_velocity_max_m_s < sup.velocity_limit_m_s:
+        fail("supervisor.arm_velocity_max_m_s", f"{sup.arm_velocity_max_m_s!r} m/s; allowed: below "
+             f"velocity_limit_m_s = {sup.velocity_limit_m_s!r} m/s")
+    sample_period = emu.free_period_s or period
+    if emu.command_timeout_s < MIN_TIMEOUT_PERIODS * sample_period:
+        fail("emulator.command_timeout_s", f"{emu.command_timeout_s!r} s; allowed at least "
+             f"{MIN_TIMEOUT_PERIODS} sample periods ({MIN_TIMEOUT_PERIODS * sample_period:g} s)")
+    if cfg.node.gather_deadline_fraction > cfg.node.gather_cap_fraction:
+        fail("node.gather_deadline_fraction", f"{cfg.node.gather_deadline_fraction!r}; allowed: at most "
+             f"gather_cap_fraction = {cfg.node.gather_cap_fraction!r}")
+    # The reference must be trackable inside the envelope: a trajectory that
+    # needs more than the supervisor allows faults on every run.
+    x_max, v_max, _ = reference_bounds(cfg.trajectory)
+    half_span = 0.5 * (sup.position_max_m - sup.position_min_m)
+    if x_max > half_span:
+        fail("trajectory", f"moves up to {x_max:.4g} m from where it arms; allowed at most half the "
+             f"supervisor's position range ({half_span:.4g} m)")
+    if v_max >= sup.velocity_limit_m_s:
+        fail("trajectory", f"reaches up to {v_max:.4g} m/s; allowed: below supervisor.velocity_limit_m_s "
+             f"= {sup.velocity_limit_m_s!r} m/s")
+    # Resources: what `sim` would allocate.
+    samples = cfg.sim.duration_s / period
+    if samples > MAX_SIM_SAMPLES:
+        fail("sim.duration_s", f"{cfg.sim.duration_s!r} s at loop.period_s {period:g} s is {samples:.4g} samples "
+             f"to record; allowed at most {MAX_SIM_SAMPLES} ({MAX_SIM_SAMPLES * period:g} s at this period)")
+
+
+def validate_whole(cfg: Config) -> Config:
+    """What a configuration file must say explicitly to be safe; returns ``cfg``.
+
+    - every controller's ``valve_limit_v`` (0, the dataclass default, is "no
+      limit"), unless ``controllers.valve_unlimited: true`` (the paper's
+      idealised loop, refused by the real-time subcommands);
+    - a reference within ``trajectory.velocity_limit_m_s`` and
+      ``acceleration_limit_m_s2``, whose defaults are a rig's first motion.
+    """
+    unlimited = cfg.controllers.valve_unlimited
+    for key, limit in valve_limits(cfg).items():
+        if limit <= 0.0 and not unlimited:
+            fail(key, f"{limit!r} means no valve limit; allowed (0, 1000] V: the valve's input range "
+                 "(e.g. 10.0), or controllers.valve_unlimited: true for an idealised simulation only")
+    traj = cfg.trajectory
+    _, v_max, a_max = reference_bounds(traj)
+    if v_max > traj.velocity_limit_m_s:
+        fail("trajectory.velocity_limit_m_s", f"the {traj.kind!r} reference reaches up to {v_max:.4g} m/s; "
+             f"allowed at most velocity_limit_m_s = {traj.velocity_limit_m_s!r} m/s (raise it, or make the "
+             "motion smaller or slower)")
+    if a_max > traj.acceleration_limit_m_s2:
+        fail("trajectory.acceleration_limit_m_s2", f"the {traj.kind!r} reference reaches up to {a_max:.4g} m/s²; "
+             f"allowed at most acceleration_limit_m_s2 = {traj.acceleration_limit_m_s2!r} m/s² (raise it, or "
+             "make the motion smaller or slower)")
+    return cfg
 
 
 def load_config(path: str | Path | None = None) -> Config:
@@ -120,4 +255,4 @@ def load_config(path: str | Path | None = None) -> Config:
         raise ConfigError("", f"{path}: top level must be a mapping")
     data = dict(data)
     data["source_path"] = str(path)
-    return build(Config, data)
+    return validate_whole(build(Config, data))

@@ -11,6 +11,11 @@ from runtime.errors import fail
 
 _exp = math.exp
 
+#: Most RBF nodes a network may have.  The controller step is linear in the
+#: node count and must fit the loop period; the limit is checked before
+#: anything is allocated.
+MAX_NODES = 1024
+
 
 @dataclass(frozen=True)
 class NetworkConfig:
@@ -42,6 +47,21 @@ class NetworkConfig:
             fail("centres", "give exactly one of centres (points) or grid (two axes)")
         if self.grid and len(self.grid) != 2:
             fail("grid", "needs two axes: position values and velocity values")
+        # Sizes before any product is formed: a 2x1500 grid is 2.25 M nodes.
+        n = len(self.centres) if self.centres else len(self.grid[0]) * len(self.grid[1])
+        if n > MAX_NODES:
+            what = "centres" if self.centres else "grid"
+            shape = f"{n}" if self.centres else f"{len(self.grid[0])}x{len(self.grid[1])} = {n}"
+            fail(what, f"{shape} nodes; allowed at most {MAX_NODES}")
+        for i, axis in enumerate(self.grid):
+            if not axis:
+                fail(f"grid[{i}]", "is empty; allowed: at least one value")
+            for j in range(1, len(axis)):
+                if not axis[j] > axis[j - 1]:
+                    fail(f"grid[{i}]", f"value {j} ({axis[j]!r}) is not above value {j - 1} ({axis[j - 1]!r}); "
+                         "allowed: strictly increasing (sorted, no duplicates)")
+        if self.centres and len(set(self.centres)) != len(self.centres):
+            fail("centres", "lists a centre twice; allowed: distinct points")
         if any(s <= 0.0 for s in self.input_scale):
             fail("input_scale", "must be positive")
         if not self.weight_min <= self.initial_weight <= self.weight_max:

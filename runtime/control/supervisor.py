@@ -12,7 +12,10 @@ States (also on the CONTROLLER_STATUS frame, ``CST_State``)::
          └──────────── reset (explicit) ◀──── FAULT ◀───┘
 
 - Never armed at start.  Arming needs ``arm_after_valid_cycles`` consecutive
-  cycles of valid, fresh sensor data, then an enable request.
+  cycles of valid, fresh sensor data, then an enable request, and the axis
+  at rest: ``|velocity| ≤ arm_velocity_max_m_s`` in the arming cycle.  The
+  reference starts at rest from the measured position; an axis still
+  moving (after a fault, under a load) would see a step in tracking error.
 - On arming the node restarts the trajectory at the measured position (no
   step) and the controller's adaptive estimates start again from their
   configured initial values: a re-arm after a fault does not inherit
@@ -60,6 +63,9 @@ class SupervisorConfig:
     arm_after_valid_cycles: int = field(default=10, metadata={"range": (1, 1_000_000)})
     # Arm as soon as READY (emulated rigs, sim); a rig arms on an explicit enable.
     auto_enable: bool = False
+    # Arm only while the measured |velocity| is at most this (the axis at rest):
+    # the reference starts at rest, so arming a moving axis is a tracking step.
+    arm_velocity_max_m_s: float = field(default=0.005, metadata={"range_open": (0.0, 1e3)})
     # No new sensor sample for this long of the loop's running time: fault.
     sensor_timeout_s: float = field(default=5e-3, metadata={"range_open": (0.0, 10.0)})
     e2e_error_streak: int = field(default=3, metadata={"range": (1, 1000)})
@@ -165,7 +171,7 @@ class Supervisor:
         self.valid_cycles += 1
         if self.valid_cycles >= self.cfg.arm_after_valid_cycles:
             self.state = State.READY
-            if self.enable_requested:
+            if self.enable_requested and abs(sensors.velocity_m_s) <= self.cfg.arm_velocity_max_m_s:
                 self.state = State.ARMED
                 self.just_armed = True
                 return True

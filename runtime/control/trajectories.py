@@ -4,6 +4,19 @@ Each trajectory is a small object with ``eval(t) -> (x, ẋ, ẍ, x⃛)`` on its
 own time axis starting at 0; :class:`Reference` places it in the loop's time
 and position (``origin_s``, ``offset_m``) so that arming can start the motion
 from the measured position without a step.  Pure math: no I/O, no clock.
+
+The first motion after arming is safe whatever trajectory is configured:
+
+- it starts from rest: every kind either does so by itself (the soft-start
+  window of ``paper``/``sines`` with ``ramp_coefficient > 0``, the dwell and
+  C³ moves of ``point_to_point``) or is blended in from rest over
+  ``ramp_in_s`` by :class:`RampIn` (``x = s(t/T)·x_traj`` with the C³
+  smoothstep ``s``: position, velocity, acceleration and jerk all start at
+  0); a trajectory that does neither is refused;
+- its velocity and acceleration stay within ``velocity_limit_m_s`` and
+  ``acceleration_limit_m_s2`` for all time: :func:`reference_bounds` gives
+  analytic upper bounds of ``|x|``, ``|ẋ|``, ``|ẍ|`` (ramp-in included) that
+  the loader compares with the limits before anything runs.
 """
 from __future__ import annotations
 
@@ -25,6 +38,30 @@ def _window(t: float, a: float) -> tuple[float, float, float, float]:
     f2 = (6.0 * a * t - 9.0 * a * a * t2 * t2) * e
     f3 = (6.0 * a - 54.0 * a * a * t3 + 27.0 * a * a * a * t3 * t3) * e
     return f, f1, f2, f3
+
+
+# max over u of |d/du (1 - exp(-u³))| = 3u²·exp(-u³) and of |d²/du²| = |6u - 9u⁴|·exp(-u³):
+# the window of ramp coefficient a has sup |f'| = a^(1/3)·_W1, sup |f''| = a^(2/3)·_W2.
+_W1 = 3.0 * (2.0 / 3.0) ** (2.0 / 3.0) * math.exp(-2.0 / 3.0)  # 1.17543...
+_W2 = 2.1524433  # numerically (2·10⁶ points on [0, 5]), rounded up; tests check it bounds the shape
+# max over τ in [0, 1] of |s'(τ)| and |s''(τ)| for s = 35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷.
+_S1 = 35.0 / 16.0
+_S2 = 84.0 / (5.0 * math.sqrt(5.0))
+
+
+def _smoothstep(tau: float) -> tuple[float, float, float, float]:
+    """``s(τ)`` = 35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷ and its first three derivatives in τ (0 and 1 outside)."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0, 0.0
+    t2 = tau * tau
+    t3 = t2 * tau
+    t4 = t3 * tau
+    return (t4 * (35.0 - 84.0 * tau + 70.0 * t2 - 20.0 * t3),
+            t3 * (140.0 - 420.0 * tau + 420.0 * t2 - 140.0 * t3),
+            t2 * (420.0 - 1680.0 * tau + 2100.0 * t2 - 840.0 * t3),
+            tau * (840.0 - 5040.0 * tau + 8400.0 * t2 - 4200.0 * t3))
 
 
 def _product(g, f):
@@ -50,6 +87,14 @@ class TrajectoryConfig:
     - ``point_to_point``: C³ moves (7th-order polynomial, zero velocity,
       acceleration and jerk at both ends) between 0 and ``distance_m``,
       each taking ``move_time_s``, with ``dwell_s`` at either end.
+
+    The first motion (module docstring): ``ramp_in_s`` blends the trajectory
+    in from rest after each arming (0: none; then the trajectory must start
+    at rest by itself).  ``velocity_limit_m_s`` and ``acceleration_limit_m_s2``
+    bound the reference for all time; their defaults are a rig's first
+    motion (5 cm/s, 0.5 m/s²), so a configuration that tracks anything
+    larger says so.  The loader (runtime.config.tree) checks the bounds
+    against :func:`reference_bounds`.
     """
 
     kind: str = field(default="paper", metadata={"choices": ("paper", "sines", "point_to_point")})
@@ -62,14 +107,23 @@ class TrajectoryConfig:
     distance_m: float = field(default=0.5, metadata={"range": (-100.0, 100.0)})
     move_time_s: float = field(default=2.0, metadata={"range_open": (0.0, 1e6)})
     dwell_s: float = field(default=1.0, metadata={"range": (0.0, 1e6)})
+    ramp_in_s: float = field(default=0.0, metadata={"range": (0.0, 3600.0)})
+    velocity_limit_m_s: float = field(default=0.05, metadata={"range_open": (0.0, 100.0)})
+    acceleration_limit_m_s2: float = field(default=0.5, metadata={"range_open": (0.0, 1e4)})
 
     def __post_init__(self) -> None:
+        from runtime.errors import fail
+
         n = len(self.sine_amplitudes_m)
         if len(self.sine_frequencies_hz) != n or len(self.sine_phases_rad) != n:
-            from runtime.errors import fail
-
             fail("sine_frequencies_hz", "sine_amplitudes_m, sine_frequencies_hz and "
                  "sine_phases_rad must have the same length")
+        if n > 64:
+            fail("sine_amplitudes_m", f"{n} sines; allowed at most 64")
+        if self.ramp_in_s == 0.0 and not starts_at_rest(self):
+            fail("ramp_in_s", f"0, but a {self.kind!r} trajectory with ramp_coefficient "
+                 f"{self.ramp_coefficient!r} starts moving with a step; allowed: > 0 s (blend in from rest), "
+                 "or ramp_coefficient > 0")
 
 
 class PaperSine:
@@ -136,14 +190,79 @@ class PointToPoint:
         return start + k * s0, k * s1 / T, k * s2 / (T * T), k * s3 / (T * T * T)
 
 
+class RampIn:
+    """``s(t/T)·x(t)`` for ``t < T`` (C³ smoothstep ``s``), ``x(t)`` after: any trajectory from rest."""
+
+    def __init__(self, trajectory, ramp_s: float):
+        self.inner = trajectory
+        self.ramp_s = ramp_s
+        self.inv = 1.0 / ramp_s
+
+    def eval(self, t: float) -> tuple[float, float, float, float]:
+        g = self.inner.eval(t)
+        if t >= self.ramp_s:
+            return g
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0, 0.0
+        k = self.inv
+        s0, s1, s2, s3 = _smoothstep(t * k)
+        return _product(g, (s0, s1 * k, s2 * k * k, s3 * k * k * k))
+
+
+def starts_at_rest(cfg: TrajectoryConfig) -> bool:
+    """True if the trajectory itself leaves 0 with zero velocity and acceleration (no ramp-in needed)."""
+    if cfg.kind == "point_to_point":
+        return True
+    if cfg.kind == "paper" and cfg.amplitude_m == 0.0:
+        return True
+    if cfg.kind == "sines" and not any(cfg.sine_amplitudes_m):
+        return True
+    return cfg.ramp_coefficient > 0.0
+
+
+def reference_bounds(cfg: TrajectoryConfig) -> tuple[float, float, float]:
+    """Upper bounds of ``|x|``, ``|ẋ|``, ``|ẍ|`` of the configured reference for all ``t ≥ 0``.
+
+    Analytic (sums of the factors' suprema, Leibniz rule), so they may
+    exceed the true maxima, never fall below them.  Includes the ramp-in.
+    """
+    if cfg.kind == "point_to_point":
+        d, tm = abs(cfg.distance_m), cfg.move_time_s
+        x, v, a = d, d * _S1 / tm, d * _S2 / (tm * tm)
+    else:
+        if cfg.kind == "paper":
+            terms = [(abs(cfg.amplitude_m), 2.0 * math.pi * cfg.frequency_hz)]
+        else:
+            terms = [(abs(am), 2.0 * math.pi * f) for am, f in zip(cfg.sine_amplitudes_m, cfg.sine_frequencies_hz)]
+        g0 = sum(am for am, _ in terms)
+        g1 = sum(am * w for am, w in terms)
+        g2 = sum(am * w * w for am, w in terms)
+        c = cfg.ramp_coefficient
+        f1 = c ** (1.0 / 3.0) * _W1 if c > 0.0 else 0.0
+        f2 = c ** (2.0 / 3.0) * _W2 if c > 0.0 else 0.0
+        x, v, a = g0, g1 + g0 * f1, g2 + 2.0 * g1 * f1 + g0 * f2
+    if cfg.ramp_in_s > 0.0:
+        k = 1.0 / cfg.ramp_in_s
+        x, v, a = x, v + _S1 * k * x, a + 2.0 * _S1 * k * v + _S2 * k * k * x
+    return x, v, a
+
+
 def make_trajectory(cfg: TrajectoryConfig):
+    """The configured trajectory, wrapped in :class:`RampIn` when ``ramp_in_s`` > 0.
+
+    The controllers evaluate ``reference.trajectory`` directly (one call per
+    step), so the ramp-in lives in the trajectory object the
+    :class:`Reference` holds.
+    """
     if cfg.kind == "paper":
-        return PaperSine(cfg.amplitude_m, 2.0 * math.pi * cfg.frequency_hz, cfg.ramp_coefficient)
-    if cfg.kind == "sines":
-        return SumOfSines(cfg.sine_amplitudes_m,
+        traj = PaperSine(cfg.amplitude_m, 2.0 * math.pi * cfg.frequency_hz, cfg.ramp_coefficient)
+    elif cfg.kind == "sines":
+        traj = SumOfSines(cfg.sine_amplitudes_m,
                           [2.0 * math.pi * f for f in cfg.sine_frequencies_hz],
                           cfg.sine_phases_rad, cfg.ramp_coefficient)
-    return PointToPoint(cfg.distance_m, cfg.move_time_s, cfg.dwell_s)
+    else:
+        traj = PointToPoint(cfg.distance_m, cfg.move_time_s, cfg.dwell_s)
+    return RampIn(traj, cfg.ramp_in_s) if cfg.ramp_in_s > 0.0 else traj
 
 
 class Reference:

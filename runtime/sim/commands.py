@@ -30,6 +30,22 @@ def parse_list(text: str, allowed: tuple, kind: type = str) -> list:
     return items
 
 
+def check_out_dir(out: Path) -> None:
+    """Create ``out`` (parents too) and prove it writable; :class:`ConfigError` on ``--out`` otherwise."""
+    import os
+    import tempfile
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".arcnn-hil-probe-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigError("--out", f"{str(out)[:200]!r} cannot be created or written ({reason}); "
+                          "allowed: a writable directory, created if missing") from None
+
+
 def cmd_sim(args) -> int:
     import dataclasses
 
@@ -46,6 +62,8 @@ def cmd_sim(args) -> int:
     if transport == "bus" and cfg.loop.command_delay_cycles < 1:
         raise ConfigError("loop.command_delay_cycles", "is 0: no bus can close a loop without delay; "
                           "run this configuration with --direct")
+    if args.out:
+        check_out_dir(Path(args.out))  # before the runs, not after minutes of them
     runs = [(name, case) for case in cases for name in controllers]
     results = run_many(cfg, runs, transport, args.jobs)
     metrics = [r.metrics for r in results]

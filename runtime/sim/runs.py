@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 from runtime.sim.direct import RunResult, simulate_direct
 from runtime.sim.lockstep import simulate_over_bus
@@ -30,10 +30,37 @@ def run_many(cfg, runs, transport: str, jobs: int | None):
     wall0 = time.perf_counter()
     work = [(cfg, name, case, transport) for name, case in runs]
     if jobs <= 1 or len(runs) == 1:
-        results = [_run_one(w) for w in work]
+        results = [_run_one(w) for w in work]  # Ctrl-C: KeyboardInterrupt at once
     else:
-        with ProcessPoolExecutor(jobs) as pool:
-            results = list(pool.map(_run_one, work))
+        results = _run_in_pool(work, jobs)
     print(f"  {len(runs)} run(s) over {transport} in {time.perf_counter() - wall0:.2f} s wall "
           f"({jobs} process(es))", file=sys.stderr)
+    return results
+
+
+def _worker_ignores_sigint() -> None:
+    # Ctrl-C reaches the whole foreground process group: the parent alone
+    # decides what it means (stop every worker at once), and no worker
+    # prints a KeyboardInterrupt traceback of its own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_in_pool(work, jobs: int):
+    """The runs in ``jobs`` worker processes; on SIGINT (or any error) the workers are killed, not awaited.
+
+    ``concurrent.futures.ProcessPoolExecutor`` waits for the running runs
+    on the way out of its ``with`` (seconds to minutes after Ctrl-C);
+    ``multiprocessing.Pool.terminate`` ends them at once.
+    """
+    import multiprocessing
+
+    pool = multiprocessing.get_context().Pool(jobs, initializer=_worker_ignores_sigint)
+    try:
+        results = pool.map_async(_run_one, work, chunksize=1).get()  # interruptible wait
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
     return results
