@@ -115,11 +115,14 @@ def check_arguments(args) -> None:
 def check_for_command(cfg, args) -> None:
     """What the subcommands that drive a valve in real time refuse, although a simulation takes it."""
     command = getattr(args, "command", None)
+    if command in REAL_TIME_COMMANDS:
+        _check_real_time(cfg, args, command)
     if cfg.loop.command_delay_cycles < 1 and uses_bus(cfg, args):
         fix = "run this configuration with --direct" if command == "sim" else "allowed at least 1 on a bus"
         raise ConfigError("loop.command_delay_cycles", f"is 0: no bus can close a loop without delay; {fix}")
-    if command not in REAL_TIME_COMMANDS:
-        return
+
+
+def _check_real_time(cfg, args, command: str) -> None:
     if cfg.controllers.valve_unlimited:
         raise ConfigError("controllers.valve_unlimited", "true is for idealised simulation only; `control` "
                           "and `run` drive a valve: allowed false, with each controller's valve_limit_v")

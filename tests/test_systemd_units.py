@@ -132,6 +132,31 @@ def test_vcan_unit_commands():
     assert starts == ["-ip link add dev %i type vcan", "ip link set up %i"]
 
 
+def test_the_install_instructions_name_configs_that_exist():
+    """Was: systemd/README installed configs/rig1.yaml and configs/emu1.yaml, which do not exist."""
+    root = UNIT_DIR.parent
+    named = set()
+    for doc in (UNIT_DIR / "README.md", root / "README.md", *UNIT_DIR.glob("*.service")):
+        named |= set(re.findall(r"\bconfigs/[\w.-]+\.yaml\b", doc.read_text()))
+    assert "configs/rig.yaml" in named
+    missing = sorted(n for n in named if not (root / n).is_file())
+    assert not missing, f"documented but not shipped: {missing}"
+
+
+def test_the_rig_template_is_what_the_controller_unit_runs():
+    """The unit runs `control --config /etc/arcnn-hil/%i.yaml`; the template passes every check for it."""
+    from runtime.app import check_for_command, check_layout_and_bus
+    from runtime.config.tree import load_config
+
+    import argparse
+
+    cfg = load_config(UNIT_DIR.parent / "configs" / "rig.yaml")
+    args = argparse.Namespace(command="control", controller="arcnn", config=None)
+    check_for_command(cfg, args)
+    assert check_layout_and_bus(cfg, args)[1] <= cfg.bus.bus_load_limit_pct
+    assert cfg.bus.interface == "socketcan"  # RestrictAddressFamilies=AF_CAN ... (no IP)
+
+
 # --------------------------------------------------------------------------- systemd-analyze
 @needs_analyze
 @pytest.mark.parametrize("template", sorted(UNITS))
