@@ -60,8 +60,8 @@ trajectory:
   # from rest; bounds 1.25 m/s and 1.61 m/s², far beyond a rig's first
   # motion (the defaults; configs/rig.yaml), so the limits are raised here.
   kind: paper
-  velocity_limit_m_s: 1.5
-  acceleration_limit_m_s2: 2.0
+  velocity_limit_m_s: 2.0
+  acceleration_limit_m_s2: 10.0
 sim:
   duration_s: 20.0
   steady_start_s: 10.0

@@ -54,8 +54,8 @@ trajectory:
   kind: paper
   # The paper's ±1 m sine is far beyond a rig's first motion (the defaults,
   # 5 cm/s and 0.5 m/s²): its bounds are 1.25 m/s and 1.61 m/s².
-  velocity_limit_m_s: 1.5
-  acceleration_limit_m_s2: 2.0
+  velocity_limit_m_s: 2.0
+  acceleration_limit_m_s2: 10.0
 sim:
   # The paper's loop has no transport delay, which no bus can give: simulate
   # it directly (`--bus` is refused with this config for the same reason).

@@ -137,7 +137,7 @@ def _check_real_time(cfg, args, command: str) -> None:
 
 
 def load(args):
-    """The validated configuration named by ``args.config`` (None: the default file).
+    """The validated configuration named by ``args.config`` (None: the default file) and ``--set`` items.
 
     Checks everything that needs no bus (see the module docstring); raises
     :class:`ConfigError` (exit 2) or :class:`BusLoadExceeded` (exit 3).
@@ -145,7 +145,7 @@ def load(args):
     from runtime.config.tree import load_config
 
     check_arguments(args)
-    cfg = load_config(getattr(args, "config", None))
+    cfg = load_config(getattr(args, "config", None), sets=getattr(args, "sets", None) or ())
     check_for_command(cfg, args)
     check_layout_and_bus(cfg, args)
     return cfg

@@ -8,14 +8,18 @@ from __future__ import annotations
 
 import typing
 
+MESSAGE_CHARS = 240
+
 
 class ConfigError(ValueError):
     """A configuration value is missing, unknown, of the wrong type or out of range."""
 
     def __init__(self, key_path: str, message: str):
         self.key_path = key_path
-        self.message = message
-        super().__init__(f"{key_path}: {message}" if key_path else message)
+        # One short line whatever a caller formatted into it: the CLI prints it as is.
+        message = " ".join(str(message).split())
+        self.message = message if len(message) <= MESSAGE_CHARS else message[: MESSAGE_CHARS - 1] + "…"
+        super().__init__(f"{key_path}: {self.message}" if key_path else self.message)
 
 
 def fail(key_path: str, message: str) -> typing.NoReturn:

@@ -21,10 +21,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import yaml
 
 from drivers.bus import BusConfig
 from drivers.e2e import E2EConfig
@@ -32,6 +31,7 @@ from drivers.layout import LayoutConfig
 from plant_emulator.config import EmulatorConfig, PlantParams, SensorConfig
 from runtime.config.schema import build, fail
 from runtime.config.sections import ControllerNodeConfig, LoopConfig
+from runtime.config.yamlsafe import apply_sets, read_config_mapping
 from runtime.control.arcnn import ArcnnConfig
 from runtime.control.model import NominalModel
 from runtime.control.network import NetworkConfig
@@ -39,7 +39,6 @@ from runtime.control.registry import REGISTRY
 from runtime.control.supervisor import SupervisorConfig
 from runtime.control.trajectories import TrajectoryConfig, reference_bounds
 from runtime.control.velocity import VelocityConfig
-from runtime.errors import ConfigError
 from runtime.frames import LOGICAL_FRAMES
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent.parent
@@ -58,8 +57,8 @@ MAX_SIM_SAMPLES = 2_000_000
 SAFE_COMMAND_FRACTION = 0.1
 #: Safe-command bound when no valve limit is configured at all (idealised configs).
 SAFE_COMMAND_NO_LIMIT_V = 1.0
-#: The emulator's command timeout and the supervisor's sensor timeout span at
-#: least this many sample periods: one late frame must not trip them.
+#: The supervisor's sensor timeout spans at least this many loop periods (as
+#: the emulator's command timeout does): one late frame must not trip it.
 MIN_TIMEOUT_PERIODS = 3
 
 
@@ -136,6 +135,19 @@ class Config:
         if self.sim.transport == "bus" and self.loop.command_delay_cycles < 1:
             fail("loop.command_delay_cycles", "a CAN loop has at least one cycle of delay; "
                  "set sim.transport: direct for a delay-free idealised loop")
+        # Checks across sections: each needs the loop period or another section.
+        period = self.loop.period_s
+        sample_period = self.emulator.free_period_s or period
+        if self.emulator.command_timeout_s < 3 * sample_period:
+            fail("emulator.command_timeout_s", f"{self.emulator.command_timeout_s!r} is below 3 sample periods "
+                 f"({3 * sample_period:g} s): one late frame would centre the valve")
+        sup = self.supervisor
+        for key in ("bus_error_window_s", "foreign_sender_window_s"):
+            if getattr(sup, key) < period:
+                fail(f"supervisor.{key}", f"{getattr(sup, key)!r} is shorter than one loop period ({period:g} s)")
+        if sup.foreign_sender_frames <= self.e2e.max_delta:
+            fail("supervisor.foreign_sender_frames", f"{sup.foreign_sender_frames} must exceed e2e.max_delta = "
+                 f"{self.e2e.max_delta}: a sender restart alone repeats up to that many counters")
 
 
 def valve_limits(cfg: Config) -> dict[str, float]:
@@ -174,23 +186,14 @@ def check_whole(cfg: Config) -> None:
     bound, why = _safe_bound(plant_limit)
     if not (math.isfinite(emu.safe_command_v) and abs(emu.safe_command_v) <= bound):
         fail("emulator.safe_command_v", f"{emu.safe_command_v!r} V; allowed [{-bound:g}, {bound:g}] V ({why})")
-    # The supervisor's envelope: non-empty ranges, timeouts of a few cycles.
-    if not sup.position_min_m < sup.position_max_m:
-        fail("supervisor.position_min_m", f"{sup.position_min_m!r} m; allowed: below position_max_m "
-             f"= {sup.position_max_m!r} m (the axis could never arm)")
-    if not sup.pressure_min_pa < sup.pressure_max_pa:
-        fail("supervisor.pressure_min_pa", f"{sup.pressure_min_pa!r} Pa; allowed: below pressure_max_pa "
-             f"= {sup.pressure_max_pa!r} Pa")
+    # The supervisor's envelope (its ranges' order: SupervisorConfig itself), timeouts of a few cycles.
     if sup.sensor_timeout_s < MIN_TIMEOUT_PERIODS * period:
         fail("supervisor.sensor_timeout_s", f"{sup.sensor_timeout_s!r} s; allowed at least "
              f"{MIN_TIMEOUT_PERIODS} loop periods ({MIN_TIMEOUT_PERIODS * period:g} s)")
     if not sup.arm_velocity_max_m_s < sup.velocity_limit_m_s:
         fail("supervisor.arm_velocity_max_m_s", f"{sup.arm_velocity_max_m_s!r} m/s; allowed: below "
              f"velocity_limit_m_s = {sup.velocity_limit_m_s!r} m/s")
-    sample_period = emu.free_period_s or period
-    if emu.command_timeout_s < MIN_TIMEOUT_PERIODS * sample_period:
-        fail("emulator.command_timeout_s", f"{emu.command_timeout_s!r} s; allowed at least "
-             f"{MIN_TIMEOUT_PERIODS} sample periods ({MIN_TIMEOUT_PERIODS * sample_period:g} s)")
+    # emulator.command_timeout_s against the sample period: Config.__post_init__.
     if cfg.node.gather_deadline_fraction > cfg.node.gather_cap_fraction:
         fail("node.gather_deadline_fraction", f"{cfg.node.gather_deadline_fraction!r}; allowed: at most "
              f"gather_cap_fraction = {cfg.node.gather_cap_fraction!r}")
@@ -238,21 +241,16 @@ def validate_whole(cfg: Config) -> Config:
     return cfg
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None."""
+def load_config(path: str | Path | None = None, sets: Iterable[str] = ()) -> Config:
+    """Read and validate a YAML configuration; :data:`DEFAULT_CONFIG` when ``path`` is None.
+
+    The file (and its ``extends:`` bases) goes through the hardened reader
+    (:mod:`runtime.config.yamlsafe`), then each ``KEY=VALUE`` of ``sets``
+    (``--set``) is applied, and the result is validated as a whole: a
+    ``--set`` value is checked like the same value in the file.  Every error
+    is a :class:`~runtime.errors.ConfigError` with a one-line text.
+    """
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError("", f"cannot read config {path}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError("", f"{path}: not valid YAML: {exc}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError("", f"{path}: top level must be a mapping")
-    data = dict(data)
+    data = apply_sets(read_config_mapping(path), sets)
     data["source_path"] = str(path)
     return validate_whole(build(Config, data))
