@@ -24,6 +24,7 @@ subcommand that drives a valve in real time refuses (:func:`check_for_command`).
 from __future__ import annotations
 
 import math
+import re
 
 from runtime.errors import ConfigError
 
@@ -34,8 +35,10 @@ EXIT_INTERRUPTED = 130
 REAL_TIME_COMMANDS = ("control", "run")
 #: Subcommands that put the configured frames on a bus.
 BUS_COMMANDS = ("control", "plant", "run")
-#: Longest error excerpt of a driver's message (a DBC line, a path).
-_EXCERPT = 300
+#: Longest error excerpt of a driver's message (a DBC line, a path): the line
+#: (runtime.errors.MESSAGE_CHARS) must keep room for what is allowed.
+_EXCERPT = 150
+_DIRS = re.compile(r"(?:/[^\s/:'\"]+)+/(?=[^\s/:'\"]+)")
 
 
 class BusLoadExceeded(ConfigError):
@@ -45,8 +48,8 @@ class BusLoadExceeded(ConfigError):
 
 
 def one_line(text: str, limit: int = _EXCERPT) -> str:
-    """``text`` on one line, at most ``limit`` characters (a driver's message may quote a file)."""
-    flat = " ".join(str(text).split())
+    """``text`` on one line without directories, at most ``limit`` characters (a driver's message may quote files)."""
+    flat = _DIRS.sub("", " ".join(str(text).split()))
     return flat if len(flat) <= limit else flat[: limit - 1] + "…"
 
 
@@ -90,15 +93,21 @@ def check_layout_and_bus(cfg, args=None):
         layout = layout_for(cfg)
     except LayoutError as exc:
         message = one_line(exc)
-        raise ConfigError(_layout_key(cfg, message), f"{message}; allowed: a readable frames.yaml and DBC "
-                          "(relative to the config's directory, then configs/), one CAN ID per frame") from None
+        key = _layout_key(cfg, message)
+        allowed = ("one CAN ID per frame" if "share CAN ID" in message else
+                   "a readable file, beside the config or in configs/" if "cannot read" in message else
+                   "a frames.yaml and DBC that drivers/layout.py accepts")
+        raise ConfigError(key, f"{message}; allowed: {allowed}") from None
     if not uses_bus(cfg, args):
         return layout, None
     try:
         load = check_bus_load(layout, cfg.bus, frame_rates(cfg, layout))
     except BusLoadError as exc:
-        raise BusLoadExceeded("bus.bus_load_limit_pct", f"{one_line(exc)}; allowed: a longer loop.period_s, "
-                              "a higher bus.bitrate or a higher limit") from None
+        if cfg.bus.fd:
+            raise BusLoadExceeded("bus.fd", "the load of CAN FD is not modelled; allowed: false") from None
+        raise BusLoadExceeded("bus.bus_load_limit_pct", f"worst-case load {exc.load_pct:.1f} % of "
+                              f"{cfg.bus.bitrate} bit/s exceeds bus_load_limit_pct {exc.limit_pct:g} %; allowed at "
+                              "most the limit: a longer loop.period_s or a higher bus.bitrate") from None
     return layout, load
 
 

@@ -210,7 +210,7 @@ def check_whole(cfg: Config) -> None:
     # Resources: what `sim` would allocate.
     samples = cfg.sim.duration_s / period
     if samples > MAX_SIM_SAMPLES:
-        fail("sim.duration_s", f"{cfg.sim.duration_s!r} s at loop.period_s {period:g} s is {samples:.4g} samples "
+        fail("sim.duration_s", f"{cfg.sim.duration_s!r} s at loop.period_s {period:g} s is {samples:.0f} samples "
              f"to record; allowed at most {MAX_SIM_SAMPLES} ({MAX_SIM_SAMPLES * period:g} s at this period)")
 
 
@@ -226,18 +226,17 @@ def validate_whole(cfg: Config) -> Config:
     unlimited = cfg.controllers.valve_unlimited
     for key, limit in valve_limits(cfg).items():
         if limit <= 0.0 and not unlimited:
-            fail(key, f"{limit!r} means no valve limit; allowed (0, 1000] V: the valve's input range "
-                 "(e.g. 10.0), or controllers.valve_unlimited: true for an idealised simulation only")
+            fail(key, f"{limit!r} means no valve limit; allowed (0, 1000] V, the valve's input range, or "
+                 "controllers.valve_unlimited: true (idealised simulation only)")
     traj = cfg.trajectory
     _, v_max, a_max = reference_bounds(traj)
     if v_max > traj.velocity_limit_m_s:
         fail("trajectory.velocity_limit_m_s", f"the {traj.kind!r} reference reaches up to {v_max:.4g} m/s; "
-             f"allowed at most velocity_limit_m_s = {traj.velocity_limit_m_s!r} m/s (raise it, or make the "
-             "motion smaller or slower)")
+             f"allowed at most velocity_limit_m_s = {traj.velocity_limit_m_s!r} m/s (or a smaller, slower motion)")
     if a_max > traj.acceleration_limit_m_s2:
         fail("trajectory.acceleration_limit_m_s2", f"the {traj.kind!r} reference reaches up to {a_max:.4g} m/s²; "
-             f"allowed at most acceleration_limit_m_s2 = {traj.acceleration_limit_m_s2!r} m/s² (raise it, or "
-             "make the motion smaller or slower)")
+             f"allowed at most acceleration_limit_m_s2 = {traj.acceleration_limit_m_s2!r} m/s² (or a smaller, "
+             "slower motion)")
     return cfg
 
 

@@ -1,0 +1,3 @@
+# CAN FD, whose load is not modelled.
+extends: ../../configs/emulated-rig.yaml
+bus: {fd: true}

@@ -1,0 +1,6 @@
+# The paper's direct adaptation (it diverges on a CAN rig) for `control`.
+extends: ../../configs/emulated-rig.yaml
+controllers:
+  arcnn:
+    adaptation: direct
+    network: {channel: none}

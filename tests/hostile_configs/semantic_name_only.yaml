@@ -1,0 +1,2 @@
+# A name and nothing else: as above.
+name: nothing-else

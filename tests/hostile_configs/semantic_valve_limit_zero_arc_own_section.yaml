@@ -1,0 +1,4 @@
+# ARC with its own section, which gives no valve limit.
+extends: ../../configs/emulated-rig.yaml
+controllers:
+  arc_from_arcnn: false
