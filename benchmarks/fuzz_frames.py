@@ -40,6 +40,10 @@ What is checked on every cycle:
   traffic (``ALLOWED``): ignorable traffic (foreign IDs, remote, extended, FD
   frames) must latch nothing.
 
+An episode starts by re-homing the emulated axis if it is unarmed and
+displaced by more than ``HOME_IF_M`` (forged valve commands move it while
+the controller holds safe: a fault of the emulator side, counted below).
+
 Figures: frames and frames per second (wall clock of this machine), cycles,
 exceptions, unsafe commands, faults latched by code per kind, the
 emulator's SYNC faults, fail-safe events and forged commands it followed (a
@@ -75,6 +79,7 @@ from runtime.control.supervisor import Fault, State  # noqa: E402
 from runtime.sim.lockstep import LockstepRig  # noqa: E402
 
 EPISODE = 400     # cycles per episode
+HOME_IF_M = 0.2   # an episode starts by re-homing an unarmed axis displaced further than this
 QUIET = 150       # of which without fuzz: reset, re-arm at rest, track
 MAX_RATE = 30     # fuzz frames per cycle, at most
 OUR_FRAMES = ("sync", "position", "pressure", "valve", "controller_status", "emulator_status")
@@ -125,6 +130,7 @@ class Result:
     emulator_forged_commands_followed_while_controller_safe: int = 0
     emulated_periods_beyond_cycles: int = 0
     controller_frames_rejected: int = 0
+    homings: int = 0
 
     @property
     def frames_per_s(self) -> float:
@@ -319,6 +325,14 @@ class Fuzzer:
             res.episodes += 1
             kind = kinds[(res.episodes - 1) % len(kinds)]
             rate = fixed_rate or r.randint(1, MAX_RATE)
+            axis = rig.plant.axis
+            if abs(axis.y) > HOME_IF_M and not rig.supervisor.armed:
+                # Forged valve commands moved the emulated axis while the
+                # controller held its valve safe (see the figures): put it
+                # back, as an operator would, so the next episode's faults
+                # are its own and not a displaced start.
+                axis.reset()
+                res.homings += 1
             rig.supervisor.request_reset()
             rearmed = False
             for i in range(EPISODE):
@@ -388,7 +402,7 @@ def main(argv=None) -> int:
               "periods beyond the cycles run")
         print(f"emulator valve following a forged valve command: {res.emulator_forged_commands_followed} cycles, "
               f"{res.emulator_forged_commands_followed_while_controller_safe} of them while the controller "
-              "commanded safe (not armed)")
+              f"commanded safe (not armed); the emulated axis re-homed {res.homings} times")
         if res.first_exception:
             print(res.first_exception)
         for u in res.unsafe_examples:
