@@ -99,7 +99,10 @@ ALLOWED = {
     "extended": set(),
     "fd": set(),
     "error": {F.BUS_ERROR, F.BUS_OFF},
-    "garbage": {F.E2E_ERROR_STREAK, F.TRACKING_ERROR, F.SENSOR_TIMEOUT},
+    # A random payload passes CRC-8 one time in 256 and the alive-counter window
+    # about one in five: a value from it may be anything, so out-of-range faults.
+    "garbage": {F.E2E_ERROR_STREAK, F.TRACKING_ERROR, F.SENSOR_TIMEOUT, F.POSITION_OUT_OF_RANGE,
+                F.PRESSURE_OUT_OF_RANGE, F.VELOCITY_OUT_OF_RANGE},
     "wrong_dlc": {F.E2E_ERROR_STREAK, F.TRACKING_ERROR, F.SENSOR_TIMEOUT},
     "replay": {F.E2E_ERROR_STREAK, F.FOREIGN_SENDER, F.TRACKING_ERROR, F.SENSOR_TIMEOUT},
     "sync": {F.TRACKING_ERROR, F.SENSOR_TIMEOUT, F.FOREIGN_SENDER, F.E2E_ERROR_STREAK},
@@ -131,6 +134,9 @@ class Result:
     emulated_periods_beyond_cycles: int = 0
     controller_frames_rejected: int = 0
     homings: int = 0
+    # Frames a node's E2E check accepted that no node of the rig sent, by kind.
+    forged_accepted_by_controller: dict = dataclasses.field(default_factory=dict)
+    forged_accepted_by_emulator: dict = dataclasses.field(default_factory=dict)
 
     @property
     def frames_per_s(self) -> float:
@@ -164,6 +170,8 @@ class Fuzzer:
         self.emu_safe = cfg.emulator.safe_command_v
         self.recorded = collections.deque(maxlen=4096)  # genuine (can_id, data), for replays
         self.genuine_valve = collections.deque(maxlen=4)
+        self.genuine_recent = collections.deque(maxlen=64)  # (can_id, data) the nodes sent lately
+        self.kind = None
         self.result = Result()
         self._spy()
 
@@ -176,6 +184,7 @@ class Fuzzer:
 
         def ctrl(can_id, data, timeout_s=None):
             self.recorded.append((can_id, data))
+            self.genuine_recent.append((can_id, data))
             if can_id == valve_id:
                 cmd, en = valve_codec.decode(data)
                 res.valve_frames_checked += 1
@@ -189,10 +198,24 @@ class Fuzzer:
 
         def emu(can_id, data, timeout_s=None):
             self.recorded.append((can_id, data))
+            self.genuine_recent.append((can_id, data))
             return emu_send(can_id, data, timeout_s)
 
         rig.ctrl_link.send = ctrl
         rig.emu_link.send = emu
+        rig.node.sensors.offer = self._spy_offer(rig.node.sensors.offer, res.forged_accepted_by_controller)
+        rig.emulator.commands.offer = self._spy_offer(rig.emulator.commands.offer, res.forged_accepted_by_emulator)
+
+    def _spy_offer(self, offer, counts):
+        recent = self.genuine_recent
+
+        def spied(can_id, data, t_rx_ns):
+            status = offer(can_id, data, t_rx_ns)
+            if 0 <= status <= 2 and (can_id, data) not in recent and self.kind is not None:
+                counts[self.kind] = counts.get(self.kind, 0) + 1  # accepted, and sent by no node of ours
+            return status
+
+        return spied
 
     def _unsafe(self, what: str) -> None:
         self.result.unsafe += 1
@@ -291,6 +314,7 @@ class Fuzzer:
 
     def step(self, kind: str | None, rate: int) -> None:
         rig, res = self.rig, self.result
+        self.kind = kind
         if kind is not None:
             for _ in range(rate):
                 self.bus.send(self.frame(kind))
@@ -394,8 +418,9 @@ def main(argv=None) -> int:
         print(f"exceptions {res.exceptions}, unsafe commands {res.unsafe} "
               f"({res.valve_frames_checked} controller valve frames checked)")
         for kind in KINDS:
-            print(f"  {kind:<10} {res.frames_by_kind.get(kind, 0):>8} frames, faults latched: "
-                  f"{d['faults_by_kind'].get(kind, {})}")
+            print(f"  {kind:<10} {res.frames_by_kind.get(kind, 0):>8} frames, accepted by E2E (controller/emulator) "
+                  f"{res.forged_accepted_by_controller.get(kind, 0)}/{res.forged_accepted_by_emulator.get(kind, 0)}, "
+                  f"faults latched: {d['faults_by_kind'].get(kind, {})}")
         print(f"unexpected faults: {res.unexpected_faults or 'none'}")
         print(f"emulator: {res.emulator_sync_faults} SYNC faults, {res.emulator_sync_rejected} SYNCs rejected, "
               f"{res.emulator_failsafe_events} fail-safe events, {res.emulated_periods_beyond_cycles} emulated "

@@ -154,3 +154,25 @@ def test_readme_exit_codes_match_the_app_table():
     section = section[: section.index("\n## ")]
     documented = {int(c) for c in re.findall(r"^\| (\d+) \|", section, re.M)}
     assert documented == set(app_exit_codes())
+
+
+def test_a_config_error_in_a_worker_is_one_line_not_a_hang(monkeypatch, capsys):
+    """A ConfigError does not unpickle (two-argument constructor): raised in a pool worker it
+    killed the pool's result thread and `sim` waited for ever."""
+    import runtime.sim.runs as runs
+    from runtime.errors import ConfigError
+
+    def refuse(*_a, **_k):
+        raise ConfigError("loop.command_delay_cycles", "refused in the worker")
+
+    monkeypatch.setattr(runs, "simulate", refuse)  # the workers are forked: they see it
+    old = signal.signal(signal.SIGALRM, lambda *_: pytest.fail("sim hung on a worker's exception"))
+    signal.alarm(60)
+    try:
+        rc = main(["sim", "--controller", "pid,arc", "--case", "1", "--duration-s", "0.05", "--jobs", "2"])
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    assert rc == EXIT_CONFIG
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["arcnn-hil: configuration error: loop.command_delay_cycles: refused in the worker"], err

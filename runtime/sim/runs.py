@@ -6,6 +6,7 @@ import signal
 import sys
 import time
 
+from runtime.errors import ConfigError
 from runtime.sim.direct import RunResult, simulate_direct
 from runtime.sim.lockstep import simulate_over_bus
 
@@ -56,11 +57,36 @@ def _run_in_pool(work, jobs: int):
 
     pool = multiprocessing.get_context().Pool(jobs, initializer=_worker_ignores_sigint)
     try:
-        results = pool.map_async(_run_one, work, chunksize=1).get()  # interruptible wait
+        outcomes = pool.map_async(_run_one_in_worker, work, chunksize=1).get()  # interruptible wait
         pool.close()
     except BaseException:
         pool.terminate()
         raise
     finally:
         pool.join()
+    results = []
+    for ok, value in outcomes:
+        if not ok:
+            kind, *rest = value
+            if kind == "config":
+                raise ConfigError(*rest)
+            raise RuntimeError(f"a run failed in a worker process: {rest[0]}\n{rest[1]}")
+        results.append(value)
     return results
+
+
+def _run_one_in_worker(job):
+    """``(True, result)`` or ``(False, what went wrong)`` in plain data.
+
+    The pool must get every outcome back: an exception that does not
+    unpickle in the parent (ConfigError's two-argument constructor does not)
+    kills the pool's result thread, and the parent would wait for ever.
+    """
+    try:
+        return True, _run_one(job)
+    except ConfigError as exc:
+        return False, ("config", exc.key_path, exc.message)
+    except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it
+        import traceback
+
+        return False, ("error", f"{type(exc).__name__}: {exc}", traceback.format_exc())
