@@ -65,7 +65,8 @@ def _interrupt(cmd, to_group: bool, after_s: float = 2.0):
             p.wait()
 
 
-@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c-to-group", "kill-int-to-main"])
+@pytest.mark.parametrize("to_group", [True, pytest.param(False, marks=pytest.mark.slow)],
+                         ids=["ctrl-c-to-group", "kill-int-to-main"])
 def test_sigint_stops_a_pooled_sim_at_once_with_one_line_and_130(tmp_path, to_group):
     cmd = _sim_cmd(tmp_path, "--jobs", "2", "--case", "1,2")  # 20 s runs: seconds each
     rc, took, err = _interrupt(cmd, to_group)
@@ -76,6 +77,7 @@ def test_sigint_stops_a_pooled_sim_at_once_with_one_line_and_130(tmp_path, to_gr
     assert not _processes_with("marker-sigint.yaml"), "worker processes outlived the interrupted sim"
 
 
+@pytest.mark.slow
 def test_sigint_stops_a_sequential_sim_with_one_line_and_130(tmp_path):
     rc, took, err = _interrupt(_sim_cmd(tmp_path, "--jobs", "1"), to_group=True, after_s=1.5)
     assert rc == EXIT_INTERRUPTED and err.strip().splitlines() == ["arcnn-hil: interrupted"], err
