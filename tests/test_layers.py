@@ -70,10 +70,11 @@ ALLOWED = {
     "plant_emulator": ("plant_emulator", "runtime.frames", "runtime.errors", "drivers"),
     "runtime.node": ("runtime.node", "runtime.control", "runtime.frames", "runtime.errors", "drivers",
                      "runtime.config.sections"),
+    "runtime.record": ("runtime.record", "runtime.errors"),
     "runtime.sim": ("runtime.sim", "runtime.node", "runtime.control", "runtime.frames", "runtime.config",
-                    "runtime.errors", "runtime.app", "plant_emulator", "drivers"),
+                    "runtime.errors", "runtime.app", "plant_emulator", "drivers", "runtime.record"),
     "runtime.rt": ("runtime.rt", "runtime.node", "runtime.control", "runtime.frames", "runtime.config",
-                   "runtime.errors", "runtime.app", "plant_emulator", "drivers"),
+                   "runtime.errors", "runtime.app", "plant_emulator", "drivers", "runtime.record"),
     "runtime.app": ("runtime.config", "runtime.frames", "runtime.errors", "drivers"),
     "runtime.cli": ("runtime",),
     "runtime": (),
@@ -89,8 +90,10 @@ THIRD_PARTY = {
     "runtime.cli": set(),
     "runtime.app": set(),
     "runtime.config": {"yaml"},
+    "runtime.record": {"yaml"},
+    "runtime.record.reader": {"numpy"},
     "drivers": {"can", "yaml"},
-    "runtime.sim": {"numpy", "matplotlib"},
+    "runtime.sim": {"numpy", "matplotlib", "distributed"},  # distributed: `sweep --dask` (optional extra)
     "runtime": set(),
 }
 

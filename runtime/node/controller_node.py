@@ -49,8 +49,9 @@ class PeerWaiter:
         frame = link.recv(0.0)
         if frame is not None:
             return frame
+        clock_ns = self.clock_ns
         for peer in self.peers:
-            peer.service(self.clock_ns())
+            peer.service(clock_ns())
             peer.poll()
         if self.block:
             left = deadline_ns - self.clock_ns()
@@ -74,6 +75,10 @@ class ControllerNode:
         self.sensors = SensorInput(layout, e2e, period_s)
         self.rx_ids = self.sensors.rx_ids
         self.tx = Transmitter(link, layout, ("sync", "valve", "controller_status"))
+        # Looked up once for cycle(): the two senders of every cycle, and a setting that never changes.
+        self._send_sync = self.tx.sender("sync")
+        self._send_valve = self.tx.sender("valve")
+        self._sync_master = cfg.sync_master
         self.status_every = max(1, int(round(cfg.status_period_s / period_s)))
         self.safe_command_v = safe_command_v
         self.t0_ns = 0
@@ -134,40 +139,43 @@ class ControllerNode:
 
     def cycle(self, k: int, t_ns: int) -> float:
         """Run cycle ``k`` scheduled at ``t_ns``; returns the command sent (V). Real-time safe."""
-        tx = self.tx
         sensors = self.sensors
+        link = self.link
+        offer = sensors.offer
         if self.supervisor.reset_pending:
             self.rearm_inputs()
-        if self.cfg.sync_master:
+        sync_master = self._sync_master
+        if sync_master:
             # Frames that missed the previous cycle's deadline belong to an older
             # sample: take them now, so they cannot pass for this cycle's.
-            self.late_frames += self.link.drain(sensors.offer, 16)
-            tx.send("sync", (k & 0xFF,))
+            self.late_frames += link.drain(offer, 16)
+            self._send_sync((k & 0xFF,))
             pos0, prs0 = sensors.position_seq, sensors.pressure_seq
             # A late wake sends SYNC late: the sensors answer SYNC, not the schedule.
-            deadline = min(max(t_ns, self.link.clock_ns()) + self.gather_ns, t_ns + self.gather_cap_ns)
+            deadline = min(max(t_ns, link.clock_ns()) + self.gather_ns, t_ns + self.gather_cap_ns)
         else:
             # Free-running sensors: whatever arrived since the last cycle is new.
             pos0, prs0 = self.seen_seq
             deadline = t_ns + self.gather_ns
-        waiter, link = self.waiter, self.link
+        waiter_recv = self.waiter.recv
         while sensors.position_seq == pos0 or sensors.pressure_seq == prs0:
-            frame = waiter.recv(link, deadline)
+            frame = waiter_recv(link, deadline)
             if frame is None:
                 self.missing_frames += 1
                 break
-            sensors.offer(*frame)
+            offer(*frame)
         else:
             # Both arrived: take whatever else is already queued, so the newest
             # sample is used and a backlog shows itself in this cycle.
-            self.link.drain(sensors.offer, 16)
-        if not self.cfg.sync_master:
-            self.late_frames += self.link.drain(sensors.offer, 16)  # keep only the newest
-        self.seen_seq = (sensors.position_seq, sensors.pressure_seq)
-        new_data = sensors.position_seq != pos0 and sensors.pressure_seq != prs0
+            link.drain(offer, 16)
+        if not sync_master:
+            self.late_frames += link.drain(offer, 16)  # keep only the newest
+        pos1, prs1 = sensors.position_seq, sensors.pressure_seq
+        self.seen_seq = (pos1, prs1)
+        new_data = pos1 != pos0 and prs1 != prs0
         # New samples from a backlog (after a stall, in a burst) are not live:
         # not stepped on; the controller sees a gap when live data returns.
-        fresh_data = new_data and sensors.live(self.link.clock_ns())
+        fresh_data = new_data and sensors.live(link.clock_ns())
         if new_data and not fresh_data:
             self.backlog_cycles += 1
         sup = self.supervisor
@@ -184,20 +192,20 @@ class ControllerNode:
                 if gap > 0:
                     self.gaps += 1
                     ctrl.notice_gap(gap)
-                u = ctrl.step(t, sensors.position_m, sensors.velocity_m_s, sensors.p1_pa, sensors.p2_pa)
+                y = sensors.position_m
+                u = ctrl.step(t, y, sensors.velocity_m_s, sensors.p1_pa, sensors.p2_pa)
                 self.last_stepped_ns = t_ns
-                self.tracking_error_m = sensors.position_m - ctrl.controller.reference_position
+                self.tracking_error_m = y - ctrl.controller.reference_position
             else:
                 # No new sample this cycle: hold the last command (the supervisor
                 # times the sensors out if this goes on) and treat it as a gap.
                 u = self.command_v
             if not sup.check_output(u, self.tracking_error_m):
                 u = self.safe_command_v
-        armed = sup.armed
         self.command_v = u
-        tx.send("valve", (u, 1.0 if armed else 0.0))
-        self.cycles += 1
-        if self.cycles % self.status_every == 0:
+        self._send_valve((u, 1.0 if sup.armed else 0.0))
+        self.cycles = cycles = self.cycles + 1
+        if cycles % self.status_every == 0:
             self.send_status()
         return u
 
