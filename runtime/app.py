@@ -86,7 +86,7 @@ def check_layout_and_bus(cfg, args=None):
     ``check-config`` and every subcommand, before any bus is opened.
     """
     from drivers import BusLoadError, LayoutError
-    from drivers.bus import check_bus_load
+    from drivers.busload import check_bus_load  # no python-can: check-config stays light
     from runtime.frames import frame_rates, layout_for
 
     try:
