@@ -65,6 +65,7 @@ def test_each_controller_needs_its_own_limit(tmp_path, controller):
 def test_arc_with_its_own_section_needs_a_limit_too(tmp_path):
     data = yaml.safe_load((CONFIGS / "emulated-rig.yaml").read_text())
     data["controllers"]["arc_from_arcnn"] = False
+    data["controllers"]["arc"] = {"k1": 100.0}  # its own section, without a valve limit
     with pytest.raises(ConfigError) as info:
         load_config(write(tmp_path, data))
     assert info.value.key_path == "controllers.arc.valve_limit_v"

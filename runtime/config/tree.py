@@ -34,7 +34,6 @@ from runtime.config.sections import ControllerNodeConfig, LoopConfig
 from runtime.config.yamlsafe import apply_sets, read_config_mapping
 from runtime.control.arcnn import ArcnnConfig
 from runtime.control.model import NominalModel
-from runtime.control.network import NetworkConfig
 from runtime.control.registry import REGISTRY
 from runtime.control.supervisor import SupervisorConfig
 from runtime.control.trajectories import TrajectoryConfig, reference_bounds
@@ -79,21 +78,52 @@ class SimConfig:
             fail("steady_start_s", f"must be below duration_s = {self.duration_s}")
 
 
+@dataclass(frozen=True)
+class RobustnessConfig:
+    """What ``arcnn-hil robustness`` expects of this configuration (read by nothing else).
+
+    ``paper``: every ARCNN row within the paper's figure; ``bounded``: the
+    loop must only stay stable and bounded (steady maximum error at most
+    ``bounded_error_m``), for rows that tell the controller something wrong
+    on purpose (a latency off by one cycle).  ``note`` is printed with the row.
+    """
+
+    expect: str = field(default="paper", metadata={"choices": ("paper", "bounded")})
+    bounded_error_m: float = field(default=5e-3, metadata={"range_open": (0.0, 1.0)})
+    note: str = ""
+
+
 def _arc_effective(self) -> ArcnnConfig:
     """ARC's settings: ARCNN's minus the network when ``arc_from_arcnn``, else its own section."""
     if self.arc_from_arcnn:
-        return dataclasses.replace(self.arcnn, network=NetworkConfig(channel="none"))
+        return self.arcnn.without_network()
     return self.arc
 
 
 #: The registered controllers' names (runtime.control.registry), for the floors above.
 CONTROLLER_NAMES: tuple[str, ...] = tuple(REGISTRY)
 
+
+def _controllers_post_init(self) -> None:
+    # ARC's own section is read only when it is not derived from ARCNN's: refuse it otherwise.
+    if self.arc_from_arcnn and self.arc is not None:
+        fail("arc", "is ignored while arc_from_arcnn is true (ARC = arcnn without its network); "
+             "remove it or set arc_from_arcnn: false")
+    if not self.arc_from_arcnn and self.arc is None:
+        fail("arc", "is required when arc_from_arcnn is false")
+
+
+def _section(name, spec):
+    if name == "arc":  # optional: see _controllers_post_init
+        return (name, ArcnnConfig | None, field(default=None))
+    return (name, spec.config_type, field(default_factory=spec.config_type))
+
+
 # One section per registered controller (runtime.control.registry), plus the
 # velocity source they share and ARC's link to ARCNN.
 ControllersConfig = dataclasses.make_dataclass(
     "ControllersConfig",
-    [(name, spec.config_type, field(default_factory=spec.config_type)) for name, spec in REGISTRY.items()]
+    [_section(name, spec) for name, spec in REGISTRY.items()]
     + [("arc_from_arcnn", bool, field(default=True)),
        # The paper's idealised loop has no valve limit; every other file must
        # give each controller's valve_limit_v (validate_whole).  Refused by
@@ -101,9 +131,9 @@ ControllersConfig = dataclasses.make_dataclass(
        ("valve_unlimited", bool, field(default=False)),
        ("velocity", VelocityConfig, field(default_factory=VelocityConfig))],
     frozen=True,
-    namespace={"arc_effective": _arc_effective,
+    namespace={"arc_effective": _arc_effective, "__post_init__": _controllers_post_init,
                "__doc__": "Every registered controller's section; ``arc_from_arcnn`` makes ARC = ARCNN "
-                          "minus its network.", "__module__": __name__},
+                          "minus its network (and then ``arc`` is refused).", "__module__": __name__},
 )
 
 
@@ -123,6 +153,7 @@ class Config:
     emulator: EmulatorConfig = EmulatorConfig()
     node: ControllerNodeConfig = ControllerNodeConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    robustness: RobustnessConfig = RobustnessConfig()
     source_path: str = ""
 
     def __post_init__(self) -> None:

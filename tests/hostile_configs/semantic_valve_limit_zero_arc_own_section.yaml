@@ -2,3 +2,4 @@
 extends: ../../configs/emulated-rig.yaml
 controllers:
   arc_from_arcnn: false
+  arc: {k1: 100.0}
