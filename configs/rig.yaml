@@ -36,32 +36,46 @@ model:
   flow_gain: 4.0e-8
   supply_pressure_pa: 7.0e6
   return_pressure_pa: 0.0
+  # SET: what the controller is told about the loop (docs/controller.md §6):
+  # the valve's spool, how old a sample is, when a command acts.
+  spool_order: none
+  sensor_latency_cycles: 0
+  command_delay_cycles: 1
 controllers:
-  # ARC = this ARCNN with the network removed.
+  # The rig ARCNN of configs/emulated-rig.yaml; ARC = it without the network.
   arc_from_arcnn: true
   arcnn:
-    k1: 250.0
-    k2: 400.0
-    k3: 50.0
-    theta_min: [60.0, -20.0, -50.0, 4.0e-12]
-    theta_max: [100.0, 20.0, 50.0, 10.0e-12]
-    theta_init: [60.0, 0.0, 0.0, 4.0e-12]
-    # The paper's direct adaptation diverges in the loop a CAN rig closes
-    # (spec §5): `control` refuses it.
-    adaptation: indirect
-    estimator_filter_rad_s: 30.0
-    estimator_force_gain: [100.0, 100.0, 100.0]
-    estimator_memory_s: 5.0
-    estimator_valve_gain_p0: 1.0
-    estimator_leakage_p0: 1.0
-    estimator_network_gain: 10.0
-    estimator_network_leakage: 0.1
-    valve_gain_adaptation: true
+    k1: 100.0
+    k2: 2000.0
+    k3: 250.0
+    theta_min: [0.0, 0.0, -500.0, 0.0]
+    theta_max: [800.0, 100.0, 500.0, 7.0e-11]
+    theta_init: [60.0, 5.0, 0.0, 4.0e-12]
+    valve_gain_estimate: true
     valve_gain_init: 1.0
     valve_gain_min: 0.2
     valve_gain_max: 2.0
     # SET: the valve's input range (V).  Required: 0 would mean no limit.
     valve_limit_v: 10.0
+    force_loop_phase_margin_deg: 35.0
+    # The paper's direct adaptation diverges in the loop a CAN rig closes
+    # (spec §5): `control` refuses it.
+    adaptation: indirect
+    indirect:
+      filter_rad_s: 30.0
+      memory_s: 5.0
+      estimate_mass: true
+      mass_range: [0.25, 4.0]
+      mass_p0: 100.0
+      force_p0: [100.0, 100.0, 100.0]
+      valve_gain_p0: 1.0
+      leakage_p0: 100.0
+      network_gain: 10.0
+      network_leakage: 0.1
+      network_normalisation: 1.0
+      network_dead_zone_v: 0.0
+      predict: latency
+      pressure_observer_gain: 0.2
     network:
       channel: input
       input_scale: [1.0, 1.0]
@@ -71,8 +85,10 @@ controllers:
       weight_min: -2.5
       weight_max: 2.5
   pid:
-    kp: 200.0
-    kd: 50.0
+    kp: 30.0
+    ki: 0.0
+    kd: 10.0
+    velocity_feedforward_v_per_m_s: 2.67
     # SET: as above.
     valve_limit_v: 10.0
   velocity:

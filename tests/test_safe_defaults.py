@@ -86,6 +86,7 @@ def test_control_refuses_the_papers_direct_adaptation(tmp_path, capsys):
     """The default ArcnnConfig is the paper's direct law, which diverges on a rig."""
     data = yaml.safe_load((CONFIGS / "emulated-rig.yaml").read_text())
     data["controllers"]["arcnn"]["adaptation"] = "direct"
+    data["controllers"]["arcnn"]["indirect"] = None
     data["controllers"]["arcnn"]["network"] = {"channel": "none"}
     path = write(tmp_path, data)
     assert main(["control", "--config", path, "--duration-s", "0.05"]) == EXIT_CONFIG
@@ -101,7 +102,7 @@ def test_the_rig_template_is_a_cautious_real_rig():
     assert (cfg.bus.interface, cfg.bus.channel) == ("socketcan", "can0")
     assert not cfg.supervisor.auto_enable
     arcnn = cfg.controllers.arcnn
-    assert arcnn.adaptation == "indirect" and arcnn.network.channel == "input" and arcnn.valve_gain_adaptation
+    assert arcnn.adaptation == "indirect" and arcnn.network.channel == "input" and arcnn.valve_gain_estimate
     assert not cfg.controllers.valve_unlimited
     assert all(0.0 < v <= cfg.plant.valve_input_limit_v for v in valve_limits(cfg).values())
     x, v, a = reference_bounds(cfg.trajectory)

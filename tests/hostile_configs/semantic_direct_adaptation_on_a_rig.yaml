@@ -3,4 +3,5 @@ extends: ../../configs/emulated-rig.yaml
 controllers:
   arcnn:
     adaptation: direct
+    indirect: null
     network: {channel: none}
