@@ -1,9 +1,10 @@
 """Frame fuzz through BOTH nodes in lockstep: hostile bus traffic never makes an unsafe command.
 
-    python3 benchmarks/fuzz_frames.py [--frames 1000000] [--seed 1] [--json]
+    python3 benchmarks/fuzz_frames.py [--frames 1000000] [--seed 1] [--interface virtual] [--json]
 
 The lockstep rig of configs/emulated-rig.yaml (1 kHz, the rig ARCNN, the
-rig's supervisor limits) runs in episodes of ``EPISODE`` cycles: the first
+rig's supervisor limits; its in-process python-can interface, ``arcnn_inproc``
+or ``virtual`` with ``--interface``) runs in episodes of ``EPISODE`` cycles: the first
 ``QUIET`` cycles carry no fuzz (a latched fault is reset, as an operator
 would, and the rig re-arms at rest), the rest carry one kind of hostile
 traffic at a random rate (1 to ``MAX_RATE`` frames a cycle), injected as
@@ -402,13 +403,18 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=1_000_000)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--interface", default=None, choices=("arcnn_inproc", "virtual"),
+                   help="the lockstep's in-process python-can interface (default: the config's)")
     args = p.parse_args(argv)
+    cfg = load_config()
+    if args.interface:
+        cfg = dataclasses.replace(cfg, bus=dataclasses.replace(cfg.bus, in_process_interface=args.interface))
 
     def progress(res):
         print(f"  {res.frames:>9} frames, {res.cycles} cycles, {res.frames_per_s if res.wall_s else 0:.0f}",
               file=sys.stderr)
 
-    res = fuzz(args.frames, args.seed, progress=None if args.json else progress)
+    res = fuzz(args.frames, args.seed, cfg=cfg, progress=None if args.json else progress)
     d = res.as_dict()
     if args.json:
         print(json.dumps(d, indent=2))

@@ -232,7 +232,8 @@ def test_re_arming_after_a_fault_waits_for_rest_and_has_no_transient(rig_cfg):
     """Lockstep: fault at 0.8 m/s, reset at once; the re-arm waits until the axis stopped.
 
     Before the fix it re-armed 9 cycles later at 0.80 m/s and the tracking
-    error reached 18.8 mm in the next second (1.2 mm with the fix)."""
+    error reached 17.7 mm in the next second (0.8 mm with the fix, 87 cycles
+    after the reset at -1.5 mm/s)."""
     from runtime.sim.lockstep import LockstepRig, sim_supervisor_config
 
     sup_cfg = dataclasses.replace(sim_supervisor_config(rig_cfg), arm_after_valid_cycles=10)
