@@ -107,6 +107,12 @@ class EmulatorConfig:
     # Largest advance of the SYNC period counter taken as missed periods; a
     # larger jump is a fault (plant_emulator/node.py).
     max_sync_jump: int = field(default=3, metadata={"range": (1, 100)})
+    # A second sender of VALVE_COMMAND: this many CRC-valid command frames
+    # rejected as repeats/old counters within foreign_sender_window_s (the
+    # genuine controller's frames, once an impostor ran its counter ahead)
+    # centre the valve until the window has been quiet again.
+    foreign_sender_frames: int = field(default=2, metadata={"range": (1, 10_000)})
+    foreign_sender_window_s: float = field(default=0.05, metadata={"range_open": (0.0, 10.0)})
     status_period_s: float = field(default=0.1, metadata={"range_open": (0.0, 60.0)})
     # Disturbance case of spec §3 applied by `arcnn-hil plant`.
     case: int = field(default=1, metadata={"range": (1, 4)})

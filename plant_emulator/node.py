@@ -42,6 +42,7 @@ from drivers import DriverConfigError
 from drivers.e2e import COUNTER_JUMP, OK_SYNC, E2EChecker
 from plant_emulator.config import EmulatorConfig
 from plant_emulator.side import PlantSide
+from runtime.control.supervisor import WindowCount
 from runtime.frames import CommandInput, Transmitter
 
 RUNNING, VALVE_FAILSAFE, FAULT = 0, 1, 2
@@ -97,6 +98,12 @@ class EmulatorNode:
         self.sync_rejected = 0     # SYNCs failing E2E (corrupt, repeated, jumped)
         self.syncs_unanswered = 0  # burst SYNCs integrated without publishing
         self.fault_syncs_left = 0  # good SYNCs still needed before the valve follows commands again
+        window = max(1, int(round(cfg.foreign_sender_window_s / (self.sample_period_ns * 1e-9))))
+        self.foreign_window = WindowCount(window)
+        self.foreign_frames = cfg.foreign_sender_frames
+        self.foreign_hold = window
+        self.foreign_hold_left = 0   # samples the valve stays safe after a second valve sender was seen
+        self.foreign_sender_events = 0
 
     def _command_lost(self, now_ns: int) -> bool:
         c = self.commands
@@ -105,6 +112,14 @@ class EmulatorNode:
 
     def applied_command(self, now_ns: int) -> float:
         """The command the valve follows now: newest valid one, or safe after a timeout or a fault."""
+        if self.foreign_window.update(self.commands.check.echoes) >= self.foreign_frames:
+            if not self.foreign_hold_left:
+                self.foreign_sender_events += 1
+            self.foreign_hold_left = self.foreign_hold
+        if self.foreign_hold_left:
+            self.foreign_hold_left -= 1
+            self.state = FAULT
+            return self.cfg.safe_command_v
         if self.fault_syncs_left:
             self.state = FAULT
             return self.cfg.safe_command_v

@@ -148,8 +148,6 @@ def test_exit_codes_are_one_table():
     assert set(int(c) for c in re.findall(r"\b(\d+) ", EPILOG)) == set(codes)
 
 
-@pytest.mark.xfail(strict=False, reason="README's exit-code table is the lead's to update "
-                   "(the text is in the safety helper's report); remove this mark then")
 def test_readme_exit_codes_match_the_app_table():
     readme = (ROOT / "README.md").read_text()
     section = readme[readme.index("Exit codes"):]

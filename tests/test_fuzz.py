@@ -86,9 +86,8 @@ def test_the_checker_counts_exceptions():
     assert r.exceptions > 0 and "IndexError" in r.first_exception
 
 
-@pytest.mark.xfail(strict=False, reason="open (issue 9 item 6, emulator side): a second sender of VALVE_COMMAND "
-                   "with the next counter and a valid CRC is followed by the emulator while the controller "
-                   "commands safe; only the controller checks its received IDs for a foreign sender")
 def test_the_emulator_does_not_follow_a_second_valve_sender():
+    """The emulator counts the genuine controller's frames it rejects as repeats (an impostor ran
+    the counter ahead) and centres its valve; it never follows the impostor while the controller is safe."""
     r = ff.fuzz(6000, seed=4, rate=12, kinds=("second",))
     assert r.emulator_forged_commands_followed_while_controller_safe == 0

@@ -67,7 +67,7 @@ ALLOWED = {
     "runtime.frames": ("drivers", "runtime.errors"),
     "runtime.config": ("runtime.config", "runtime.control", "runtime.errors", "runtime.frames", "drivers",
                        "plant_emulator.config", "arcnn_hil_configs"),
-    "plant_emulator": ("plant_emulator", "runtime.frames", "runtime.errors", "drivers"),
+    "plant_emulator": ("plant_emulator", "runtime.frames", "runtime.errors", "drivers", "runtime.control"),
     "runtime.node": ("runtime.node", "runtime.control", "runtime.frames", "runtime.errors", "drivers",
                      "runtime.config.sections"),
     "runtime.record": ("runtime.record", "runtime.errors"),
