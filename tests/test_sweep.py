@@ -133,7 +133,19 @@ def comparable(out):
     return {k: out[k] for k in ("spec", "runs", "summary")}
 
 
-def test_dask_local_cluster_gives_the_process_pool_results():
+@pytest.fixture
+def environment_restored():
+    """distributed's nanny sets MALLOC_TRIM_THRESHOLD_ & co. in this process's environment; a real-time
+    test after it would inherit them (malloc trimming under mlockall costs thousands of missed deadlines)."""
+    import os
+
+    saved = dict(os.environ)
+    yield
+    os.environ.clear()
+    os.environ.update(saved)
+
+
+def test_dask_local_cluster_gives_the_process_pool_results(environment_restored):
     distributed = pytest.importorskip("distributed", reason="the 'dask' extra is not installed")
     spec = spec_of(SMALL)
     pool = sw.sweep(spec, jobs=2)
