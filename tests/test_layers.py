@@ -157,3 +157,12 @@ def test_the_walk_sees_a_forbidden_import(tmp_path):
     path.write_text("import math\ndef f():\n    import can\n    from runtime.sim import direct\n")
     names = imports_of(path, "runtime.control.bad")
     assert "can" in names and "runtime.sim" in names
+
+
+def test_every_package_is_shipped():
+    """A non-editable install (the README's first command) ships exactly the packages listed in pyproject."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(ROOT).parts) for top in PACKAGES[:3] for p in (ROOT / top).rglob("__init__.py")}
+    assert found <= listed, f"not shipped by `pip install .`: {sorted(found - listed)}"
