@@ -29,6 +29,7 @@ def drain(sock, deadline):
     return msgs
 
 
+@pytest.mark.slow  # a few seconds of real time; runs in the README's slow pass
 def test_run_speaks_sd_notify_and_exits_cleanly(notify_socket):
     path, sock = notify_socket
     env = dict(os.environ, NOTIFY_SOCKET=path, WATCHDOG_USEC="2000000", WATCHDOG_PID=str(0))

@@ -179,6 +179,7 @@ def _period_s(cfg_path: str) -> float:
 
 
 # ------------------------------------------------------------------ udp_multicast in a netns
+@pytest.mark.slow  # a few seconds of real time; runs in the README's slow pass
 def test_plant_and_control_processes_over_udp_multicast(namespace, tmp_path):
     cfg = write_config(tmp_path, {"interface": "udp_multicast", "channel": GROUP})
     # Plant first, the controller a little later: it then finds sensor data at once.
