@@ -26,6 +26,7 @@ import os
 import time
 
 from drivers.bus import open_link
+from drivers.link import FakeLink
 from plant_emulator.node import build_emulator
 from runtime.control.supervisor import Supervisor
 from runtime.errors import ConfigError
@@ -61,7 +62,9 @@ class LockstepRig:
     """Both nodes on a fresh in-process channel, with a simulated clock."""
 
     def __init__(self, cfg, controller_name: str, case: int, supervisor_cfg=None,
-                 emulator_cfg=None):
+                 emulator_cfg=None, fake_links: bool = False):
+        """``fake_links``: join the nodes with :class:`drivers.link.FakeLink` instead of a
+        python-can bus (the nodes cannot tell; tests show the same bits)."""
         if cfg.loop.command_delay_cycles < 1:
             raise ConfigError("loop.command_delay_cycles",
                               "the bus gives at least one cycle of delay; use --direct for 0")
@@ -73,12 +76,17 @@ class LockstepRig:
         bus_cfg = cfg.bus.in_process(channel)
         self.control = ControlSide(cfg, controller_name)
         emu_cfg = emulator_cfg or dataclasses.replace(cfg.emulator, mode="sync")
-        self.emu_link = open_link(bus_cfg, rx_ids=emulator_rx_ids(layout), clock_ns=self.clock.now_ns)
+        if fake_links:
+            self.emu_link, self.ctrl_link = FakeLink.pair(self.clock.now_ns, emulator_rx_ids(layout),
+                                                          controller_rx_ids(layout))
+        else:
+            self.emu_link = open_link(bus_cfg, rx_ids=emulator_rx_ids(layout), clock_ns=self.clock.now_ns)
         self.emulator = build_emulator(cfg, case, self.emu_link, layout, clock_ns=self.clock.now_ns,
                                        emulator_cfg=emu_cfg)
         self.plant = self.emulator.plant
         self.supervisor = Supervisor(supervisor_cfg or sim_supervisor_config(cfg), cfg.loop.period_s)
-        self.ctrl_link = open_link(bus_cfg, rx_ids=controller_rx_ids(layout), clock_ns=self.clock.now_ns)
+        if not fake_links:
+            self.ctrl_link = open_link(bus_cfg, rx_ids=controller_rx_ids(layout), clock_ns=self.clock.now_ns)
         self.waiter = PeerWaiter([self.emulator], self.clock.now_ns, block=False)
         self.node = ControllerNode(self.control, self.ctrl_link, layout, cfg.node, cfg.loop.period_s,
                                    self.supervisor, self.waiter, e2e=cfg.e2e,
