@@ -24,10 +24,10 @@ Configuration: configs/emulated-rig.yaml with, for every rate,
 and for 2 kHz in addition
 
 * ``loop.period_s: 5e-4``;
-* ``bus.bus_load_limit_pct: 90``: runtime.rt.daemon.frame_rates counts SYNC,
+* ``bus.bus_load_limit_pct: 95``: runtime.frames.frame_rates counts SYNC,
   POSITION, PRESSURE and VALVE at the loop rate; worst-case classic-CAN load
   at 1 Mbit/s (the highest bitrate BusConfig allows; CAN FD is not modelled)
-  is 43.3 % at 1 kHz and 86.3 % at 2 kHz, over the 60 % default limit, so
+  is 45.3 % at 1 kHz and 90.3 % at 2 kHz (SYNC carries E2E), over the 60 % default limit, so
   `control` and `plant` would exit 3 (bus) at start-up;
 * unchanged, checked: ``loop.spin_margin_s`` 2e-4 < 5e-4;
   ``loop.stall_fault_s`` 0.5 >= 2 periods; status frames stay at 0.1 s
@@ -71,8 +71,8 @@ def config_for(rate_hz: int, rig_sensor_timeout: bool, gather: float | None,
     if rate_hz != 1000:
         changes.append(f"loop.period_s {period:g}")
     if rate_hz > 1000:
-        data["bus"]["bus_load_limit_pct"] = 90.0
-        changes.append("bus.bus_load_limit_pct 90")
+        data["bus"]["bus_load_limit_pct"] = 95.0
+        changes.append("bus.bus_load_limit_pct 95")
     return data, changes
 
 
