@@ -111,6 +111,8 @@ from typing import Any, NamedTuple
 
 import can
 
+from runtime.threads import WriterHandshake
+
 __all__ = [
     "FORMATS",
     "DEFAULT_FORMAT",
@@ -279,10 +281,7 @@ class CanRecorder:
         else:
             self._fh = open(self.path, "w", encoding="ascii", newline="\n", buffering=_FILE_BUFFER)  # noqa: SIM115
         self._writer: can.io.generic.MessageWriter | None = None
-        self._stop = threading.Event()
-        self._wake = threading.Event()  # set by stop and flush requests: no waiting for the poll
-        self._flush_request = threading.Event()
-        self._flush_done = threading.Event()
+        self._handshake = WriterHandshake()
         self._thread = threading.Thread(target=self._run, name=f"canlog-{self.path.name}", daemon=True)
         self._link = None
         if start:
@@ -392,12 +391,10 @@ class CanRecorder:
         last_fsync = mono()
         try:
             while True:
-                self._wake.wait(self.poll_s)
-                self._wake.clear()
-                stopping = self._stop.is_set()
+                stopping = self._handshake.wait(self.poll_s)
                 self._drain()
                 now = mono()
-                requested = self._flush_request.is_set()
+                requested = self._handshake.flush_requested()
                 if stopping:
                     break
                 if requested or now >= next_flush:
@@ -407,13 +404,12 @@ class CanRecorder:
                         last_fsync = now
                     next_flush = now + self.flush_interval_s
                     if requested:
-                        self._flush_request.clear()
-                        self._flush_done.set()
+                        self._handshake.flush_served()
         except BaseException as exc:  # noqa: BLE001 - stored for check(); the loop must not see it
             self.error = exc
             self._cap = -1  # every later put() counts as dropped
         finally:
-            self._flush_done.set()
+            self._handshake.release()
 
     # -- control (not the loop path) ----------------------------------------------------
 
@@ -421,10 +417,7 @@ class CanRecorder:
         """Ask the writer thread to write and flush what is in the ring now; wait for it."""
         if not self._thread.is_alive():
             return False
-        self._flush_done.clear()
-        self._flush_request.set()
-        self._wake.set()
-        return self._flush_done.wait(timeout_s) and self.error is None
+        return self._handshake.request_flush(timeout_s) and self.error is None
 
     def check(self) -> None:
         """Re-raise the writer thread's exception, if it stopped on one."""
@@ -438,8 +431,7 @@ class CanRecorder:
         self.detach()
         self.closed = True
         if self._thread.is_alive():
-            self._stop.set()
-            self._wake.set()
+            self._handshake.stop()
             self._thread.join(timeout_s)
             if self._thread.is_alive():
                 self.error = self.error or TimeoutError(f"writer thread still busy after {timeout_s} s")

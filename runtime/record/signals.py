@@ -90,6 +90,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from runtime.threads import WriterHandshake
+
 __all__ = [
     "SignalWriter",
     "DTYPES",
@@ -257,10 +259,7 @@ class SignalWriter:
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
         first = _stored_xz(self._npy_header(0))
         self._write(first)
-        self._stop = threading.Event()
-        self._wake = threading.Event()  # set by stop and flush requests: no waiting for the poll
-        self._flush_request = threading.Event()
-        self._flush_done = threading.Event()
+        self._handshake = WriterHandshake()
         self._thread = threading.Thread(target=self._run, name=f"signals-{self.path.name}", daemon=True)
         if start:
             self._thread.start()
@@ -369,11 +368,9 @@ class SignalWriter:
         last_fsync = mono()
         try:
             while True:
-                self._wake.wait(self.poll_s)
-                self._wake.clear()
-                stopping = self._stop.is_set()
+                stopping = self._handshake.wait(self.poll_s)
                 now = mono()
-                requested = self._flush_request.is_set()
+                requested = self._handshake.flush_requested()
                 if stopping:
                     break
                 if requested or now >= next_flush or self._head - self._tail >= self.max_block_rows:
@@ -384,13 +381,12 @@ class SignalWriter:
                         self.fsyncs += 1
                         last_fsync = now
                     if requested:
-                        self._flush_request.clear()
-                        self._flush_done.set()
+                        self._handshake.flush_served()
         except BaseException as exc:  # noqa: BLE001 - stored for check(); the loop must not see it
             self.error = exc
             self._cap = -1  # every later put() counts as dropped
         finally:
-            self._flush_done.set()
+            self._handshake.release()
 
     # -- control (not the loop path) ----------------------------------------------------
 
@@ -398,10 +394,7 @@ class SignalWriter:
         """Ask the writer thread to write what is in the ring now; wait for it."""
         if not self._thread.is_alive():
             return False
-        self._flush_done.clear()
-        self._flush_request.set()
-        self._wake.set()
-        return self._flush_done.wait(timeout_s) and self.error is None
+        return self._handshake.request_flush(timeout_s) and self.error is None
 
     def check(self) -> None:
         if self.error is not None:
@@ -413,8 +406,7 @@ class SignalWriter:
             return self.stats()
         self.closed = True
         if self._thread.is_alive():
-            self._stop.set()
-            self._wake.set()
+            self._handshake.stop()
             self._thread.join(timeout_s)
             if self._thread.is_alive():
                 self.error = self.error or TimeoutError(f"writer thread still busy after {timeout_s} s")
