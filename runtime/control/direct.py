@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 from runtime.control.shaping import loop_gain_scale
-from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel
+from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel, assign_geometry
 from runtime.control.network import RbfNetwork
 from runtime.control.trajectories import Reference
 from runtime.control.valve import SpoolModel, g3_of
@@ -39,11 +39,7 @@ class DirectArcnn:
         self.reference = reference
         self.ts = period_s
         self.m = model.mass_kg
-        self.a1, self.a2 = model.area1_m2, model.area2_m2
-        self.v01, self.v02 = model.chamber1_dead_volume_m3, model.chamber2_dead_volume_m3
-        self.be = model.bulk_modulus_pa
-        self.ps, self.pr = model.supply_pressure_pa, model.return_pressure_pa
-        self.g = model.flow_gain
+        assign_geometry(self, model)
         net = cfg.network
         self.net_channel = net.channel
         self.net = RbfNetwork(net) if net.channel == "force" else None

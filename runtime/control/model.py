@@ -69,3 +69,13 @@ class NominalModel:
         if self.command_delay_cycles is not None:
             return self.command_delay_cycles
         return loop_delay_cycles
+
+
+def assign_geometry(ctrl, model: NominalModel) -> None:
+    """The nominal constants both ARC/ARCNN designs read, as plain attributes of ``ctrl`` (read once,
+    at construction, so that ``step`` never looks into the config)."""
+    ctrl.a1, ctrl.a2 = model.area1_m2, model.area2_m2
+    ctrl.v01, ctrl.v02 = model.chamber1_dead_volume_m3, model.chamber2_dead_volume_m3
+    ctrl.be = model.bulk_modulus_pa
+    ctrl.ps, ctrl.pr = model.supply_pressure_pa, model.return_pressure_pa
+    ctrl.g = model.flow_gain
