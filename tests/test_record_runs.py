@@ -19,6 +19,7 @@ from drivers.canlog import read_frames
 from runtime.config.tree import load_config
 from runtime.errors import ConfigError
 from runtime.frames import layout_for
+from runtime.node.recorder import TRUTH_BITS
 from runtime.record.reader import read_records
 from runtime.rt.recording import LoopRecording, records_base
 from runtime.sim.record import Record, find_records
@@ -283,8 +284,12 @@ def test_sim_out_writes_one_record_per_run(tmp_path, rig_cfg):
         # The record's metrics are the run's (`sim --json`), its truth the run's signal table.
         assert rec.summary["steady_max_error_m"] == res.metrics["steady_max_error_m"]
         assert np.array_equal(rec.column("command_v"), res.column("command_v"))
-        # (float32 differences: 7 digits)
-        assert np.allclose(rec.column("true_error_m"), res.column("error_m"), rtol=1e-6, atol=1e-15)
+        # error_m in float32 (7 digits), the sensor error to TRUTH_BITS significant bits
+        true_e, e = rec.column("true_error_m"), res.column("error_m")
+        se = np.abs(rec.column("sensor_error_m"))
+        bound = 2.0 ** -23 * (np.abs(e) + se) + 2.0 ** -TRUTH_BITS * se + 1e-300
+        assert np.all(np.abs(true_e - e) <= bound), np.max(np.abs(true_e - e) / bound)
+        assert not np.array_equal(true_e, e)  # the sensor error is there (1 µm steps, noise)
         assert rec.summary["record_files"]["signals"]["dropped"] == 0
         assert rec.summary["record_files"]["can"]["dropped"] == 0
         frames = rec.frames().frames

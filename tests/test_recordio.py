@@ -1,7 +1,6 @@
 """Signal log (runtime/record/signals.py, reader.py): round trip, numpy one-liner, size, bounded ring, SIGKILL; summary.json."""
 from __future__ import annotations
 
-import csv
 import json
 import lzma
 import math
@@ -113,47 +112,36 @@ def test_torn_last_stream_is_dropped(tmp_path):
 # Size against today's CSV
 
 
-def old_csv(path: Path, columns, rows) -> int:
-    """What `sim --out` writes today (runtime/report.write_signals): '%.9g', csv module."""
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(columns)
-        for row in rows:
-            w.writerow([f"{x:.9g}" for x in row])
-    return path.stat().st_size
-
-
-@pytest.fixture(scope="module")
-def sim_runs(rig_cfg):
+# The record `sim --out` writes for a run, against the CSV it wrote for the same run before
+# run records (runtime.sim.report.write_signals: '%.9g').  PID case 1 is the worst of the 12
+# runs (0.228-0.24: PID's CSV has the fewest columns), ARCNN case 1 typical (~0.20);
+# `python3 benchmarks/bench_record_loop.py --sizes` measures all 12.
+@pytest.mark.parametrize("run", [("pid", 1), ("arcnn", 1)])
+def test_record_at_most_a_quarter_of_the_csv(tmp_path, rig_cfg, run):
+    from conftest import replace_path
+    from runtime.sim.record import Record
+    from runtime.sim.report import write_signals
     from runtime.sim.runs import simulate
 
-    runs = {(c, k): simulate(rig_cfg, c, k, "direct") for c, k in (("arcnn", 1), ("pid", 3))}
-    return {key: (tuple(r.columns), r.signals) for key, r in runs.items()}
-
-
-# t and position float64, the rest float32 -- the wiring's choice (runtime/record/signals.py doc)
-def sim_dtypes(columns):
-    return {c: ("f8" if c in ("t", "position_m") else "f4") for c in columns}
-
-
-# typical (measured 0.166), and the worst of the 12 runs (0.239: PID's CSV has fewer, shorter columns)
-@pytest.mark.parametrize("run", [("arcnn", 1), ("pid", 3)])
-def test_size_at_most_a_quarter_of_the_csv(tmp_path, sim_runs, run):
-    columns, signals = sim_runs[run]
-    assert signals.shape[0] == 20_000 and "position_m" in columns and "p1_pa" in columns
-    csv_bytes = old_csv(tmp_path / "old.csv", columns, signals)
-    path = tmp_path / "signals.npy.xz"
-    # blocks of 500 rows: what a 1 kHz loop gives the writer in a 0.5 s flush interval
-    w = SignalWriter(path, columns, sim_dtypes(columns), capacity_rows=1 << 15, max_block_rows=500, start=False)
-    for row in signals.tolist():
-        w.put(row)
-    stats = w.close()
-    assert stats["blocks_written"] == 40
+    controller, case = run
+    out = tmp_path / "out"
+    res = simulate(replace_path(rig_cfg, "record.dir", str(out)), controller, case, "bus")
+    csv_bytes = write_signals(res, tmp_path).stat().st_size
+    path = out / f"{controller}_case{case}" / "signals.npy.xz"
     ratio = path.stat().st_size / csv_bytes
     assert ratio <= 0.25, f"{run}: {ratio:.3f} of the CSV's {csv_bytes} bytes"
+    # ... and it holds what the CSV held: every row, the command bit for bit, the truth
     back = np.load(lzma.open(path))
-    assert np.array_equal(back["position_m"], signals[:, columns.index("position_m")])
-    assert np.array_equal(back["p1_pa"], signals[:, columns.index("p1_pa")].astype(np.float32))
+    rec = Record(path.parent)
+    assert len(back) == len(res.signals) == 20_000
+    assert np.array_equal(back["command_v"], res.column("command_v"))
+    # t as the node formed it, (t_ns - t0)·1e-9 (t0 = 0 in lockstep), from cycle and the period
+    assert np.array_equal(rec.column("t"), back["t_ns"].astype(np.float64) * 1e-9)
+    assert np.allclose(rec.column("t"), res.column("t"), rtol=1e-15, atol=0)
+    # the position to 36 significant bits, the sensor error to 16 (runtime.node.recorder.KEEP_BITS)
+    y, se = res.column("position_m"), rec.column("sensor_error_m")
+    assert np.all(np.abs(rec.column("true_position_m") - y) <= 2.0 ** -36 * np.abs(y) + 2.0 ** -16 * np.abs(se))
+    assert np.allclose(back["true_p1_pa"], res.column("p1_pa"), rtol=2.0 ** -16, atol=0)
 
 
 # --------------------------------------------------------------------------------------

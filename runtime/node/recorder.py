@@ -3,9 +3,10 @@
 The columns (docs/records.md), in this order:
 
 - node: ``t_ns`` (the cycle's scheduled instant, int ns of the loop clock:
-  CLOCK_MONOTONIC in real time, simulated time in lockstep), ``t`` (the
-  controller's time, s since the loop's first instant), ``cycle`` (the
-  cycle's number, counting missed deadlines), ``cycles`` (cycles the node ran,
+  CLOCK_MONOTONIC in real time, simulated time in lockstep), ``cycle`` (the
+  cycle's number, counting missed deadlines: ``t_ns = t0 + cycle·period``,
+  so the controller's time ``t = cycle·period`` is not stored but formed by
+  the reader, bit for bit as the node formed it), ``cycles`` (cycles the node ran,
   its status-frame counter), ``state`` and ``fault`` (supervisor, after the
   cycle), ``loop_fault`` (the pacer's fault handed to the cycle), ``fresh``
   (both sensor frames arrived), ``stepped`` (the controller ran);
@@ -24,9 +25,18 @@ The columns (docs/records.md), in this order:
   disturbance), ``disturbance_true`` (its additive part, V).
 
 Types are chosen for size (runtime.record.signals): float64 where a value carries
-more than 24 bits (time, the position, the command: replay compares it bit
-for bit), float32 for the rest (pressures are whole pascals below 2^24:
-exact in float32).
+more than 24 bits (the position, the command: replay compares it bit for
+bit), float32 for the rest (pressures are whole pascals below 2^24: exact in
+float32).  Where the low mantissa bits are noise that costs bytes and tells
+nothing, the value is rounded to fewer significant bits before it is stored
+(:data:`KEEP_BITS`; the rounding error is at most 2^-bits of the value): the
+position to 36 bits (1.5e-11: 15 pm at 1 m, far below any position sensor's
+step, so ``round(position_m / resolution)`` still gives the sensor's counts)
+and the plant's truth to 16 bits (1.5e-5: 0.3 kPa at 21 MPa; 15 pm on a
+sensor error of a micrometre, which is then also the precision of the true
+tracking error ``error_m - sensor_error_m``).  The command, the tracking error, the measurements
+other than the position, the reference's derivatives and every controller
+signal are stored as computed (float64 or float32).
 
 Floor 3: no I/O here.  The sink is anything with ``put(row) -> bool``
 (:class:`runtime.record.signals.SignalWriter`); :meth:`CycleRecorder.put` is
@@ -39,7 +49,7 @@ import math
 NAN = math.nan
 
 NODE_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("t_ns", "i8"), ("t", "f8"), ("cycle", "i8"), ("cycles", "i8"),
+    ("t_ns", "i8"), ("cycle", "i8"), ("cycles", "i8"),
     ("state", "u1"), ("fault", "u1"), ("loop_fault", "u1"), ("fresh", "u1"), ("stepped", "u1"),
     ("error_m", "f4"), ("reference_velocity_m_s", "f4"), ("reference_acceleration_m_s2", "f4"),
     ("reference_jerk_m_s3", "f4"),
@@ -64,6 +74,34 @@ DERIVED = {
     "true_position_m": ("position_m", "sensor_error_m"),
     "true_error_m": ("error_m", "sensor_error_m"),
 }
+
+#: Significant bits kept of the columns whose low bits are noise (see the module doc);
+#: every other column is stored as computed.
+POSITION_BITS, TRUTH_BITS = 36, 16
+KEEP_BITS = {"position_m": POSITION_BITS, **{n: TRUTH_BITS for n, _ in TRUTH_COLUMNS}}
+
+
+def splitter(bits: int) -> float:
+    """Veltkamp's constant 2^(53 - bits) + 1 for :func:`keep_bits`."""
+    if not 1 <= bits <= 52:
+        raise ValueError(f"keep_bits: bits {bits} not in 1..52")
+    return float(2 ** (53 - bits) + 1)
+
+
+def keep_bits(x: float, c: float) -> float:
+    """``x`` rounded to nearest with the significant bits ``c = splitter(bits)`` leaves.
+
+    Veltkamp's split: three float operations, exact IEEE arithmetic, no
+    struct round trip.  NaN stays NaN; ±inf and values so large that ``c·x``
+    overflows (|x| > 1e290 or so) are returned as they are.
+    """
+    g = c * x
+    r = g + (x - g)
+    return r if r == r else x
+
+
+_C_POSITION = splitter(POSITION_BITS)
+_C_TRUTH = splitter(TRUTH_BITS)
 
 UNITS = {
     "t": "s", "t_ns": "ns", "reference_m": "m", "reference_velocity_m_s": "m/s",
@@ -149,14 +187,17 @@ class CycleRecorder:
         sv = c.signal_values()
         if self._skip:
             sv = sv[self._skip:]
-        row = (t_ns, t, k, node.cycles, int(sup.state), int(sup.fault), int(loop_fault), 1 if fresh else 0,
-               1 if stepped else 0, e, rv, ra, rj, y, s.velocity_m_s, s.p1_pa, s.p2_pa, node.command_v, *sv)
+        row = (t_ns, k, node.cycles, int(sup.state), int(sup.fault), int(loop_fault), 1 if fresh else 0,
+               1 if stepped else 0, e, rv, ra, rj, keep_bits(y, _C_POSITION), s.velocity_m_s, s.p1_pa, s.p2_pa,
+               node.command_v, *sv)
         if self.loop:
             row += (late_ns * 1e-3, compute_ns * 1e-3, in_out_ns * 1e-3 if in_out_ns >= 0 else NAN)
         truth = self.truth
         if truth is not None:
             ty, tv, tp1, tp2, valve, dist = truth()
-            row += (y - ty, tv, tp1, tp2, valve, dist)
+            c16 = _C_TRUTH
+            row += (keep_bits(y - ty, c16), keep_bits(tv, c16), keep_bits(tp1, c16),
+                    keep_bits(tp2, c16), keep_bits(valve, c16), keep_bits(dist, c16))
         return row
 
     def put(self, k: int, t_ns: int, fresh: bool, loop_fault: int = 0, late_ns: int = 0, compute_ns: int = 0,

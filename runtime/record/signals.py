@@ -117,6 +117,8 @@ _STREAM_FLAGS = b"\x00\x00"  # check type: none
 _NPY_OFFSET = 12 + 12 + 3  # stream header + block header + LZMA2 chunk header
 _MAX_HEADER = 10_000  # np.load refuses longer NPY headers by default
 _F32_MAX = 3.4028234663852886e38
+#: Row size granularity (bytes): LZMA2's largest position context, 2^4 (lp = pb = 4).
+ROW_ALIGN = 16
 
 
 def _crc(data: bytes) -> bytes:
@@ -217,11 +219,18 @@ class SignalWriter:
             raise ValueError("signal log: need 0 < poll_s <= flush_interval_s <= 10 s and fsync_interval_s >= 0")
         self.path = Path(path)
         fmt = "<" + "".join(DTYPES[d][0] for d in self.dtypes)
+        self._descr = [(c, DTYPES[d][1]) for c, d in zip(self.columns, self.dtypes)]
+        # Rows padded to a multiple of ROW_ALIGN bytes: each field then sits at the same place
+        # modulo 16 in every row, which LZMA's position contexts (lp = pb = 4) can use.  NPY
+        # stores the pad as an unnamed void field; numpy drops it when it reads the header.
+        pad = -struct.calcsize(fmt) % ROW_ALIGN
+        if pad:
+            fmt += f"{pad}x"
+            self._descr.append(("", f"|V{pad}"))
         self._struct = struct.Struct(fmt)
         self.row_bytes = self._struct.size
         self._pack = self._struct.pack_into
         self._f4 = [i for i, d in enumerate(self.dtypes) if d == "f4"]
-        self._descr = [(c, DTYPES[d][1]) for c, d in zip(self.columns, self.dtypes)]
         self._header_len = self._header_size()
         self._cap = capacity_rows
         self.capacity_rows = capacity_rows
@@ -242,7 +251,7 @@ class SignalWriter:
         dict_size = 4096
         while dict_size < min(self.max_block_rows * self.row_bytes, 1 << 18):
             dict_size <<= 1
-        lzma2 = {"id": lzma.FILTER_LZMA2, "preset": preset, "lc": 0, "lp": 2, "pb": 2,
+        lzma2 = {"id": lzma.FILTER_LZMA2, "preset": preset, "lc": 0, "lp": 4, "pb": 4,
                  "mode": lzma.MODE_NORMAL, "mf": lzma.MF_BT4, "nice_len": 16, "dict_size": dict_size}
         self._filters = ([{"id": lzma.FILTER_DELTA, "dist": self.row_bytes}, lzma2]
                          if self.row_bytes <= 256 else [lzma2])

@@ -170,6 +170,8 @@ class Record:
     def has(self, name: str) -> bool:
         if name in self.columns:
             return True
+        if name == "t":
+            return "cycle" in self.columns
         if name in SAME_AS:
             return self.has(SAME_AS[name])
         return name in DERIVED and all(self.has(c) for c in DERIVED[name])
@@ -182,6 +184,9 @@ class Record:
         if name in self.columns:
             raw = self.data[name]
             got = raw.astype(np.int64) if name == "t_ns" else raw.astype(np.float64)
+        elif name == "t" and self.has(name):
+            # t_ns = t0 + cycle·period: the node's (t_ns - t0)·1e-9, bit for bit.
+            got = (self.data["cycle"].astype(np.int64) * self.period_ns).astype(np.float64) * 1e-9
         elif name in SAME_AS and self.has(name):
             got = self.column(SAME_AS[name])
         elif name in DERIVED and self.has(name):
@@ -191,6 +196,19 @@ class Record:
             raise KeyError(f"{self.path}: no column {name!r}; columns: {list(self.columns)}")
         self._cache[name] = got
         return got
+
+    @property
+    def period_ns(self) -> int:
+        """The loop period, ns: the configuration's, else what the rows' ``t_ns`` and ``cycle`` say."""
+        cfg = self.config
+        if cfg is not None:
+            return int(round(cfg.loop.period_s * 1e9))
+        if "t_ns" in self.columns and "cycle" in self.columns and len(self.data) >= 2:
+            t_ns, cycle = self.data["t_ns"].astype(np.int64), self.data["cycle"].astype(np.int64)
+            dk = int(cycle[-1] - cycle[0])
+            if dk > 0:
+                return int(t_ns[-1] - t_ns[0]) // dk
+        raise KeyError(f"{self.path}: no loop period (config.yaml: {self.config_error})")
 
     # -- configuration and CAN log ---------------------------------------------------------
 
@@ -266,7 +284,7 @@ def write_direct_record(cfg, result) -> Path:
     the reference's derivatives.
     """
     from runtime.control.registry import make_controller
-    from runtime.node.recorder import record_columns
+    from runtime.node.recorder import POSITION_BITS, TRUTH_BITS, keep_bits, record_columns, splitter
 
     ctrl = make_controller(cfg, result.controller)
     columns, dtypes = record_columns(ctrl, truth=True)
@@ -276,11 +294,13 @@ def write_direct_record(cfg, result) -> Path:
     col = result.column
     # The direct loop keeps the truth only: position_m is the true position there
     # (sensor_error_m 0), the other measurements NaN.
-    t, err, y, u = col("t"), col("error_m"), col("position_m"), col("command_v")
+    err, y, u = col("error_m"), col("position_m"), col("command_v")
     truth = [col(c) for c in ("velocity_m_s", "p1_pa", "p2_pa", "valve_input_v", "disturbance_true")]
     own = [col(c) for c in ctrl.signal_names if c not in SAME_AS]
     nan = math.nan
+    c_pos, c_truth = splitter(POSITION_BITS), splitter(TRUTH_BITS)  # as CycleRecorder.row stores them
     for k in range(n):
-        rec.put((k * period_ns, float(t[k]), k, k + 1, 3, 0, 0, 1, 1, float(err[k]), nan, nan, nan, float(y[k]), nan,
-                 nan, nan, float(u[k]), *(float(c[k]) for c in own), 0.0, *(float(c[k]) for c in truth)))
+        rec.put((k * period_ns, k, k + 1, 3, 0, 0, 1, 1, float(err[k]), nan, nan, nan, keep_bits(float(y[k]), c_pos),
+                 nan, nan, nan, float(u[k]), *(float(c[k]) for c in own), 0.0,
+                 *(keep_bits(float(c[k]), c_truth) for c in truth)))
     return rec.close(result.metrics)

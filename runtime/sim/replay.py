@@ -249,7 +249,7 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     rtol = 0.0 if exact else (RT_RTOL if rtol is None else rtol)
 
     cols = ("t_ns", "t", "cycle", "cycles", "state", "fault", "loop_fault", "stepped", "command_v")
-    rows = {c: np.concatenate([r.data[c] for r in chain]) for c in cols}
+    rows = {c: np.concatenate([r.column(c) if c == "t" else r.data[c] for r in chain]) for c in cols}
     n = len(rows["t_ns"])
     if n == 0:
         raise ReplayError(f"{first.path}: the signal log is empty")
@@ -277,7 +277,7 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     node = ControllerNode(control, link, layout, cfg.node, cfg.loop.period_s, sup, ReplayWaiter(), e2e=cfg.e2e,
                           safe_command_v=cfg.supervisor.safe_command_v)
     t_ns, t = rows["t_ns"], rows["t"]
-    node.start(int(t_ns[0]) - int(round(float(t[0]) * 1e9)))
+    node.start(int(t_ns[0]) - int(rows["cycle"][0]) * first.period_ns)  # t_ns = t0 + cycle·period
     node.cycles = int(rows["cycles"][0]) - 1
     # Alive counters continue from the rig's: the frames' E2E bytes then match too.
     for fname, codec in node.tx.codecs.items():
