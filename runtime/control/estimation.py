@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import math
 from runtime.control.model import NominalModel
-from runtime.control.valve import SpoolModel, g3_of
+from runtime.control.valve import SpoolModel
+
+_sqrt = math.sqrt
 
 LEAKAGE_UNIT = 1e-12  # θ4 is estimated in units of 1e-12 m⁵/(N·s) to keep regressors of order one
 
@@ -72,9 +74,12 @@ class RegularisedLeastSquares:
         self.excitation = 1.0
 
     def _update2(self, phi, y: float) -> None:
+        self.update2(phi[0], phi[1], y)
+
+    def update2(self, f0: float, f1: float, y: float) -> None:
+        """:meth:`update` for two parameters with ``φ = (f0, f1)``, unrolled. Real-time safe."""
         mu, R, r = self.mu, self.R, self.r
         pr, prt, p0 = self._prior_r, self._prior_rt, self.p0
-        f0, f1 = phi[0], phi[1]
         r00 = mu * R[0] + f0 * f0 + pr[0]
         r01 = mu * R[1] + f0 * f1
         r11 = mu * R[3] + f1 * f1 + pr[1]
@@ -95,9 +100,12 @@ class RegularisedLeastSquares:
         th[1] = lo[1] if t1 < lo[1] else (hi[1] if t1 > hi[1] else t1)
 
     def _update4(self, phi, y: float) -> None:
+        self.update4(phi[0], phi[1], phi[2], phi[3], y)
+
+    def update4(self, f0: float, f1: float, f2: float, f3: float, y: float) -> None:
+        """:meth:`update` for four parameters with ``φ = (f0, …, f3)``, unrolled. Real-time safe."""
         mu, R, r = self.mu, self.R, self.r
         pr, prt, p0 = self._prior_r, self._prior_rt, self.p0
-        f0, f1, f2, f3 = phi[0], phi[1], phi[2], phi[3]
         # Upper triangle of R (row-major 4×4), updated and mirrored.
         r00 = mu * R[0] + f0 * f0 + pr[0]
         r01 = mu * R[1] + f0 * f1
@@ -221,8 +229,10 @@ class IndirectEstimator:
     ``latency + delay + 1`` cycles ago (``history.sent``).
     """
 
-    def __init__(self, cfg: "ArcnnConfig", model: NominalModel, n_weights: int, period_s: float,
+    def __init__(self, cfg: "ArcnnConfig", model: NominalModel, net, period_s: float,
                  history, lag_cycles: int):
+        """``net``: the :class:`runtime.control.network.RbfNetwork` whose weights the network part fits,
+        or None (ARC)."""
         ind = cfg.indirect
         lam = ind.filter_rad_s
         self.a = 1.0 - math.exp(-lam * period_s)
@@ -257,10 +267,10 @@ class IndirectEstimator:
             (ind.valve_gain_p0 if cfg.valve_gain_estimate else 1e-12, ind.leakage_p0),
             (kv0, th0[3] / LEAKAGE_UNIT), (kv_lo, cfg.theta_min[3] / LEAKAGE_UNIT),
             (kv_hi, cfg.theta_max[3] / LEAKAGE_UNIT), forget)
-        self._phi_flow = [0.0, 0.0]
         self.history = history
         self.lag = lag_cycles  # latency + delay + 1: the acting command was sent this many cycles ago
         self.spool = SpoolModel(model.spool_order, model.spool_bandwidth_hz, model.spool_damping, period_s)
+        n_weights = net.n if net is not None else 0
         self.n = n_weights
         self._index = range(n_weights)
         self.g3hf = [0.0] * n_weights
@@ -270,6 +280,8 @@ class IndirectEstimator:
         self.nu = ind.network_normalisation
         self.dead_zone = ind.network_dead_zone_v
         self._w_bounds = (cfg.network.weight_min, cfg.network.weight_max)
+        if n_weights:
+            self._network_first, self._network_update = self._make_network_kernels(net)
         self.reset()
 
     # -- state -------------------------------------------------------------
@@ -311,29 +323,51 @@ class IndirectEstimator:
         return th[0], th[1] * LEAKAGE_UNIT
 
     # -- per sample --------------------------------------------------------
-    def update(self, x2: float, x3: float, sf: float, fc: float, fu: float, p1: float, p2: float,
-               v1: float, v2: float, h, w) -> float:
-        """Take one sample; returns the spool opening ``xs`` at the sample's instant. Real-time safe.
+    def update(self, x1: float, x2: float, x3: float, sf: float, fc: float, fu: float, p1: float, p2: float,
+               v1: float, v2: float, w) -> float:
+        """Take one sample; returns ``Ŵᵀh(x1, x2)`` with the updated weights (0.0 without network).
+        Real-time safe.
 
         ``w`` (the network weights) is updated in place from the part of the
-        pressure equation the ARC estimates leave unexplained.
+        pressure equation the ARC estimates leave unexplained; the network's
+        ``h`` holds the activations at the sample.  The spool twin's
+        ``position`` is the opening ``xs`` at the sample's instant.
+
+        The per-sample helpers (``CommandHistory.sent``, ``SpoolModel.advance``,
+        ``g3_of``, the least squares' unrolled forms) are written out or
+        called in their positional form here: the rig step runs at 1 kHz in
+        CPython, where a call and its tuple cost as much as the arithmetic.
+        The operations and their order are those of the helpers.
         """
-        u_acting = self.history.sent(self.lag)
-        xs = self.spool.advance(u_acting)
-        g3 = g3_of(p1, p2, v1, v2, xs >= 0.0, self.ps, self.pr, self.a1, self.a2, self.g, self.be)
+        # The acting command (history.sent(lag)) through the spool twin (spool.advance).
+        hist = self.history
+        buf = hist.buf
+        u_acting = buf[(hist.head - self.lag) % len(buf)]
+        sp = self.spool
+        p00, p01, p10, p11, g0, g1 = sp.coefficients
+        xp, rp = sp.position, sp.rate
+        xs = p00 * xp + p01 * rp + g0 * u_acting
+        sp.position = xs
+        sp.rate = p10 * xp + p11 * rp + g1 * u_acting
+        # g3 for the direction of the opening (g3_of).
+        ps, pr = self.ps, self.pr
+        if xs >= 0.0:
+            r1 = _sqrt(ps - p1) if p1 < ps else 0.0
+            r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
+        else:
+            r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
+            r2 = _sqrt(ps - p2) if p2 < ps else 0.0
+        g3 = (self.a1 * r1 / v1 + self.a2 * r2 / v2) * self.g * self.be
+        if not g3 > 1e-9:
+            g3 = 1e-9
         g3x = g3 * xs
-        index = self._index
-        g3hf, prev_g3h = self.g3hf, self.prev_g3h
         if not self.started:
             self.started = True
             self.x2d = x2
             self.x3d = x3
             self.prev_x2, self.prev_x3, self.prev_sf = x2, x3, sf
             self.prev_fc, self.prev_fu, self.prev_g3x = fc, fu, g3x
-            g3_half = 0.5 * g3
-            for j in index:
-                prev_g3h[j] = g3_half * h[j]
-            return xs
+            return self._network_first(x1, x2, g3, w) if self.n else 0.0
         a = self.a
         # Force equation: x3 = m ẋ2 + θ1 x2 + θ2 Sf + θ3, filtered.
         x2d = self.x2d + a * (x2 - self.x2d)
@@ -344,20 +378,19 @@ class IndirectEstimator:
         self.x2d, self.x2f, self.x3f, self.sff, self.onef = x2d, x2f, x3f, sff, onef
         self.prev_x2, self.prev_x3, self.prev_sf = x2, x3, sf
         acc = self.cd * (x2 - x2d)  # F[ẋ2], exactly
-        phi = self._phi_force
         force = self.force
+        th = force.theta
+        # The prediction φᵀθ̂ is summed from 0.0 in the order of φ, as a loop would.
         if self.estimate_mass:
-            phi[0], phi[1], phi[2], phi[3] = acc, x2f, sff, onef
             y = x3f
+            self.force_error = y - (0.0 + acc * th[0] + x2f * th[1] + sff * th[2] + onef * th[3])
+            force.update4(acc, x2f, sff, onef, y)
         else:
+            phi = self._phi_force
             phi[0], phi[1], phi[2] = x2f, sff, onef
             y = x3f - self.m_nominal * acc
-        pred = 0.0
-        th = force.theta
-        for i in range(force.n):
-            pred += phi[i] * th[i]
-        self.force_error = y - pred
-        force.update(phi, y)
+            self.force_error = y - (0.0 + x2f * th[0] + sff * th[1] + onef * th[2])
+            force.update(phi, y)
 
         # Pressure equation, in volts: (ẋ3 + fc)/g3n = θ5 F[g3 xs]/g3n − θ4 F[fu]/g3n + Wᵀ F[g3 h]/g3n.
         inv = self._inv_g3n
@@ -368,19 +401,25 @@ class IndirectEstimator:
         self.x3d, self.fcf, self.fuf, self.g3xf = x3d, fcf, fuf, g3xf
         self.prev_fc, self.prev_fu, self.prev_g3x = fc, fu, g3x
         y = (self.cd * (x3 - x3d) + fcf) * inv
-        pf = self._phi_flow
-        pf[0] = g3xf * inv
-        pf[1] = -fuf * LEAKAGE_UNIT * inv
+        f0 = g3xf * inv
+        f1 = -fuf * LEAKAGE_UNIT * inv
         flow = self.flow
         kv, th4s = flow.theta
-        eps0 = y - pf[0] * kv - pf[1] * th4s
+        eps0 = y - f0 * kv - f1 * th4s
         self.flow_error = eps0
-        flow.update(pf, y)
+        flow.update2(f0, f1, y)
         if not self.n:
-            return xs
+            return 0.0
         # The network fits what the ARC part leaves: it cannot take over the
         # valve gain (θ̂5 is estimated as if there were no network, so a gain
         # error stays in θ̂5), and it learns nothing where ARC explains all.
+        return self._network_update(x1, x2, g3, eps0, w)
+
+    def _network_update_generic(self, h, g3: float, eps0: float, w) -> None:
+        """The network part of :meth:`update` as loops over the nodes, for activations ``h``: what the
+        generated kernels unroll (tests compare the two bit for bit)."""
+        a, inv, index = self.a, self._inv_g3n, self._index
+        g3hf, prev_g3h = self.g3hf, self.prev_g3h
         g3_half = 0.5 * g3
         pred = 0.0
         sq = 0.0
@@ -407,4 +446,58 @@ class IndirectEstimator:
         for j in index:
             x = keep * w[j] + kw * g3hf[j]
             w[j] = wlo if x < wlo else (whi if x > whi else x)
-        return xs
+
+    def _make_network_kernels(self, net):
+        """Generate ``first(x1, x2, g3, w)`` and ``update(x1, x2, g3, eps0, w)``: the network's
+        evaluation, the first sample's (or the update's) filter and weight step of
+        :meth:`_network_update_generic`, and ``Σ w[j]·h[j]`` with the new weights, unrolled over
+        the nodes with the constants as literals.  Both return that sum."""
+        n = net.n
+        lit = net._literal
+        J = range(n)
+
+        def seq(fmt: str) -> str:
+            return ", ".join(fmt.format(j=j) for j in J) + ","
+
+        def total(fmt: str) -> str:  # summed from 0.0 in node order, as the loops do
+            return "0.0" + "".join(" + " + fmt.format(j=j) for j in J)
+
+        a, inv = lit(self.a), lit(self._inv_g3n)
+        wlo, whi = (lit(b) for b in self._w_bounds)
+        dz = lit(self.dead_zone)
+        evaluation = net.source_lines("x1", "x2")
+        first = ["def first(x1, x2, g3, w):", *evaluation,
+                 f"    H[:] = ({seq('h{j}')})",
+                 "    g3_half = 0.5 * g3",
+                 f"    PREV[:] = ({seq('g3_half * h{j}')})",
+                 f"    {seq('w{j}')} = w",
+                 f"    return {total('w{j} * h{j}')}"]
+        update = ["def update(x1, x2, g3, eps0, w):", *evaluation,
+                  f"    H[:] = ({seq('h{j}')})",
+                  "    g3_half = 0.5 * g3",
+                  *(f"    gh{j} = g3_half * h{j}" for j in J),
+                  f"    {seq('f{j}')} = G3HF",
+                  f"    {seq('q{j}')} = PREV",
+                  *(f"    f{j} = f{j} + {a} * ((gh{j} + q{j}) - f{j})" for j in J),
+                  f"    G3HF[:] = ({seq('f{j}')})",
+                  f"    PREV[:] = ({seq('gh{j}')})",
+                  *(f"    p{j} = f{j} * {inv}" for j in J),
+                  f"    {seq('w{j}')} = w",
+                  f"    eps = eps0 - ({total('p{j} * w{j}')})",
+                  f"    sq = {total('p{j} * p{j}')}",
+                  "    EST.network_error = eps",
+                  f"    if eps > {dz}:",
+                  f"        eps -= {dz}",
+                  f"    elif eps < -{dz}:",
+                  f"        eps += {dz}",
+                  "    else:",
+                  "        eps = 0.0",
+                  f"    kw = {lit(self.w_rate)} * eps / (1.0 + {lit(self.nu)} * sq) * {inv}",
+                  *(f"    x = {lit(self.w_keep)} * w{j} + kw * f{j}\n"
+                    f"    w{j} = {wlo} if x < {wlo} else ({whi} if x > {whi} else x)" for j in J),
+                  f"    w[:] = ({seq('w{j}')})",
+                  f"    return {total('w{j} * h{j}')}"]
+        ns = net.namespace()
+        ns.update(H=net.h, G3HF=self.g3hf, PREV=self.prev_g3h, EST=self)
+        exec(compile("\n".join(first + update) + "\n", f"<rig network kernels, {n} nodes>", "exec"), ns)
+        return ns["first"], ns["update"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from runtime.control.estimation import IndirectEstimator
+from runtime.control.estimation import LEAKAGE_UNIT, IndirectEstimator
 from runtime.control.shaping import loop_gain_scale
 from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel, assign_geometry
 from runtime.control.network import RbfNetwork
@@ -53,7 +53,7 @@ class IndirectArcnn:
         self.delay = dly = model.delay_cycles(period_s, loop_delay_cycles)
         self.horizon = {"none": 0, "latency": lat, "latency_and_delay": lat + dly}[ind.predict]
         self.history = CommandHistory(lat + dly + 1)
-        self.estimator = IndirectEstimator(cfg, model, len(self.w_hat), period_s, self.history, lat + dly + 1)
+        self.estimator = IndirectEstimator(cfg, model, self.net, period_s, self.history, lat + dly + 1)
         self.spool = self.estimator.spool
         self._spool_dynamic = model.spool_order != "none"
         self.gain_scale = s = loop_gain_scale(cfg, model, self.spool, period_s, lat + dly - self.horizon)
@@ -63,6 +63,14 @@ class IndirectArcnn:
         self._valve_limit = cfg.valve_limit_v
         self._observer_gain = a = ind.pressure_observer_gain
         self._observer_beta = a * a / (2.0 - a)  # critically damped α-β pair
+        # Bound once for step (each is the value step's own expression gave, computed the same way).
+        self._estimate_mass = ind.estimate_mass
+        self._m_nominal = model.mass_kg
+        self._inv_ts = 1.0 / period_s
+        self._shift = (self.horizon - lat) * period_s
+        self._da_dx1 = -self._k1k2
+        self._observer_lag = lat + dly + 1
+        self._activation = self.net.make_activation() if self.net is not None else None
         self.reset(0.0, 0.0)
 
     def reset(self, t0: float, position_m: float) -> None:
@@ -139,42 +147,52 @@ class IndirectArcnn:
         return x1, x2, p1, p2, xs, xr
 
     def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
-        """Valve command (V) for the sample received at ``t``. Real-time safe."""
-        k1, k2, k3, k1k2 = self.k1, self.k2, self.k3, self._k1k2
+        """Valve command (V) for the sample received at ``t``. Real-time safe.
+
+        Written for CPython's cost model (this runs at 1 kHz next to the bus
+        and the plant): constants bound once at construction, the small
+        per-sample helpers (``CommandHistory``, ``g3_of``, the one-period
+        observer prediction) written out, nothing computed twice or for
+        nothing.  Every floating-point operation is the one the plain form
+        would do, in the same order (tests/test_fingerprint.py holds the
+        results to the bit).
+        """
+        k1, k2, k3 = self.k1, self.k2, self.k3
         a1, a2, a1a1, a2a2, be, v01, v02 = self._geometry
         ts = self.ts
         est = self.estimator
-        net = self.net
+        wv = self.w_hat
 
         # 1. Estimates from the sample (all channels are equally old).
         v1 = v01 + a1 * x1
         v2 = v02 - a2 * x1
         x3 = a1 * p1 - a2 * p2
         pl = p1 - p2
-        sf = TWO_OVER_PI * _atan(1000.0 * x2)
+        w1000 = 1000.0 * x2
+        sf = TWO_OVER_PI * _atan(w1000)
         fc = (a1a1 / v1 + a2a2 / v2) * be * x2
-        fu = (a1 / v1 + a2 / v2) * be * pl
-        h = ()
-        wv = self.w_hat
-        if net is not None:
-            net.evaluate(x1, x2, False)
-            h = net.h
+        fu_per_pl = (a1 / v1 + a2 / v2) * be
+        fu = fu_per_pl * pl
         m_old = self.mass_hat
         th = self.theta_hat
         th1_old, th2_old, th3_old = th[0], th[1], th[2]
-        xs_prev, xr_prev = self.spool.position, self.spool.rate
-        est.update(x2, x3, sf, fc, fu, p1, p2, v1, v2, h, wv)
-        m, th1, th2, th3 = est.force_estimates()
-        kv, th4 = est.flow_estimates()
-        inv_ts = 1.0 / ts
+        spool = self.spool
+        xs_prev, xr_prev = spool.position, spool.rate
+        # Also runs the network at (x1, x2) and returns Ŵᵀh with the updated weights.
+        wh = est.update(x1, x2, x3, sf, fc, fu, p1, p2, v1, v2, wv)
+        # est.force_estimates(), est.flow_estimates()
+        if self._estimate_mass:
+            m, th1, th2, th3 = est.force.theta
+        else:
+            m = self._m_nominal
+            th1, th2, th3 = est.force.theta
+        kv, th4 = est.flow.theta
+        th4 = th4 * LEAKAGE_UNIT
+        inv_ts = self._inv_ts
         rate_m = (m - m_old) * inv_ts
         rate1 = (th1 - th1_old) * inv_ts
         rate2 = (th2 - th2_old) * inv_ts
         rate3 = (th3 - th3_old) * inv_ts
-        wh = 0.0
-        if net is not None:
-            for j in net._index:
-                wh += wv[j] * h[j]
 
         # 2. Pressures for the law: observed, so that pressure-sensor noise is
         # not fed back as force at the force loop's gain.  An α-β observer per
@@ -184,9 +202,7 @@ class IndirectArcnn:
         lp = self._observer_gain
         if lp < 1.0:
             if self._observer_started:
-                _, _, q1, q2, _, _ = self._predict(self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, m, th1,
-                                                   th2, th3, th4, kv, self._wh_prev, xs_prev, xr_prev,
-                                                   self.latency + self.delay + 1, 1)
+                q1, q2 = self._predict_pressures(m, th4, kv, xs_prev, xr_prev)
                 b1, b2 = self._b1, self._b2
                 q1 += b1
                 q2 += b2
@@ -197,33 +213,29 @@ class IndirectArcnn:
                 p2 = q2 + lp * i2
                 x3 = a1 * p1 - a2 * p2
                 pl = p1 - p2
-                fu = (a1 / v1 + a2 / v2) * be * pl
+                fu = fu_per_pl * pl
             self._observer_started = True
             self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, self._wh_prev = x1, x2, p1, p2, wh
         # 3. Bridge the told latency (and delay): the state when the command acts.
         horizon = self.horizon
-        xs, xr = self.spool.position, self.spool.rate
         if horizon:
-            x1, x2, p1, p2, xs, xr = self._predict(x1, x2, p1, p2, m, th1, th2, th3, th4, kv, wh, xs, xr,
-                                                   self.latency + self.delay, horizon)
+            x1, x2, p1, p2, _, _ = self._predict(x1, x2, p1, p2, m, th1, th2, th3, th4, kv, wh,
+                                                 spool.position, spool.rate, self.latency + self.delay, horizon)
             v1 = v01 + a1 * x1
             v2 = v02 - a2 * x1
             x3 = a1 * p1 - a2 * p2
             pl = p1 - p2
-            sf = TWO_OVER_PI * _atan(1000.0 * x2)
+            w1000 = 1000.0 * x2
+            sf = TWO_OVER_PI * _atan(w1000)
             fc = (a1a1 / v1 + a2a2 / v2) * be * x2
             fu = (a1 / v1 + a2 / v2) * be * pl
-            if net is not None:
-                net.evaluate(x1, x2, False)
-                wh = 0.0
-                for j in net._index:
-                    wh += wv[j] * h[j]
+            if self.net is not None:
+                wh = self._activation(x1, x2, wv)
         ref = self.reference
-        shift = (horizon - self.latency) * ts  # the predicted state's instant, in loop time
+        shift = self._shift  # the predicted state's instant, in loop time
         yd, yd1, yd2, yd3 = ref.trajectory.eval(t + shift - ref.origin_s)
         yd += ref.offset_m
-        w = 1000.0 * x2
-        dsf = SF_SLOPE0 / (1.0 + w * w)
+        dsf = SF_SLOPE0 / (1.0 + w1000 * w1000)
 
         # 4. The paper's law (eq. 16, 29, 30) with the estimated mass m̂.
         z1 = x1 - yd
@@ -233,7 +245,7 @@ class IndirectArcnn:
         th1x2 = th1 * x2
         th2sf = th2 * sf
         alpha2 = m * x2eq_dot + th1x2 + th2sf + th3 - k2 * z2
-        da_dx1 = -k1k2
+        da_dx1 = self._da_dx1
         da_dx2 = -m * k1 + th1 + th2 * dsf - k2
         x2dot_hat = (x3 - th1x2 - th2sf - th3) / m
         z3 = x3 - alpha2
@@ -248,10 +260,19 @@ class IndirectArcnn:
         # the flow map's jump at zero command (g3 differs by direction and
         # Ŵᵀh ≠ 0): the nearest the valve can give is no command at all.
         positive = numerator >= 0.0
-        g3 = g3_of(p1, p2, v1, v2, positive, self.ps, self.pr, a1, a2, self.g, self.be)
+        ps, pr = self.ps, self.pr
+        if positive:  # g3_of(p1, p2, v1, v2, positive, ...), written out
+            r1 = _sqrt(ps - p1) if p1 < ps else 0.0
+            r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
+        else:
+            r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
+            r2 = _sqrt(ps - p2) if p2 < ps else 0.0
+        g3 = (a1 * r1 / v1 + a2 * r2 / v2) * self.g * be
+        if not g3 > 1e-9:
+            g3 = 1e-9
         u_raw = (numerator / g3 - wh) / kv
         if (u_raw >= 0.0) != positive:
-            g3_other = g3_of(p1, p2, v1, v2, not positive, self.ps, self.pr, a1, a2, self.g, self.be)
+            g3_other = g3_of(p1, p2, v1, v2, not positive, ps, pr, a1, a2, self.g, self.be)
             u_other = (numerator / g3_other - wh) / kv
             if (u_other >= 0.0) != positive:
                 g3, u_raw = g3_other, u_other
@@ -259,7 +280,11 @@ class IndirectArcnn:
                 u_raw = 0.0
         lim = self._valve_limit
         u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
-        self.history.push(u)
+        hist = self.history  # history.push(u)
+        buf = hist.buf
+        head = hist.head
+        buf[head] = u
+        hist.head = (head + 1) % len(buf)
 
         self.z1, self.z2, self.z3 = z1, z2, z3
         self.alpha2 = alpha2
@@ -269,11 +294,46 @@ class IndirectArcnn:
         self.saturated = u != u_raw
         self.mass_hat = m
         self.valve_gain_hat = kv
-        th[0], th[1], th[2], th[3] = th1, th2, th3, th4
+        th[0] = th1
+        th[1] = th2
+        th[2] = th3
+        th[3] = th4
         self.disturbance_estimate = wh
         # What the record compares the true position with: the reference at t.
         self.reference_position = yd if shift == 0.0 else ref.eval(t)[0]
         return u
+
+    def _predict_pressures(self, m: float, th4: float, kv: float, xs: float, xr: float) -> tuple[float, float]:
+        """The chamber pressures one period on from the observer's last state: ``_predict(…, steps=1)``'s
+        ``p1``, ``p2`` (its positions are not needed and not computed). Real-time safe."""
+        x1, x2, p1, p2, wh = self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, self._wh_prev
+        hist = self.history  # hist.sent(latency + delay + 1)
+        buf = hist.buf
+        u = buf[(hist.head - self._observer_lag) % len(buf)]
+        if self._spool_dynamic:
+            p00, p01, _, _, g0, _ = self.spool.coefficients
+            xs_new = p00 * xs + p01 * xr + g0 * u
+            opening = kv * 0.5 * (xs + xs_new) + wh
+        else:
+            opening = kv * u + wh
+        ps, pr = self.ps, self.pr
+        if opening >= 0.0:
+            r1 = _sqrt(ps - p1) if p1 < ps else 0.0
+            r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
+        else:
+            r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
+            r2 = _sqrt(ps - p2) if p2 < ps else 0.0
+        a1, a2, _, _, be, v01, v02 = self._geometry
+        g = self.g
+        ctpl = th4 * (p1 - p2)
+        dp1 = be / (v01 + a1 * x1) * (-a1 * x2 - ctpl + g * r1 * opening)
+        dp2 = be / (v02 - a2 * x1) * (a2 * x2 + ctpl - g * r2 * opening)
+        ts = self.ts
+        p1 += ts * dp1
+        p2 += ts * dp2
+        p1 = ps if p1 > ps else (pr if p1 < pr else p1)
+        p2 = ps if p2 > ps else (pr if p2 < pr else p2)
+        return p1, p2
 
     def signal_values(self) -> tuple[float, ...]:
         """The values of :attr:`signal_names` (allocates one tuple; recorder only)."""

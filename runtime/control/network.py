@@ -146,3 +146,63 @@ class RbfNetwork:
                 dh1[j] = g1 * hj * (xi1 - c1)
                 dh2[j] = g2 * hj * (xi2 - c2)
                 j += 1
+
+    # -- generated, unrolled evaluation ------------------------------------
+    # The rig design's step spends most of its time in per-node loops of
+    # 16 nodes; CPython pays for the loop, the index and the list access of
+    # every node.  The estimator (runtime.control.estimation) and the
+    # predictor therefore run straight-line code generated once, here, from
+    # the network's own constants: the same operations in the same order as
+    # :meth:`evaluate` (tests/test_controllers.py compares the two bit for bit).
+
+    def source_lines(self, x1: str, x2: str, indent: str = "    ") -> list[str]:
+        """Python lines that set the locals ``h0 … h{n-1}`` to the activations at ``(x1, x2)``.
+
+        ``x1``, ``x2`` are names in the generated function; constants are
+        written as literals (``repr`` of a float is exact) or, if not
+        finite, read from the namespace :meth:`namespace` returns.
+        """
+        lit = self._literal
+        nk = lit(self._nk)
+        lines = [f"xi1 = {x1} * {lit(self.s1)}", f"xi2 = {x2} * {lit(self.s2)}"]
+        if self.grid:
+            for i, c in enumerate(self.g1):
+                lines += [f"d = xi1 - {lit(c)}", f"e1_{i} = _exp({nk} * d * d)"]
+            for i, c in enumerate(self.g2):
+                lines += [f"d = xi2 - {lit(c)}", f"e2_{i} = _exp({nk} * d * d)"]
+            j = 0
+            for a in range(len(self.g1)):
+                for b in range(len(self.g2)):
+                    lines.append(f"h{j} = e1_{a} * e2_{b}")
+                    j += 1
+        else:
+            for j, (c1, c2) in enumerate(self._centres):
+                lines += [f"d1 = xi1 - {lit(c1)}", f"d2 = xi2 - {lit(c2)}",
+                          f"h{j} = _exp({nk} * (d1 * d1 + d2 * d2))"]
+        return [indent + line for line in lines]
+
+    def namespace(self) -> dict:
+        """The globals the generated lines need (``_exp``, the non-finite constants)."""
+        return {"_exp": _exp, "_inf": math.inf, "_nan": math.nan}
+
+    @staticmethod
+    def _literal(x: float) -> str:
+        if math.isfinite(x):
+            return repr(float(x))
+        if math.isnan(x):
+            return "_nan"
+        return "_inf" if x > 0.0 else "(-_inf)"
+
+    def make_activation(self):
+        """``activation(x1, x2, w)``: fills :attr:`h` as ``evaluate(x1, x2, False)`` does and returns
+        ``Σ w[j]·h[j]`` summed from 0.0 in node order, unrolled. Real-time safe."""
+        n = self.n
+        hs = ", ".join(f"h{j}" for j in range(n))
+        src = ["def activation(x1, x2, w):", *self.source_lines("x1", "x2"),
+               f"    H[:] = ({hs},)",
+               f"    {', '.join(f'w{j}' for j in range(n))}, = w",
+               "    return 0.0" + "".join(f" + w{j} * h{j}" for j in range(n))]
+        ns = self.namespace()
+        ns["H"] = self.h
+        exec(compile("\n".join(src) + "\n", f"<RBF activation, {n} nodes>", "exec"), ns)
+        return ns["activation"]

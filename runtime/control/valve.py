@@ -81,6 +81,8 @@ class SpoolModel:
         else:
             self._phi = (0.0, 0.0, 0.0, 0.0)
             self._gam = (1.0, 0.0)
+        # Φ and Γ in one tuple, for callers that write :meth:`advance` out (the estimator's update).
+        self.coefficients = self._phi + self._gam
         self.reset()
 
     def reset(self) -> None:
