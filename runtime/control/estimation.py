@@ -56,7 +56,8 @@ class RegularisedLeastSquares:
         self._d = [0.0] * n
         self._z = [0.0] * n
         self._idx = range(n)
-        self.excitation = 1.0
+        self._pivots = None
+        self._excitation = 1.0
         # Unrolled forms for the sizes the rig uses (same arithmetic, ~4x faster in CPython).
         if n == 4:
             self.update = self._update4
@@ -71,7 +72,8 @@ class RegularisedLeastSquares:
             self.R[i * n + i] = self.r0[i]
             self.r[i] = self.r0[i] * self.theta0[i]
             self.theta[i] = self.theta0[i]
-        self.excitation = 1.0
+        self._pivots = None
+        self._excitation = 1.0
 
     def _update2(self, phi, y: float) -> None:
         self.update2(phi[0], phi[1], y)
@@ -79,25 +81,26 @@ class RegularisedLeastSquares:
     def update2(self, f0: float, f1: float, y: float) -> None:
         """:meth:`update` for two parameters with ``φ = (f0, f1)``, unrolled. Real-time safe."""
         mu, R, r = self.mu, self.R, self.r
-        pr, prt, p0 = self._prior_r, self._prior_rt, self.p0
-        r00 = mu * R[0] + f0 * f0 + pr[0]
+        pr0, pr1 = self._prior_r
+        prt0, prt1 = self._prior_rt
+        r00 = mu * R[0] + f0 * f0 + pr0
         r01 = mu * R[1] + f0 * f1
-        r11 = mu * R[3] + f1 * f1 + pr[1]
-        R[0], R[1], R[2], R[3] = r00, r01, r01, r11
-        b0 = mu * r[0] + f0 * y + prt[0]
-        b1 = mu * r[1] + f1 * y + prt[1]
-        r[0], r[1] = b0, b1
+        r11 = mu * R[3] + f1 * f1 + pr1
+        R[:] = (r00, r01, r01, r11)
+        b0 = mu * r[0] + f0 * y + prt0
+        b1 = mu * r[1] + f1 * y + prt1
+        r[:] = (b0, b1)
         d0 = r00
         l10 = r01 / d0
         d1 = r11 - l10 * l10 * d0
-        e0, e1 = d0 * p0[0], d1 * p0[1]
-        self.excitation = e0 if e0 < e1 else e1
+        self._pivots = (d0, d1)  # excitation, when asked
         z1 = b1 - l10 * b0
         t1 = z1 / d1
         t0 = b0 / d0 - l10 * t1
-        th, lo, hi = self.theta, self.lo, self.hi
-        th[0] = lo[0] if t0 < lo[0] else (hi[0] if t0 > hi[0] else t0)
-        th[1] = lo[1] if t1 < lo[1] else (hi[1] if t1 > hi[1] else t1)
+        lo0, lo1 = self.lo
+        hi0, hi1 = self.hi
+        self.theta[:] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
+                         lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1))
 
     def _update4(self, phi, y: float) -> None:
         self.update4(phi[0], phi[1], phi[2], phi[3], y)
@@ -105,27 +108,25 @@ class RegularisedLeastSquares:
     def update4(self, f0: float, f1: float, f2: float, f3: float, y: float) -> None:
         """:meth:`update` for four parameters with ``φ = (f0, …, f3)``, unrolled. Real-time safe."""
         mu, R, r = self.mu, self.R, self.r
-        pr, prt, p0 = self._prior_r, self._prior_rt, self.p0
+        pr0, pr1, pr2, pr3 = self._prior_r
         # Upper triangle of R (row-major 4×4), updated and mirrored.
-        r00 = mu * R[0] + f0 * f0 + pr[0]
+        r00 = mu * R[0] + f0 * f0 + pr0
         r01 = mu * R[1] + f0 * f1
         r02 = mu * R[2] + f0 * f2
         r03 = mu * R[3] + f0 * f3
-        r11 = mu * R[5] + f1 * f1 + pr[1]
+        r11 = mu * R[5] + f1 * f1 + pr1
         r12 = mu * R[6] + f1 * f2
         r13 = mu * R[7] + f1 * f3
-        r22 = mu * R[10] + f2 * f2 + pr[2]
+        r22 = mu * R[10] + f2 * f2 + pr2
         r23 = mu * R[11] + f2 * f3
-        r33 = mu * R[15] + f3 * f3 + pr[3]
-        R[0], R[1], R[2], R[3] = r00, r01, r02, r03
-        R[4], R[5], R[6], R[7] = r01, r11, r12, r13
-        R[8], R[9], R[10], R[11] = r02, r12, r22, r23
-        R[12], R[13], R[14], R[15] = r03, r13, r23, r33
-        b0 = mu * r[0] + f0 * y + prt[0]
-        b1 = mu * r[1] + f1 * y + prt[1]
-        b2 = mu * r[2] + f2 * y + prt[2]
-        b3 = mu * r[3] + f3 * y + prt[3]
-        r[0], r[1], r[2], r[3] = b0, b1, b2, b3
+        r33 = mu * R[15] + f3 * f3 + pr3
+        R[:] = (r00, r01, r02, r03, r01, r11, r12, r13, r02, r12, r22, r23, r03, r13, r23, r33)
+        prt0, prt1, prt2, prt3 = self._prior_rt
+        b0 = mu * r[0] + f0 * y + prt0
+        b1 = mu * r[1] + f1 * y + prt1
+        b2 = mu * r[2] + f2 * y + prt2
+        b3 = mu * r[3] + f3 * y + prt3
+        r[:] = (b0, b1, b2, b3)
         # LDLᵀ.
         d0 = r00
         l10, l20, l30 = r01 / d0, r02 / d0, r03 / d0
@@ -135,15 +136,7 @@ class RegularisedLeastSquares:
         d2 = r22 - l20 * l20 * d0 - l21 * l21 * d1
         l32 = (r23 - l30 * l20 * d0 - l31 * l21 * d1) / d2
         d3 = r33 - l30 * l30 * d0 - l31 * l31 * d1 - l32 * l32 * d2
-        ex = d0 * p0[0]
-        e = d1 * p0[1]
-        if e < ex:
-            ex = e
-        e = d2 * p0[2]
-        if e < ex:
-            ex = e
-        e = d3 * p0[3]
-        self.excitation = e if e < ex else ex
+        self._pivots = (d0, d1, d2, d3)  # excitation, when asked
         z1 = b1 - l10 * b0
         z2 = b2 - l20 * b0 - l21 * z1
         z3 = b3 - l30 * b0 - l31 * z1 - l32 * z2
@@ -151,11 +144,29 @@ class RegularisedLeastSquares:
         t2 = z2 / d2 - l32 * t3
         t1 = z1 / d1 - l21 * t2 - l31 * t3
         t0 = b0 / d0 - l10 * t1 - l20 * t2 - l30 * t3
-        th, lo, hi = self.theta, self.lo, self.hi
-        th[0] = lo[0] if t0 < lo[0] else (hi[0] if t0 > hi[0] else t0)
-        th[1] = lo[1] if t1 < lo[1] else (hi[1] if t1 > hi[1] else t1)
-        th[2] = lo[2] if t2 < lo[2] else (hi[2] if t2 > hi[2] else t2)
-        th[3] = lo[3] if t3 < lo[3] else (hi[3] if t3 > hi[3] else t3)
+        lo0, lo1, lo2, lo3 = self.lo
+        hi0, hi1, hi2, hi3 = self.hi
+        self.theta[:] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
+                         lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1),
+                         lo2 if t2 < lo2 else (hi2 if t2 > hi2 else t2),
+                         lo3 if t3 < lo3 else (hi3 if t3 > hi3 else t3))
+
+    @property
+    def excitation(self) -> float:
+        """The smallest pivot of the last update times its prior variance (1.0 before any update).
+
+        Computed when asked (diagnostics), from the pivots the update keeps:
+        the minimum of the same products the update would have formed."""
+        d = self._pivots
+        if d is None:
+            return self._excitation
+        p0 = self.p0
+        ex = d[0] * p0[0]
+        for i in range(1, len(d)):
+            e = d[i] * p0[i]
+            if e < ex:
+                ex = e
+        return ex
 
     def update(self, phi, y: float) -> None:
         """One sample ``y ≈ φᵀθ``; ``theta`` holds the new projected estimate. Real-time safe."""
@@ -186,7 +197,8 @@ class RegularisedLeastSquares:
                 for k in range(j):
                     s2 -= L[i * n + k] * L[j * n + k] * d[k]
                 L[i * n + j] = s2 * inv
-        self.excitation = ex
+        self._pivots = None
+        self._excitation = ex
         for i in idx:  # L z = r
             s = r[i]
             for k in range(i):
@@ -415,9 +427,17 @@ class IndirectEstimator:
         # error stays in θ̂5), and it learns nothing where ARC explains all.
         return self._network_update(x1, x2, g3, eps0, w)
 
+    # -- the network part: loops (the definition) and the generated kernels that run -------
+    def _network_first_generic(self, h, g3: float) -> None:
+        """The first sample's network part as a loop over the nodes: the filters' previous inputs."""
+        g3_half = 0.5 * g3
+        prev_g3h = self.prev_g3h
+        for j in self._index:
+            prev_g3h[j] = g3_half * h[j]
+
     def _network_update_generic(self, h, g3: float, eps0: float, w) -> None:
         """The network part of :meth:`update` as loops over the nodes, for activations ``h``: what the
-        generated kernels unroll (tests compare the two bit for bit)."""
+        generated kernels unroll (tests/test_control_kernels.py compares the two bit for bit)."""
         a, inv, index = self.a, self._inv_g3n, self._index
         g3hf, prev_g3h = self.g3hf, self.prev_g3h
         g3_half = 0.5 * g3
@@ -466,14 +486,13 @@ class IndirectEstimator:
         wlo, whi = (lit(b) for b in self._w_bounds)
         dz = lit(self.dead_zone)
         evaluation = net.source_lines("x1", "x2")
+        # The activations stay locals: nothing in the rig design reads the network's ``h``.
         first = ["def first(x1, x2, g3, w):", *evaluation,
-                 f"    H[:] = ({seq('h{j}')})",
                  "    g3_half = 0.5 * g3",
                  f"    PREV[:] = ({seq('g3_half * h{j}')})",
                  f"    {seq('w{j}')} = w",
                  f"    return {total('w{j} * h{j}')}"]
         update = ["def update(x1, x2, g3, eps0, w):", *evaluation,
-                  f"    H[:] = ({seq('h{j}')})",
                   "    g3_half = 0.5 * g3",
                   *(f"    gh{j} = g3_half * h{j}" for j in J),
                   f"    {seq('f{j}')} = G3HF",
@@ -498,6 +517,6 @@ class IndirectEstimator:
                   f"    w[:] = ({seq('w{j}')})",
                   f"    return {total('w{j} * h{j}')}"]
         ns = net.namespace()
-        ns.update(H=net.h, G3HF=self.g3hf, PREV=self.prev_g3h, EST=self)
+        ns.update(G3HF=self.g3hf, PREV=self.prev_g3h, EST=self)
         exec(compile("\n".join(first + update) + "\n", f"<rig network kernels, {n} nodes>", "exec"), ns)
         return ns["first"], ns["update"]

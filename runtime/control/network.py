@@ -153,7 +153,7 @@ class RbfNetwork:
     # every node.  The estimator (runtime.control.estimation) and the
     # predictor therefore run straight-line code generated once, here, from
     # the network's own constants: the same operations in the same order as
-    # :meth:`evaluate` (tests/test_controllers.py compares the two bit for bit).
+    # :meth:`evaluate` (tests/test_control_kernels.py compares the two bit for bit).
 
     def source_lines(self, x1: str, x2: str, indent: str = "    ") -> list[str]:
         """Python lines that set the locals ``h0 … h{n-1}`` to the activations at ``(x1, x2)``.

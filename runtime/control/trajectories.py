@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+_sin, _cos, _exp = math.sin, math.cos, math.exp
+
 
 def _window(t: float, a: float) -> tuple[float, float, float, float]:
     """``f = 1 - exp(-a t³)`` and its first three derivatives (the paper's soft start)."""
@@ -131,12 +133,32 @@ class PaperSine:
 
     def __init__(self, amplitude: float = 1.0, omega: float = 1.0, ramp: float = 0.01):
         self.amplitude, self.omega, self.ramp = amplitude, omega, ramp
+        # eval runs once per controller step: the constant leading factors of its
+        # products are formed here, left to right as eval's expressions form
+        # them (so they are the very floats eval would form each time).
+        a, w, r = amplitude, omega, ramp
+        self._aw, self._naww, self._nawww = a * w, -a * w * w, -a * w * w * w
+        self._nr, self._3r, self._6r, self._9rr = -r, 3.0 * r, 6.0 * r, 9.0 * r * r
+        self._54rr, self._27rrr = 54.0 * r * r, 27.0 * r * r * r
 
     def eval(self, t: float) -> tuple[float, float, float, float]:
-        a, w = self.amplitude, self.omega
-        s, c = math.sin(w * t), math.cos(w * t)
-        g = (a * s, a * w * c, -a * w * w * s, -a * w * w * w * c)
-        return _product(g, _window(t, self.ramp))
+        wt = self.omega * t
+        s, c = _sin(wt), _cos(wt)
+        g0, g1, g2, g3 = self.amplitude * s, self._aw * c, self._naww * s, self._nawww * c
+        if t <= 0.0 or self.ramp <= 0.0:
+            return _product((g0, g1, g2, g3), _window(t, self.ramp))
+        # _window(t, ramp) and _product, written out (same operations, same order).
+        t2 = t * t
+        t3 = t2 * t
+        e = _exp(self._nr * t3)
+        f0 = 1.0 - e
+        f1 = self._3r * t2 * e
+        f2 = (self._6r * t - self._9rr * t2 * t2) * e
+        f3 = (self._6r - self._54rr * t3 + self._27rrr * t3 * t3) * e
+        return (g0 * f0,
+                g1 * f0 + g0 * f1,
+                g2 * f0 + 2.0 * g1 * f1 + g0 * f2,
+                g3 * f0 + 3.0 * g2 * f1 + 3.0 * g1 * f2 + g0 * f3)
 
 
 class SumOfSines:

@@ -1,0 +1,109 @@
+"""The rig controller's fast forms are its plain forms, bit for bit.
+
+The rig ARC/ARCNN step runs generated, unrolled network kernels
+(runtime.control.estimation, runtime.control.network) and a written-out
+trajectory evaluation; each is compared here with the loop or helper form
+it replaces, on inputs that reach the weight bounds, the dead zone, both
+signs and the trajectory's start.  ``==`` on floats would let 0.0 and -0.0
+pass as equal, so values are compared by their bits.
+"""
+import math
+import random
+import struct
+
+import pytest
+
+from runtime.control.arcnn import ArcnnConfig, ArcnnController, IndirectAdaptation
+from runtime.control.model import NominalModel
+from runtime.control.network import NetworkConfig
+from runtime.control.trajectories import PaperSine, Reference, _product, _window
+
+
+def bits(values) -> bytes:
+    return struct.pack(f"<{len(values)}d", *values)
+
+
+NETWORKS = {
+    "rig grid 4x4": NetworkConfig(channel="input", grid=((-1.0, -0.333, 0.333, 1.0), (-1.0, -0.333, 0.333, 1.0)),
+                                  width=0.5, initial_weight=0.0, weight_min=-2.5, weight_max=2.5),
+    "grid 3x5, scaled": NetworkConfig(channel="input", grid=((-1.0, 0.0, 1.0), (-1.0, -0.5, 0.0, 0.5, 1.0)),
+                                      input_scale=(0.8, 1.3), width=0.6, initial_weight=0.0,
+                                      weight_min=-0.05, weight_max=0.08),
+    "centres": NetworkConfig(channel="input", centres=((-0.5, 0.1), (0.0, 0.0), (0.7, -0.2), (0.2, 0.9)),
+                             width=0.4, initial_weight=0.0, weight_min=-0.05, weight_max=0.05),
+}
+
+
+def rig_controller(net: NetworkConfig, dead_zone: float):
+    cfg = ArcnnConfig(adaptation="indirect", network=net,
+                      indirect=IndirectAdaptation(network_dead_zone_v=dead_zone, network_gain=1e5))
+    return ArcnnController(cfg, NominalModel(), Reference(PaperSine()), 1e-3)
+
+
+@pytest.mark.parametrize("dead_zone", [0.0, 0.02])
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_generated_network_kernels_are_the_loops(name, dead_zone):
+    fast, plain = rig_controller(NETWORKS[name], dead_zone), rig_controller(NETWORKS[name], dead_zone)
+    est_f, est_p, net_p = fast.estimator, plain.estimator, plain.net
+    w_f, w_p = fast.w_hat, plain.w_hat
+    rng = random.Random(7)
+    on_bound = in_dead_zone = 0
+    for k in range(3000):
+        x1, x2 = rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5)
+        g3 = rng.choice((1e-9, rng.uniform(0.0, 5.0) * est_f.g3n))
+        eps0 = rng.gauss(0.03 if k < 1500 else -0.03, 0.05)  # drive the weights to both bounds
+        net_p.evaluate(x1, x2, False)
+        if k % 500 == 0:  # the first sample after a restart primes the filters
+            est_f.restart()
+            est_p.restart()
+            wh_f = est_f._network_first(x1, x2, g3, w_f)
+            est_p._network_first_generic(net_p.h, g3)
+        else:
+            wh_f = est_f._network_update(x1, x2, g3, eps0, w_f)
+            est_p._network_update_generic(net_p.h, g3, eps0, w_p)
+            assert bits([est_f.network_error]) == bits([est_p.network_error])
+            in_dead_zone += abs(est_p.network_error) <= dead_zone
+        wh_p = 0.0
+        for j in range(net_p.n):
+            wh_p += w_p[j] * net_p.h[j]
+        assert bits([wh_f]) == bits([wh_p])
+        assert bits(w_f) == bits(w_p)
+        assert bits(est_f.g3hf) == bits(est_p.g3hf) and bits(est_f.prev_g3h) == bits(est_p.prev_g3h)
+        on_bound += any(w in (NETWORKS[name].weight_min, NETWORKS[name].weight_max) for w in w_p)
+    assert on_bound > 100  # the clamp was exercised
+    assert (in_dead_zone > 10) == (dead_zone > 0.0)
+
+
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_generated_activation_is_evaluate_and_the_sum(name):
+    c = rig_controller(NETWORKS[name], 0.0)
+    net = c.net
+    rng = random.Random(3)
+    w = [rng.uniform(-2.0, 2.0) for _ in range(net.n)]
+    for _ in range(500):
+        x1, x2 = rng.uniform(-2.0, 2.0), rng.uniform(-2.0, 2.0)
+        wh = c._activation(x1, x2, w)
+        h = list(net.h)
+        net.evaluate(x1, x2, False)
+        expected = 0.0
+        for j in range(net.n):
+            expected += w[j] * net.h[j]
+        assert bits(h) == bits(net.h)
+        assert bits([wh]) == bits([expected])
+
+
+def paper_sine_plain(p: PaperSine, t: float):
+    """PaperSine.eval as it was written before it was written out: through _window and _product."""
+    a, w = p.amplitude, p.omega
+    s, c = math.sin(w * t), math.cos(w * t)
+    return _product((a * s, a * w * c, -a * w * w * s, -a * w * w * w * c), _window(t, p.ramp))
+
+
+@pytest.mark.parametrize("amplitude, omega, ramp", [(1.0, 1.0, 0.01), (0.05, 2.0 * math.pi * 0.7, 3.0),
+                                                    (-0.3, 11.0, 0.0), (0.0, 1.0, 0.01)])
+def test_written_out_paper_sine_is_window_times_sine(amplitude, omega, ramp):
+    p = PaperSine(amplitude, omega, ramp)
+    rng = random.Random(1)
+    ts = [0.0, -0.0, -1.0, 1e-300, 1e-3, 20.0] + [rng.uniform(-1.0, 40.0) for _ in range(2000)]
+    for t in ts:
+        assert bits(p.eval(t)) == bits(paper_sine_plain(p, t)), t
