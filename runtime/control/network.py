@@ -164,7 +164,9 @@ class RbfNetwork:
         """
         lit = self._literal
         nk = lit(self._nk)
-        lines = [f"xi1 = {x1} * {lit(self.s1)}", f"xi2 = {x2} * {lit(self.s2)}"]
+        # x·1.0 is x to the bit (IEEE 754), so a unit input scale is left out.
+        lines = [f"xi1 = {x1}" + (f" * {lit(self.s1)}" if self.s1 != 1.0 else ""),
+                 f"xi2 = {x2}" + (f" * {lit(self.s2)}" if self.s2 != 1.0 else "")]
         if self.grid:
             for i, c in enumerate(self.g1):
                 lines += [f"d = xi1 - {lit(c)}", f"e1_{i} = _exp({nk} * d * d)"]
