@@ -341,15 +341,16 @@ class IndirectEstimator:
         Real-time safe.
 
         ``w`` (the network weights) is updated in place from the part of the
-        pressure equation the ARC estimates leave unexplained; the network's
-        ``h`` holds the activations at the sample.  The spool twin's
-        ``position`` is the opening ``xs`` at the sample's instant.
+        pressure equation the ARC estimates leave unexplained; the network
+        is evaluated at ``(x1, x2)`` inside the generated kernels (its ``h``
+        list is not filled: nothing in this design reads it).  The spool
+        twin's ``position`` is the opening ``xs`` at the sample's instant.
 
-        The per-sample helpers (``CommandHistory.sent``, ``SpoolModel.advance``,
-        ``g3_of``, the least squares' unrolled forms) are written out or
-        called in their positional form here: the rig step runs at 1 kHz in
-        CPython, where a call and its tuple cost as much as the arithmetic.
-        The operations and their order are those of the helpers.
+        ``CommandHistory.sent``, ``SpoolModel.advance`` and ``g3_of`` are
+        written out, and the least squares take φ as arguments
+        (``update4``/``update2``): the rig step runs at 1 kHz in CPython,
+        where a call and its tuples cost as much as the arithmetic they
+        carry.  The operations and their order are those of the helpers.
         """
         # The acting command (history.sent(lag)) through the spool twin (spool.advance).
         hist = self.history

@@ -151,9 +151,9 @@ class IndirectArcnn:
 
         Written for CPython's cost model (this runs at 1 kHz next to the bus
         and the plant): constants bound once at construction, the small
-        per-sample helpers (``CommandHistory``, ``g3_of``, the one-period
-        observer prediction) written out, nothing computed twice or for
-        nothing.  Every floating-point operation is the one the plain form
+        per-sample helpers (``CommandHistory``, ``g3_of``) written out, the
+        observer's one-period prediction reduced to the pressures it uses,
+        nothing computed twice.  Every floating-point operation is the one the plain form
         would do, in the same order (tests/test_fingerprint.py holds the
         results to the bit).
         """
