@@ -107,3 +107,28 @@ def test_written_out_paper_sine_is_window_times_sine(amplitude, omega, ramp):
     ts = [0.0, -0.0, -1.0, 1e-300, 1e-3, 20.0] + [rng.uniform(-1.0, 40.0) for _ in range(2000)]
     for t in ts:
         assert bits(p.eval(t)) == bits(paper_sine_plain(p, t)), t
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_a_copied_rig_controller_runs_on_its_own_state(rig_cfg, how):
+    """The generated kernels are bound to their controller's lists: a copy (or an unpickled
+    controller) must get its own, continue exactly as the original does, and leave it alone."""
+    import copy
+    import pickle
+
+    from runtime.control.registry import make_controller
+
+    c = make_controller(rig_cfg, "arcnn")
+    c.reset(0.0, 0.0)
+    samples = [(k * 1e-3, 0.1 * math.sin(k * 1e-3), 0.1 * math.cos(k * 1e-3), 3.6e6 + 2e5 * math.sin(0.01 * k),
+                3.4e6 - 1e5 * math.cos(0.02 * k)) for k in range(1500)]
+    for s in samples[:1000]:
+        c.step(*s)
+    twin = pickle.loads(pickle.dumps(c)) if how == "pickle" else copy.deepcopy(c)
+    before = (list(c.w_hat), list(c.estimator.g3hf))
+    u_twin = [twin.step(*s) for s in samples[1000:]]
+    assert (list(c.w_hat), list(c.estimator.g3hf)) == before  # the original did not move
+    assert any(w != 0.0 for w in twin.w_hat)
+    u_orig = [c.step(*s) for s in samples[1000:]]
+    assert bits(u_orig) == bits(u_twin)
+    assert bits(c.w_hat) == bits(twin.w_hat) and bits(c.signal_values()) == bits(twin.signal_values())

@@ -292,9 +292,23 @@ class IndirectEstimator:
         self.nu = ind.network_normalisation
         self.dead_zone = ind.network_dead_zone_v
         self._w_bounds = (cfg.network.weight_min, cfg.network.weight_max)
+        self._net = net
         if n_weights:
             self._network_first, self._network_update = self._make_network_kernels(net)
         self.reset()
+
+    # Generated functions neither pickle nor belong to a copy (they are bound to
+    # this estimator's lists): a copy or an unpickled estimator makes its own.
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_network_first", None)
+        state.pop("_network_update", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.n:
+            self._network_first, self._network_update = self._make_network_kernels(self._net)
 
     # -- state -------------------------------------------------------------
     def reset(self) -> None:

@@ -73,6 +73,18 @@ class IndirectArcnn:
         self._activation = self.net.make_activation() if self.net is not None else None
         self.reset(0.0, 0.0)
 
+    # The generated activation is bound to this controller's network: a copy or
+    # an unpickled controller makes its own (and the estimator its kernels).
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_activation"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.net is not None:
+            self._activation = self.net.make_activation()
+
     def reset(self, t0: float, position_m: float) -> None:
         """Start the reference at ``t0`` from ``position_m`` and restore initial estimates."""
         self.reference.origin_s = t0
