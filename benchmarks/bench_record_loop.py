@@ -21,7 +21,8 @@ threads and housekeeping together: the whole cost of recording).
 Medians over the pairs are printed as a Markdown table.
 
 ``--sizes``: the 12 runs of ``sim --out`` against the ``%.9g`` CSV the same
-runs wrote before run records (runtime.sim.report.write_signals).
+runs wrote before run records (runtime.sim.report.write_signals); with
+``--set`` both are of the configuration so changed.
 """
 from __future__ import annotations
 
@@ -136,22 +137,22 @@ def _csv_size(job):
     from runtime.sim.lockstep import simulate_over_bus
     from runtime.sim.report import write_signals
 
-    controller, case, tmp = job
-    result = simulate_over_bus(load_config(), controller, case)
+    controller, case, tmp, sets = job
+    result = simulate_over_bus(load_config(sets=list(sets)), controller, case)
     return os.path.getsize(write_signals(result, Path(tmp)))
 
 
-def sizes() -> list[tuple]:
+def sizes(sets=()) -> list[tuple]:
     """`sim --out` of the 12 runs, against the CSV the same runs made before records."""
     from concurrent.futures import ProcessPoolExecutor
 
     jobs = [(c, k) for k in (1, 2, 3, 4) for c in ("arcnn", "arc", "pid")]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "sim"
-        subprocess.run([sys.executable, "-m", "runtime.cli", "sim", "--out", str(out), "--no-report", "--quiet"],
-                       check=True, capture_output=True, cwd=ROOT)
+        subprocess.run([sys.executable, "-m", "runtime.cli", "sim", "--out", str(out), "--no-report", "--quiet",
+                        *(a for x in sets for a in ("--set", x))], check=True, capture_output=True, cwd=ROOT)
         with ProcessPoolExecutor(2) as pool:
-            csv = list(pool.map(_csv_size, [(c, k, tmp) for c, k in jobs]))
+            csv = list(pool.map(_csv_size, [(c, k, tmp, tuple(sets)) for c, k in jobs]))
         rows = []
         for (c, k), n in zip(jobs, csv):
             d = out / f"{c}_case{k}"
@@ -176,7 +177,7 @@ def main() -> None:
                     "against the CSV of the same 12 runs")
     args = ap.parse_args()
     if args.sizes:
-        rows = sizes()
+        rows = sizes(args.set)
         print("| run | CSV MB | signals.npy.xz MB | ratio | can.blf MB |\n|---|---:|---:|---:|---:|")
         for c, k, n, sig, blf in rows:
             print(f"| {c} case {k} | {n / 1e6:.2f} | {sig / 1e6:.2f} | {sig / n:.3f} | {blf / 1e6:.2f} |")

@@ -21,6 +21,11 @@ class ConfigError(ValueError):
         self.message = message if len(message) <= MESSAGE_CHARS else message[: MESSAGE_CHARS - 1] + "…"
         super().__init__(f"{key_path}: {self.message}" if key_path else self.message)
 
+    def __reduce__(self):
+        # A worker process's error reaches the parent (sweeps, run_many) as the same
+        # ConfigError; the default reduce would call __init__ with one argument.
+        return (type(self), (self.key_path, self.message))
+
 
 def fail(key_path: str, message: str) -> typing.NoReturn:
     raise ConfigError(key_path, message)

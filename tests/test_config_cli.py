@@ -149,3 +149,15 @@ def test_cli_set_and_extends_errors_are_one_line_with_the_key_path(tmp_path, cap
     assert len(err) == 1 and "plant.mass_kg: expected a number, got {'x': 1}" in err[0]
     assert main(["check-config", "--config", str(overlay), "--json", "--set", "plant.mass_kg=60"]) == 0
     assert json.loads(capsys.readouterr().out)["plant"]["mass_kg"] == 60.0
+
+
+def test_config_error_survives_pickling():
+    """A worker process's ConfigError reaches the parent whole (process pools pickle it)."""
+    import pickle
+
+    from runtime.errors import ConfigError
+
+    err = ConfigError("plant.mass_kg", "must be in [1, 1e4], got 0")
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is ConfigError
+    assert (back.key_path, back.message, str(back)) == (err.key_path, err.message, str(err))

@@ -39,23 +39,23 @@ Size
 The delta filter subtracts each byte from the same byte of the previous row,
 which turns the slowly moving sign/exponent/high-mantissa bytes into zeros;
 LZMA2 (preset 1 in normal mode, BT4 match finder, ``nice_len=16``, ``lc=0
-lp=2 pb=2`` for 4-byte fields: preset 6's ratio at preset 1's cost) codes the
-rest.  On the 12 runs of ``sim`` with the emulated-rig configuration (20 000
-rows each; 19 columns for ARCNN/ARC, 12 for PID, whose CSV is smaller), with
-``t`` and ``position_m`` float64 and the rest float32, this is 0.163-0.239 of
-the size of the ``%.9g`` CSV (median 0.168; PID case 3 is the largest), in
-blocks of 500 rows as a 1 kHz loop gives them (benchmarks/bench_record.py;
-tests/test_recordio.py checks ARCNN case 1 and PID case 3).  Everything
-float64 would be 0.40-0.49.  What costs is noise in the low mantissa bits: a
-float64 signal costs ~6 bytes a row even when smooth, a float32 one 2-3;
-``position_m`` as float32 too (0.06 µm resolution at 0.7 m, below a 1 µm
-sensor) brings PID case 3 to ~0.22.  Measured alternatives: gzip members of
-the CSV text 0.29-0.37 (``%.7g`` for float32 columns .. ``%.9g``); an NPY with
-float32 columns, uncompressed, 0.33-0.40; gzip of the rows 0.30;
+lp=4 pb=4``: preset 6's ratio at preset 1's cost) codes the rest.  Rows are
+padded to a multiple of :data:`ROW_ALIGN` (16) bytes with an unnamed void
+field, which numpy drops when it reads the header: every field then sits at
+the same position modulo 16 in every row, and ``lp = pb = 4`` (contexts of
+position modulo 16) tell the coder which byte of which field it codes.
+Measured on the 12 runs of ``sim --out`` of the emulated rig (20 000 rows;
+runtime.node.recorder's columns, float32 but for the position and the
+command): padding 4-byte-aligned rows with ``lp = pb = 2`` instead was 3 %
+larger, unpadded rows (row size not a multiple of 4) 12 %; ``nice_len=32``
+1 % smaller at 17 % more compression CPU.  What still costs is noise in
+the low mantissa bits: a float64 signal costs ~6 bytes a row even when
+smooth, a float32 one 2-3 -- which is why the recorder rounds columns
+whose low bits are noise (runtime.node.recorder.KEEP_BITS).  Measured
+alternatives: gzip members of the CSV text 0.29-0.37 of the CSV;
 byte-shuffled integer-delta blocks + zlib/xz 0.15-0.19, but only our own
-reader could read those.
-The delta filter takes rows up to 256 bytes (xz's limit); wider rows are
-written without it (larger files).
+reader could read those.  The delta filter takes rows up to 256 bytes (xz's
+limit); wider rows are written without it (larger files).
 
 Writing
 -------
