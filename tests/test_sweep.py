@@ -209,3 +209,16 @@ def test_cli_set_overrides_the_config(tmp_path, capsys):
                  "--set", "controllers.pid.kp=1.0"]) == EXIT_OK
     changed = json.loads(capsys.readouterr().out)["runs"][0]
     assert changed["steady_max_error_m"] != base["steady_max_error_m"]
+
+
+def test_set_path_makes_new_sections_and_refuses_to_set_inside_a_value():
+    from runtime.errors import ConfigError
+    from runtime.sim.sweep import set_path
+
+    data = {"plant": {"mass_kg": 40.0}, "loop": None}
+    out = set_path(set_path(data, "plant.friction.viscous", 1.0), "loop.period_s", 2e-3)
+    assert out == {"plant": {"mass_kg": 40.0, "friction": {"viscous": 1.0}}, "loop": {"period_s": 2e-3}}
+    assert data == {"plant": {"mass_kg": 40.0}, "loop": None}  # the input is not changed
+    with pytest.raises(ConfigError) as err:
+        set_path(data, "plant.mass_kg.x", 1.0)
+    assert err.value.key_path == "plant.mass_kg.x" and "'mass_kg': it is a value" in err.value.message

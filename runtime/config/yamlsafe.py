@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import os
 import stat
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -585,29 +585,47 @@ def apply_sets(mapping: Mapping, sets: Iterable[str] = ()) -> dict:
     result = dict(mapping)
     for item in sets:
         parts, value = parse_set(item)
-        result = _assign(result, parts, value, 0, item)
+        try:
+            result = set_in(result, parts, value)
+        except NotASection as exc:
+            inside = format_path(_key_text(p) for p in parts[: exc.depth + 1])
+            raise ConfigFileError(f"--set {excerpt(item)}", format_path(_key_text(p) for p in parts),
+                                  f"cannot set inside {inside}: it is {_type_name(exc.found)}, not a mapping") from None
     return result
 
 
-def _assign(node: dict, parts: list[str], value: Any, i: int, item: str) -> dict:
-    out = dict(node)
-    head = parts[i]
-    if i == len(parts) - 1:
-        out[head] = value
-        return out
-    child = out.get(head)
-    if child is None:
-        child = {}
-    elif not isinstance(child, dict):
-        inside = format_path(_key_text(p) for p in parts[: i + 1])
-        raise ConfigFileError(f"--set {excerpt(item)}", format_path(_key_text(p) for p in parts),
-                              f"cannot set inside {inside}: it is {_type_name(child)}, not a mapping")
-    out[head] = _assign(child, parts, value, i + 1, item)
+class NotASection(ValueError):
+    """:func:`set_in` was asked to set inside ``found``, the value at ``parts[depth]``."""
+
+    def __init__(self, depth: int, found: Any):
+        super().__init__(f"part {depth} of the path holds a {type(found).__name__}, not a mapping")
+        self.depth = depth
+        self.found = found
+
+
+def set_in(mapping: Mapping, parts: Sequence[str], value: Any) -> dict:
+    """``mapping`` with the value at the key path ``parts`` set (new dicts along the path).
+
+    Missing or null sections on the way are created; :class:`NotASection` when
+    one of them is something else.  The callers (``--set``, sweeps) word the error.
+    """
+    out = dict(mapping)
+    node = out
+    for i, head in enumerate(parts[:-1]):
+        child = node.get(head)
+        if child is None:
+            child = {}
+        elif not isinstance(child, dict):
+            raise NotASection(i, child)
+        child = dict(child)
+        node[head] = child
+        node = child
+    node[parts[-1]] = value
     return out
 
 
 __all__ = [
     "ConfigFileError", "Limits", "MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "MAX_ALIASES", "MAX_EXTENDS", "MAX_FILES",
-    "apply_sets", "count_values", "decode_utf8", "deep_merge", "excerpt", "format_path", "parse_set", "parse_text",
-    "read_bytes", "read_config_mapping",
+    "NotASection", "apply_sets", "count_values", "decode_utf8", "deep_merge", "excerpt", "format_path", "parse_set", "parse_text",
+    "read_bytes", "read_config_mapping", "set_in",
 ]

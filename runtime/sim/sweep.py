@@ -60,7 +60,7 @@ from typing import Any
 from runtime.app import EXIT_CONFIG, EXIT_OK
 from runtime.config.schema import build
 from runtime.config.tree import DEFAULT_CONFIG, Config
-from runtime.config.yamlsafe import ConfigFileError, apply_sets, read_config_mapping
+from runtime.config.yamlsafe import ConfigFileError, NotASection, apply_sets, read_config_mapping, set_in
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
 
@@ -323,21 +323,11 @@ def samples_of(spec: SweepSpec) -> list[dict]:
 
 def set_path(data: dict, key: str, value) -> dict:
     """``data`` with the dotted ``key`` set (new dicts along the path; refuses to set inside a value)."""
-    head, _, rest = key.partition(".")
-    out = dict(data)
-    if not rest:
-        out[head] = value
-        return out
-    child = out.get(head)
-    if child is None:
-        child = {}
-    elif not isinstance(child, dict):
-        raise ConfigError(key, f"cannot set inside {head!r}: it is a value, not a section")
+    parts = key.split(".")
     try:
-        out[head] = set_path(child, rest, value)
-    except ConfigError as exc:
-        raise ConfigError(f"{head}.{exc.key_path}", exc.message) from None
-    return out
+        return set_in(data, parts, value)
+    except NotASection as exc:
+        raise ConfigError(key, f"cannot set inside {parts[exc.depth]!r}: it is a value, not a section") from None
 
 
 _MISSING = object()
