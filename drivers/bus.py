@@ -65,7 +65,7 @@ from drivers import BusOpenError
 # The section's dataclass lives in a module without python-can (start-up cost);
 # re-exported here, where it always was.
 from drivers.busconfig import IN_PROCESS_INTERFACES, BusConfig
-from drivers.inproc import INPROC_INTERFACE
+from drivers.inproc import INPROC_INTERFACE, InProcessBus
 
 __all__ = [
     "BusConfig",
@@ -276,7 +276,7 @@ class CanLink:
         self.rx_ignored = 0
         self.rx_foreign = 0
         self.rx_errors = 0
-        self.error_state = ERROR_ACTIVE
+        self.error_state = ERROR_ACTIVE  # also sets bus_off and error_passive (plain attributes)
         self.bus_errors = 0
         self.tx_error_count = self.rx_error_count = 0
         for name, _bit in _ERROR_CLASS_COUNTERS:
@@ -290,6 +290,17 @@ class CanLink:
         # Recorder of every counted frame (drivers.canlog.CanRecorder): None, or an
         # object whose put(t_ns, can_id, data, is_rx) is real-time safe and never raises.
         self.tap = None
+        if type(bus) is InProcessBus:
+            # Our own interface: its receive queue is read here and frames are handed
+            # to it as (can_id, data), one Python call a frame instead of three, and
+            # no tuple for a frame that drain() hands on (the lockstep loop moves
+            # four frames and polls five empty queues a cycle).  Same counting,
+            # skipping and errors as the generic methods, which they fall back to.
+            self._rxq = bus._queue
+            self._bus_send_data = bus.send_data
+            self.send = self._send_inproc
+            self.recv = self._recv_inproc
+            self.drain = self._drain_inproc
         _live[id(self)] = self
 
     # -- loop path ----------------------------------------------------------------------
@@ -318,6 +329,75 @@ class CanLink:
         if self.tap is not None:
             self.tap.put(self.clock_ns(), can_id, data, False)
         return True
+
+    def _send_inproc(self, can_id: int, data: bytes, timeout_s: float | None = None) -> bool:
+        """:meth:`send` on :class:`drivers.inproc.InProcessBus` (``InProcessBus.send_data``)."""
+        try:
+            self._bus_send_data(can_id, data, self._fd, self.send_timeout_s if timeout_s is None else timeout_s)
+        except (can.CanError, OSError) as exc:
+            self.tx_errors += 1
+            self.last_tx_error = exc
+            return False
+        self.tx_frames += 1
+        if self.tap is not None:
+            self.tap.put(self.clock_ns(), can_id, data, False)
+        return True
+
+    def _recv_inproc(self, timeout_s: float) -> tuple[int, bytes, int] | None:
+        """:meth:`recv` on :class:`drivers.inproc.InProcessBus`: a queued frame is taken from
+        its queue (as ``InProcessBus.recv`` does); waiting and a closed bus go the generic way."""
+        bus = self.bus
+        q = self._rxq
+        if not q or not bus._open:
+            if timeout_s <= 0 and bus._open:
+                return None
+            return CanLink.recv(self, timeout_s)
+        msg = q.popleft()  # one reader thread: the queue cannot have emptied since the test
+        if bus._tx_waiting:
+            bus._wake_senders()
+        t_rx = self.clock_ns()
+        ids = self.rx_ids
+        if (not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd))
+                and (ids is None or msg.arbitration_id in ids)):
+            self.rx_frames += 1
+            data = bytes(msg.data)
+            if self.tap is not None:
+                self.tap.put(t_rx, msg.arbitration_id, data, True)
+            return msg.arbitration_id, data, t_rx
+        return self._recv_skipping(msg, t_rx, t_rx + int(timeout_s * 1e9) if timeout_s > 0 else 0)
+
+    def _drain_inproc(self, handler: Callable[[int, bytes, int], Any], max_frames: int) -> int:
+        """:meth:`drain` on :class:`drivers.inproc.InProcessBus`: the same frames, handed on
+        straight from its queue."""
+        bus = self.bus
+        q = self._rxq
+        clock_ns = self.clock_ns
+        ids = self.rx_ids
+        fd = self._fd
+        n = 0
+        while n < max_frames:
+            if not q or not bus._open:
+                if not bus._open:
+                    CanLink.recv(self, 0.0)  # counts the closed bus as the generic drain does
+                return n
+            msg = q.popleft()
+            if bus._tx_waiting:
+                bus._wake_senders()
+            t_rx = clock_ns()
+            if (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not fd)
+                    or (ids is not None and msg.arbitration_id not in ids)):
+                frame = self._recv_skipping(msg, t_rx, 0)
+                if frame is None:
+                    return n
+                handler(*frame)
+            else:
+                self.rx_frames += 1
+                data = bytes(msg.data)
+                if self.tap is not None:
+                    self.tap.put(t_rx, msg.arbitration_id, data, True)
+                handler(msg.arbitration_id, data, t_rx)
+            n += 1
+        return n
 
     def recv(self, timeout_s: float) -> tuple[int, bytes, int] | None:
         """Wait at most ``timeout_s`` for an accepted frame: ``(can_id, data, t_rx_ns)`` or None.
@@ -455,14 +535,21 @@ class CanLink:
         return ERROR_STATE_NAMES[self.error_state]
 
     @property
-    def bus_off(self) -> bool:
-        """True while the last error frames said bus-off. Real-time safe: an attribute read."""
-        return self.error_state == BUS_OFF
+    def error_state(self) -> int:
+        """The decoded fault-confinement state (:data:`ERROR_ACTIVE` .. :data:`BUS_OFF`).
 
-    @property
-    def error_passive(self) -> bool:
-        """True while error-passive or worse (bus-off). Real-time safe: an attribute read."""
-        return self.error_state >= ERROR_PASSIVE
+        Setting it (the error-frame decoder does) also sets the plain attributes
+        ``bus_off`` (state is bus-off) and ``error_passive`` (error-passive or
+        worse), which the supervisor reads every cycle: attribute reads, not
+        property calls.
+        """
+        return self._error_state
+
+    @error_state.setter
+    def error_state(self, state: int) -> None:
+        self._error_state = state
+        self.bus_off = state == BUS_OFF
+        self.error_passive = state >= ERROR_PASSIVE
 
     def stats(self) -> dict[str, int]:
         """A snapshot of the counters (allocates; housekeeping only)."""

@@ -379,6 +379,8 @@ class E2EChecker:
 
         Real-time safe: no logging, no blocking, no allocation beyond ints.
         A rejected frame leaves the acceptance state untouched.
+        The live/backlog judgement (module docstring) is inlined: four checks
+        a cycle in lockstep, and a method call costs as much as the judgement.
         """
         if len(data) != self._length:
             self.length_errors += 1
@@ -386,8 +388,9 @@ class E2EChecker:
         if self._crc(data) != data[self._crc_index]:
             self.crc_errors += 1
             return self._reject(CRC_ERROR)
-        counter = (data[self._cnt_index] >> self._cnt_shift) & self._cnt_mask
-        if counter == self._cnt_mask:
+        mask = self._cnt_mask
+        counter = (data[self._cnt_index] >> self._cnt_shift) & mask
+        if counter == mask:
             self.counter_errors += 1
             return self._reject(COUNTER_INVALID)
         if not self._synced:
@@ -419,7 +422,35 @@ class E2EChecker:
                 else:
                     return self._reject(COUNTER_JUMP)
         if self.period_ns:
-            self._judge_live(status, t_rx_ns)
+            # Live or backlog, from the receipt spacing (module docstring).
+            t_prev = self._t_last_ns
+            if t_prev is None:
+                # The first frame after start or reset: nothing to judge it by (a
+                # backlog shows in the frames that follow it).
+                self._bunched_run = 0
+                self.live = t_rx_ns >= self._live_from_ns
+            elif status == OK_SYNC:
+                self._bunched_run = 0
+                self._live_from_ns = t_rx_ns + self.settle_ns
+                self.live = False
+            else:
+                dt = t_rx_ns - t_prev
+                if dt > self.timeout_ns:
+                    self.stalls += 1
+                    self._bunched_run = 0
+                    self._live_from_ns = t_rx_ns + self.settle_ns
+                    self.live = False
+                elif dt < self.burst_gap_ns:
+                    run = self._bunched_run = self._bunched_run + 1
+                    if run >= self.burst_frames:
+                        self.bursts += 1
+                        self._live_from_ns = t_rx_ns + self.settle_ns
+                        self.live = False
+                    else:
+                        self.live = t_rx_ns >= self._live_from_ns
+                else:
+                    self._bunched_run = 0
+                    self.live = t_rx_ns >= self._live_from_ns
         self._synced = True
         self._last_counter = counter
         self._t_last_ns = t_rx_ns
@@ -428,36 +459,6 @@ class E2EChecker:
         self.consecutive_errors = 0
         self.last_status = status
         return status
-
-    def _judge_live(self, status: int, t_rx_ns: int) -> None:
-        """Live or backlog, from the receipt spacing (module docstring). Real-time safe: ints only."""
-        t_prev = self._t_last_ns
-        suspect = False
-        if t_prev is None:
-            # The first frame after start or reset: nothing to judge it by (a
-            # backlog shows in the frames that follow it).
-            self._bunched_run = 0
-        elif status == OK_SYNC:
-            suspect = True
-            self._bunched_run = 0
-        else:
-            dt = t_rx_ns - t_prev
-            if dt > self.timeout_ns:
-                suspect = True
-                self.stalls += 1
-                self._bunched_run = 0
-            elif dt < self.burst_gap_ns:
-                self._bunched_run += 1
-                if self._bunched_run >= self.burst_frames:
-                    suspect = True
-                    self.bursts += 1
-            else:
-                self._bunched_run = 0
-        if suspect:
-            self._live_from_ns = t_rx_ns + self.settle_ns
-            self.live = False
-        else:
-            self.live = t_rx_ns >= self._live_from_ns
 
     @property
     def last_counter(self) -> int:

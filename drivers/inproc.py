@@ -233,6 +233,62 @@ class InProcessBus(BusABC):
             raise CanOperationError(
                 f"Could not send message to {missed} recipient(s) on channel {name!r}: receive queue full")
 
+    def send_data(self, can_id: int, data, is_fd: bool = False, timeout: float | None = None) -> None:
+        """:meth:`send` of a standard-ID data frame given as ``(can_id, data)``, for :class:`drivers.bus.CanLink`.
+
+        The same delivery as ``send(Message(arbitration_id=can_id, data=data,
+        is_extended_id=False, is_fd=is_fd))`` -- each receiver gets its own
+        :class:`can.Message` with its own ``bytearray`` -- without filling in a
+        sender's Message first and reading its twelve fields back (the
+        lockstep loop sends four frames a cycle).  Timestamp: 0.0 with
+        ``preserve_timestamps`` (a fresh Message's), else ``timestamp_clock()``.
+        Raises as :meth:`send` does.
+        """
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        timestamp = 0.0 if self.preserve_timestamps else self._timestamp_clock()
+        name = self.channel_id
+        dlc = len(data)
+        missed = 0
+        deadline = None
+        new = _new_message
+        for rx in self._channel.members:
+            if rx is self:
+                if not self.receive_own_messages:
+                    continue
+                is_rx = False
+            else:
+                is_rx = True
+            accept = rx._accept
+            if accept is not None and not _accepts(accept, can_id, False):
+                continue
+            copy = new(Message)
+            copy.timestamp = timestamp
+            copy.arbitration_id = can_id
+            copy.is_extended_id = False
+            copy.is_remote_frame = False
+            copy.is_error_frame = False
+            copy.channel = name
+            copy.dlc = dlc
+            copy.data = bytearray(data)
+            copy.is_fd = is_fd
+            copy.is_rx = is_rx
+            copy.bitrate_switch = False
+            copy.error_state_indicator = False
+            if not rx._maxlen:
+                rx._queue.append(copy)
+                if rx._rx_waiting:
+                    rx._wake_reader()
+            elif not rx._offer(copy):
+                if deadline is None:
+                    wait = self.max_send_timeout if timeout is None else min(max(timeout, 0.0), self.max_send_timeout)
+                    deadline = _monotonic() + wait
+                if not rx._put_before(copy, deadline):
+                    missed += 1
+        if missed:
+            raise CanOperationError(
+                f"Could not send message to {missed} recipient(s) on channel {name!r}: receive queue full")
+
     def _wake_reader(self) -> None:
         with self._lock:
             self._not_empty.notify()

@@ -104,6 +104,11 @@ class EmulatorNode:
         self.foreign_hold = window
         self.foreign_hold_left = 0   # samples the valve stays safe after a second valve sender was seen
         self.foreign_sender_events = 0
+        # Settings read on every frame or sample, looked up once (cfg is frozen).
+        self._sync_mode = cfg.mode == "sync"
+        self._free_mode = cfg.mode == "free"
+        self._safe_v = cfg.safe_command_v
+        self._hold_periods = self.timeout_ns // self.sample_period_ns
 
     def _command_lost(self, now_ns: int) -> bool:
         c = self.commands
@@ -112,24 +117,30 @@ class EmulatorNode:
 
     def applied_command(self, now_ns: int) -> float:
         """The command the valve follows now: newest valid one, or safe after a timeout or a fault."""
-        if self.foreign_window.update(self.commands.check.echoes) >= self.foreign_frames:
+        c = self.commands
+        w = self.foreign_window
+        echoes = c.check.echoes
+        # A quiet window (no echo in it, none new) is left as it is: WindowCount.quiet.
+        if (echoes != w.total or w.events) and w.update(echoes) >= self.foreign_frames:
             if not self.foreign_hold_left:
                 self.foreign_sender_events += 1
             self.foreign_hold_left = self.foreign_hold
         if self.foreign_hold_left:
             self.foreign_hold_left -= 1
             self.state = FAULT
-            return self.cfg.safe_command_v
+            return self._safe_v
         if self.fault_syncs_left:
             self.state = FAULT
-            return self.cfg.safe_command_v
-        if self._command_lost(now_ns):
+            return self._safe_v
+        # _command_lost(now_ns), inlined.
+        if (c.rx_ns < 0 or not c.enabled or now_ns - c.rx_ns > self.timeout_ns
+                or c.check.consecutive_errors >= self.max_consecutive_errors):
             if self.state != VALVE_FAILSAFE:
                 self.failsafe_events += 1
             self.state = VALVE_FAILSAFE
-            return self.cfg.safe_command_v
+            return self._safe_v
         self.state = RUNNING
-        return self.commands.command_v
+        return c.command_v
 
     def _fail_safe_now(self, state: int, now_ns: int) -> None:
         """Centre the valve at once (outside a sample) and say so on the bus (once per change:
@@ -167,7 +178,7 @@ class EmulatorNode:
     def on_frame(self, can_id: int, data: bytes, t_rx_ns: int) -> None:
         """Handle one received frame. Real-time safe."""
         if can_id == self.sync_id:
-            if self.cfg.mode == "sync":
+            if self._sync_mode:
                 self.on_sync(data, t_rx_ns)
         else:
             self.commands.offer(can_id, data, t_rx_ns)
@@ -201,13 +212,14 @@ class EmulatorNode:
         # Periods since the previous SYNC; the first of them was integrated
         # right after that SYNC's sample.  The valve holds its command until
         # the command timeout, then centres, exactly as it would in real time.
-        hold = self.timeout_ns // self.sample_period_ns
-        for i in range(gap):
-            if i == hold and self.state == RUNNING:
-                self.state = VALVE_FAILSAFE
-                self.failsafe_events += 1
-            self.plant.advance(self.applied_v if i < hold else self.cfg.safe_command_v)
-            self.catch_up_periods += 1
+        if gap:
+            hold = self._hold_periods
+            for i in range(gap):
+                if i == hold and self.state == RUNNING:
+                    self.state = VALVE_FAILSAFE
+                    self.failsafe_events += 1
+                self.plant.advance(self.applied_v if i < hold else self._safe_v)
+                self.catch_up_periods += 1
         publish = chk.bursts == bursts  # a SYNC in a burst is answered by the newest only
         if not publish:
             self.syncs_unanswered += 1
@@ -258,11 +270,14 @@ class EmulatorNode:
 
     def service(self, now_ns: int) -> None:
         """Timers: the command-loss timer (every mode) and the free-running sample clock. Real-time safe."""
-        if self.cfg.mode != "free":
+        if not self._free_mode:
             # No SYNC drives a sample when the controller is dead: the valve's
-            # own timer must centre it.
-            if self.state == RUNNING and self._command_lost(now_ns):
-                self._fail_safe_now(VALVE_FAILSAFE, now_ns)
+            # own timer must centre it.  (_command_lost, inlined: twice a cycle in lockstep.)
+            if self.state == RUNNING:
+                c = self.commands
+                if (c.rx_ns < 0 or not c.enabled or now_ns - c.rx_ns > self.timeout_ns
+                        or c.check.consecutive_errors >= self.max_consecutive_errors):
+                    self._fail_safe_now(VALVE_FAILSAFE, now_ns)
             return
         if self.next_sample_ns is None:
             self.next_sample_ns = now_ns
@@ -275,7 +290,7 @@ class EmulatorNode:
 
     def next_wake_ns(self, now_ns: int) -> int:
         """When :meth:`service` must run next: the sample clock, or the command deadline."""
-        if self.cfg.mode == "free" and self.next_sample_ns is not None:
+        if self._free_mode and self.next_sample_ns is not None:
             return self.next_sample_ns
         wake = now_ns + self.sample_period_ns
         c = self.commands

@@ -44,7 +44,10 @@ class SensorModel:
         pmax = self.pmax
         p1 = 0.0 if p1 < 0.0 else (pmax if p1 > pmax else p1)
         p2 = 0.0 if p2 < 0.0 else (pmax if p2 > pmax else p2)
-        out = (quantise(y, self.qp), quantise(v, self.qv), quantise(p1, self.qpr), quantise(p2, self.qpr))
+        # quantise(), inlined: the same expression, so the same bits.
+        q, qv, qpr = self.qp, self.qv, self.qpr
+        out = (round(y / q) * q if q > 0.0 else y, round(v / qv) * qv if qv > 0.0 else v,
+               round(p1 / qpr) * qpr if qpr > 0.0 else p1, round(p2 / qpr) * qpr if qpr > 0.0 else p2)
         n = cfg.latency_samples
         if n == 0:
             return out

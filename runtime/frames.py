@@ -138,7 +138,14 @@ class SensorInput:
         Real-time safe.
         """
         p, q = self.pos_check, self.prs_check
-        return p.live and q.live and p.is_fresh(now_ns) and q.is_fresh(now_ns)
+        if not (p.live and q.live):
+            return False
+        # E2EChecker.is_fresh(now_ns) of both, inlined (its receipt stamp read without the
+        # t_last_ns property; a checker made by for_codec has a timeout).
+        tp, tq = p._t_last_ns, q._t_last_ns
+        if tp is None or tq is None or p.timeout_ns is None or q.timeout_ns is None:
+            return p.is_fresh(now_ns) and q.is_fresh(now_ns)
+        return now_ns - tp <= p.timeout_ns and now_ns - tq <= q.timeout_ns
 
     def echoes(self) -> int:
         """CRC-valid frames rejected with a repeated or older counter, both IDs (monotonic)."""

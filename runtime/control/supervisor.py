@@ -109,9 +109,17 @@ class WindowCount:
     ``update(total)`` once a cycle with the counter's current value returns how
     many events the last ``cycles`` cycles brought (this one included).  A ring
     of per-cycle increments allocated once: real-time safe, ints only.
+
+    ``total`` (the counter's value at the last update) and ``events`` (the
+    count in the window) are plain attributes.  While ``events`` is 0 every
+    increment in the ring is 0 (the counter only grows), and a ring of zeros
+    is the same whatever slot comes next: so a cycle whose counter still
+    equals ``total`` with ``events`` 0 may skip ``update`` -- the window is
+    unchanged and counts 0 -- which is what the nodes do on their hot path
+    (:meth:`quiet`, inlined there).
     """
 
-    __slots__ = ("cycles", "_ring", "_i", "_sum", "_last")
+    __slots__ = ("cycles", "_ring", "_i", "events", "total")
 
     def __init__(self, cycles: int):
         self.cycles = max(1, int(cycles))
@@ -123,17 +131,29 @@ class WindowCount:
         for i in range(len(ring)):
             ring[i] = 0
         self._i = 0
-        self._sum = 0
-        self._last = total
+        self.events = 0
+        self.total = total
+
+    def quiet(self, total: int) -> bool:
+        """No event in the window and none new: ``update(total)`` would change nothing and return 0."""
+        return total == self.total and not self.events
 
     def update(self, total: int) -> int:
-        d = total - self._last
-        self._last = total
+        d = total - self.total
+        self.total = total
         i = self._i
-        self._sum += d - self._ring[i]
+        self.events += d - self._ring[i]
         self._ring[i] = d
         self._i = i + 1 if i + 1 < self.cycles else 0
-        return self._sum
+        return self.events
+
+
+# Module-level aliases for the per-cycle paths: ``State.ARMED`` is an enum class
+# attribute look-up (~65 ns), a global is a dict read.
+_WAIT_SENSORS, _READY, _ARMED, _FAULT, _STOPPING = (State.WAIT_SENSORS, State.READY, State.ARMED, State.FAULT,
+                                                    State.STOPPING)
+_NONE = Fault.NONE
+_isfinite = math.isfinite
 
 
 class Supervisor:
@@ -158,7 +178,7 @@ class Supervisor:
 
     @property
     def armed(self) -> bool:
-        return self.state == State.ARMED
+        return self.state == _ARMED
 
     def request_enable(self, on: bool = True) -> None:
         self.enable_requested = on
@@ -169,7 +189,7 @@ class Supervisor:
     @property
     def reset_pending(self) -> bool:
         """A reset that the next :meth:`evaluate` will carry out (the node re-arms its checkers)."""
-        return self.reset_requested and self.state == State.FAULT
+        return self.reset_requested and self.state == _FAULT
 
     def latch(self, fault: Fault) -> None:
         """Enter FAULT with ``fault`` unless one is already latched. Real-time safe."""
@@ -183,8 +203,8 @@ class Supervisor:
         cfg = self.cfg
         if sensors.error_streak() >= cfg.e2e_error_streak:
             return Fault.E2E_ERROR_STREAK
-        self.stale_cycles = 0 if fresh_data else self.stale_cycles + 1
-        if self.stale_cycles >= self.timeout_cycles or sensors.position_rx_ns < 0 or sensors.pressure_rx_ns < 0:
+        self.stale_cycles = stale = 0 if fresh_data else self.stale_cycles + 1
+        if stale >= self.timeout_cycles or sensors.position_rx_ns < 0 or sensors.pressure_rx_ns < 0:
             return Fault.SENSOR_TIMEOUT
         y = sensors.position_m
         if not (cfg.position_min_m <= y <= cfg.position_max_m):
@@ -194,7 +214,7 @@ class Supervisor:
         lo, hi = cfg.pressure_min_pa, cfg.pressure_max_pa
         if not (lo <= sensors.p1_pa <= hi and lo <= sensors.p2_pa <= hi):
             return Fault.PRESSURE_OUT_OF_RANGE
-        return Fault.NONE
+        return _NONE
 
     def evaluate(self, sensors, fresh_data: bool, loop_fault: Fault = Fault.NONE,
                  bus_fault: Fault = Fault.NONE) -> bool:
@@ -207,21 +227,22 @@ class Supervisor:
         self.just_armed = False
         fault = loop_fault or bus_fault or self.inputs_fault(sensors, fresh_data)
         st = self.state
-        if st == State.FAULT:
-            if self.reset_requested:
-                self.reset_requested = False
-                self.fault = Fault.NONE
-                self.state = st = State.WAIT_SENSORS
-                self.valid_cycles = 0
-            else:
-                return False
-        self.reset_requested = False
-        if st == State.ARMED:
+        if st == _ARMED:  # the steady state, tested first (the order below does not matter for it)
+            self.reset_requested = False
             if fault:
                 self.latch(fault)
                 return False
             return True
-        if st == State.STOPPING:
+        if st == _FAULT:
+            if self.reset_requested:
+                self.reset_requested = False
+                self.fault = _NONE
+                self.state = st = _WAIT_SENSORS
+                self.valid_cycles = 0
+            else:
+                return False
+        self.reset_requested = False
+        if st == _STOPPING:
             return False
         # WAIT_SENSORS / READY: loop and bus faults latch even unarmed; input
         # problems are simply "not ready yet".
@@ -230,20 +251,20 @@ class Supervisor:
             return False
         if fault or not fresh_data:
             self.valid_cycles = 0
-            self.state = State.WAIT_SENSORS
+            self.state = _WAIT_SENSORS
             return False
         self.valid_cycles += 1
         if self.valid_cycles >= self.cfg.arm_after_valid_cycles:
-            self.state = State.READY
+            self.state = _READY
             if self.enable_requested and abs(sensors.velocity_m_s) <= self.cfg.arm_velocity_max_m_s:
-                self.state = State.ARMED
+                self.state = _ARMED
                 self.just_armed = True
                 return True
         return False
 
     def check_output(self, command_v: float, tracking_error_m: float) -> bool:
         """After the controller ran: False (and FAULT) if its output cannot be trusted."""
-        if not math.isfinite(command_v):
+        if not _isfinite(command_v):
             self.latch(Fault.NONFINITE_COMMAND)
             return False
         if not abs(tracking_error_m) <= self.cfg.tracking_error_limit_m:

@@ -19,6 +19,12 @@ from runtime.control.supervisor import Fault, State, Supervisor, WindowCount
 from runtime.frames import SensorInput, Transmitter
 
 
+# Module-level aliases for cycle(): an enum class attribute costs ~65 ns a look-up.
+_NONE, _BUS_OFF, _BUS_ERROR = Fault.NONE, Fault.BUS_OFF, Fault.BUS_ERROR
+_TX_FAILURE_STREAK, _FOREIGN_SENDER = Fault.TX_FAILURE_STREAK, Fault.FOREIGN_SENDER
+_ARMED, _FAULT = State.ARMED, State.FAULT
+
+
 class RealTimeWaiter:
     """Block on the link until a frame arrives or the deadline passes."""
 
@@ -115,21 +121,32 @@ class ControllerNode:
     def bus_fault(self) -> Fault:
         """Faults of the link and of the bus's senders, once a cycle. Real-time safe."""
         link, cfg = self.link, self.supervisor.cfg
-        # Both windows advance every cycle, whatever else is found.
-        bus_errors = self.bus_error_window.update(link.bus_errors)
+        # Every window advances every cycle, whatever else is found; a quiet one
+        # (no event in it, none new) is left as it is (WindowCount: the same).
+        w = self.bus_error_window
+        total = link.bus_errors
+        bus_errors = 0 if total == w.total and not w.events else w.update(total)
         s = self.sensors
-        self.foreign_count = foreign = max(self.foreign_pos.update(s.pos_check.echoes),
-                                           self.foreign_prs.update(s.prs_check.echoes))
+        w = self.foreign_pos
+        total = s.pos_check.echoes
+        foreign = 0 if total == w.total and not w.events else w.update(total)
+        w = self.foreign_prs
+        total = s.prs_check.echoes
+        if total != w.total or w.events:
+            n = w.update(total)
+            if n > foreign:
+                foreign = n
+        self.foreign_count = foreign
         self.bus_error_count = bus_errors
         if link.bus_off:
-            return Fault.BUS_OFF
+            return _BUS_OFF
         if link.error_passive or bus_errors >= cfg.bus_error_frames:
-            return Fault.BUS_ERROR
+            return _BUS_ERROR
         if self.tx.fail_streak >= cfg.tx_failure_streak:
-            return Fault.TX_FAILURE_STREAK
+            return _TX_FAILURE_STREAK
         if foreign >= cfg.foreign_sender_frames:
-            return Fault.FOREIGN_SENDER
-        return Fault.NONE
+            return _FOREIGN_SENDER
+        return _NONE
 
     def rearm_inputs(self) -> None:
         """A reset re-arms the E2E checkers (first frame OK_SYNC) and the rate windows."""
@@ -144,7 +161,8 @@ class ControllerNode:
         sensors = self.sensors
         link = self.link
         offer = sensors.offer
-        if self.supervisor.reset_pending:
+        sup = self.supervisor
+        if sup.reset_requested and sup.state == _FAULT:  # sup.reset_pending, inlined
             self.rearm_inputs()
         sync_master = self._sync_master
         if sync_master:
@@ -154,7 +172,8 @@ class ControllerNode:
             self._send_sync((k & 0xFF,))
             pos0, prs0 = sensors.position_seq, sensors.pressure_seq
             # A late wake sends SYNC late: the sensors answer SYNC, not the schedule.
-            deadline = min(max(t_ns, link.clock_ns()) + self.gather_ns, t_ns + self.gather_cap_ns)
+            now = link.clock_ns()
+            deadline = min((now if now > t_ns else t_ns) + self.gather_ns, t_ns + self.gather_cap_ns)
         else:
             # Free-running sensors: whatever arrived since the last cycle is new.
             pos0, prs0 = self.seen_seq
@@ -180,12 +199,11 @@ class ControllerNode:
         fresh_data = new_data and sensors.live(link.clock_ns())
         if new_data and not fresh_data:
             self.backlog_cycles += 1
-        sup = self.supervisor
         run = sup.evaluate(sensors, fresh_data, self.loop_fault, self.bus_fault())
-        t = (t_ns - self.t0_ns) * 1e-9
         u = self.safe_command_v
         self.stepped = False
         if run:
+            t = (t_ns - self.t0_ns) * 1e-9
             ctrl = self.control
             if sup.just_armed:
                 ctrl.reset(t, sensors.position_m)
@@ -211,7 +229,7 @@ class ControllerNode:
             if not sup.check_output(u, self.tracking_error_m):
                 u = self.safe_command_v
         self.command_v = u
-        self._send_valve((u, 1.0 if sup.armed else 0.0))
+        self._send_valve((u, 1.0 if sup.state == _ARMED else 0.0))  # sup.armed, inlined
         self.cycles = cycles = self.cycles + 1
         if cycles % self.status_every == 0:
             self.send_status()
