@@ -297,6 +297,7 @@ class CanLink:
             # four frames and polls five empty queues a cycle).  Same counting,
             # skipping and errors as the generic methods, which they fall back to.
             self._rxq = bus._queue
+            self._spare = bus.spare
             self._bus_send_data = bus.send_data
             self.send = self._send_inproc
             self.recv = self._recv_inproc
@@ -333,7 +334,7 @@ class CanLink:
     def _send_inproc(self, can_id: int, data: bytes, timeout_s: float | None = None) -> bool:
         """:meth:`send` on :class:`drivers.inproc.InProcessBus` (``InProcessBus.send_data``)."""
         try:
-            self._bus_send_data(can_id, data, self._fd, self.send_timeout_s if timeout_s is None else timeout_s)
+            self._bus_send_data(can_id, data, self._fd, timeout_s if timeout_s is not None else self.send_timeout_s)
         except (can.CanError, OSError) as exc:
             self.tx_errors += 1
             self.last_tx_error = exc
@@ -346,8 +347,8 @@ class CanLink:
     def _recv_inproc(self, timeout_s: float) -> tuple[int, bytes, int] | None:
         """:meth:`recv` on :class:`drivers.inproc.InProcessBus`: a queued frame is taken from
         its queue (as ``InProcessBus.recv`` does); waiting and a closed bus go the generic way."""
-        bus = self.bus
         q = self._rxq
+        bus = self.bus
         if not q or not bus._open:
             if timeout_s <= 0 and bus._open:
                 return None
@@ -357,35 +358,40 @@ class CanLink:
             bus._wake_senders()
         t_rx = self.clock_ns()
         ids = self.rx_ids
-        if (not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd))
-                and (ids is None or msg.arbitration_id in ids)):
-            self.rx_frames += 1
-            data = bytes(msg.data)
-            if self.tap is not None:
-                self.tap.put(t_rx, msg.arbitration_id, data, True)
-            return msg.arbitration_id, data, t_rx
-        return self._recv_skipping(msg, t_rx, t_rx + int(timeout_s * 1e9) if timeout_s > 0 else 0)
+        can_id = msg.arbitration_id
+        if (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd)
+                or (ids is not None and can_id not in ids)):
+            return self._recv_skipping(msg, t_rx, t_rx + int(timeout_s * 1e9) if timeout_s > 0 else 0)
+        self.rx_frames += 1
+        data = bytes(msg.data)
+        spare = self._spare
+        if len(spare) < 8:
+            spare.append(msg)  # nothing else holds it: InProcessBus.send_data may fill it in again
+        if self.tap is not None:
+            self.tap.put(t_rx, can_id, data, True)
+        return can_id, data, t_rx
 
     def _drain_inproc(self, handler: Callable[[int, bytes, int], Any], max_frames: int) -> int:
         """:meth:`drain` on :class:`drivers.inproc.InProcessBus`: the same frames, handed on
         straight from its queue."""
-        bus = self.bus
         q = self._rxq
+        bus = self.bus
+        if not q or not bus._open:
+            if not bus._open:
+                CanLink.recv(self, 0.0)  # counts the closed bus as the generic drain does
+            return 0
         clock_ns = self.clock_ns
         ids = self.rx_ids
-        fd = self._fd
+        spare = self._spare
         n = 0
         while n < max_frames:
-            if not q or not bus._open:
-                if not bus._open:
-                    CanLink.recv(self, 0.0)  # counts the closed bus as the generic drain does
-                return n
             msg = q.popleft()
             if bus._tx_waiting:
                 bus._wake_senders()
             t_rx = clock_ns()
-            if (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not fd)
-                    or (ids is not None and msg.arbitration_id not in ids)):
+            can_id = msg.arbitration_id
+            if (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd)
+                    or (ids is not None and can_id not in ids)):
                 frame = self._recv_skipping(msg, t_rx, 0)
                 if frame is None:
                     return n
@@ -393,10 +399,16 @@ class CanLink:
             else:
                 self.rx_frames += 1
                 data = bytes(msg.data)
+                if len(spare) < 8:
+                    spare.append(msg)  # nothing else holds it: InProcessBus.send_data may fill it in again
                 if self.tap is not None:
-                    self.tap.put(t_rx, msg.arbitration_id, data, True)
-                handler(msg.arbitration_id, data, t_rx)
+                    self.tap.put(t_rx, can_id, data, True)
+                handler(can_id, data, t_rx)
             n += 1
+            if not q or not bus._open:
+                if not bus._open and n < max_frames:
+                    CanLink.recv(self, 0.0)
+                return n
         return n
 
     def recv(self, timeout_s: float) -> tuple[int, bytes, int] | None:

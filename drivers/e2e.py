@@ -157,6 +157,23 @@ def crc8_j1850(data: bytes, init: int = 0xFF) -> int:
     return crc8_j1850_update(init & 0xFF, data) ^ 0xFF
 
 
+def crc_source(data_id: int, length: int, crc_index: int, data: str, out: str, indent: str) -> list[str]:
+    """Source lines (for generated code) that set ``out`` to the E2E CRC of the bytes in ``data``.
+
+    The unrolled table loop of :func:`compile_crc`, for code that inlines it
+    (the codecs' ``encode``, the compiled :meth:`E2EChecker.check`); the
+    table is the name ``T``.  The data-ID bytes are folded into the start value.
+    """
+    start = crc8_j1850_update(0xFF, bytes((data_id & 0xFF, data_id >> 8)))
+    body = [i for i in range(length) if i != crc_index]
+    if not body:
+        return [f"{indent}{out} = {start ^ 0xFF}"]
+    lines = [f"{indent}{out} = T[{start} ^ {data}[{body[0]}]]"]
+    lines += [f"{indent}{out} = T[{out} ^ {data}[{i}]]" for i in body[1:]]
+    lines.append(f"{indent}{out} ^= 0xFF")
+    return lines
+
+
 def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], int]:
     """Build ``f(payload) -> crc`` for one message (done once, at layout load).
 
@@ -170,16 +187,8 @@ def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], 
         raise LayoutError(f"E2E data ID {data_id!r} is not a 16-bit value")
     if not 0 <= crc_index < length <= 64:
         raise LayoutError(f"CRC byte {crc_index} is outside a {length}-byte payload")
-    start = crc8_j1850_update(0xFF, bytes((data_id & 0xFF, data_id >> 8)))
-    body = [i for i in range(length) if i != crc_index]
-    lines = ["def crc(d, T=T):"]
-    if not body:
-        lines.append(f"    return {start ^ 0xFF}")
-    else:
-        lines.append(f"    c = T[{start} ^ d[{body[0]}]]")
-        for i in body[1:]:
-            lines.append(f"    c = T[c ^ d[{i}]]")
-        lines.append("    return c ^ 0xFF")
+    lines = ["def crc(d, T=T):"] + crc_source(data_id, length, crc_index, "d", "c", "    ")
+    lines.append("    return c")
     namespace: dict = {"T": CRC8_TABLE}
     exec(compile("\n".join(lines), f"<e2e crc id=0x{data_id:04x}>", "exec"), namespace)  # noqa: S102
     fn = namespace["crc"]
@@ -333,6 +342,9 @@ class E2EChecker:
         self.consecutive_errors = 0
         self.last_status = -1
         self.reset()
+        # The common case of check() compiled for this checker's constants (a
+        # subclass with no state of its own; see _compiled_class).
+        self.__class__ = _compiled_class(type(self), spec, self.period_ns, self.timeout_ns, self.burst_gap_ns)
 
     @classmethod
     def for_codec(cls, codec, cfg: E2EConfig | None = None, period_s: float | None = None,
@@ -514,3 +526,53 @@ class E2EChecker:
             "stalls": self.stalls,
             "bursts": self.bursts,
         }
+
+
+_compiled: dict[tuple, type] = {}
+
+
+def _compiled_class(base: type, spec: E2ESpec, period_ns: int, timeout_ns: int | None, burst_gap_ns: int) -> type:
+    """A subclass of ``base`` whose ``check`` takes the common case -- right length, CRC good,
+    counter advanced by exactly 1, spaced like a live stream -- in straight-line code with the
+    frame's constants folded in and the CRC inlined, and hands everything else to
+    :meth:`E2EChecker.check`.
+
+    The fast path makes exactly the state changes the generic method makes in
+    that case (tests/test_drivers_e2e.py runs every case through it); the
+    generic method sees the untouched state otherwise.  The constants are the
+    checker's set-up (spec, ``period_ns``, ``timeout_ns``, ``burst_gap_ns``),
+    fixed at construction like everything else of a checker but its state.
+    """
+    key = (base, spec.data_id, spec.length, spec.crc_index, spec.counter_index, spec.counter_shift,
+           spec.counter_bits, period_ns, timeout_ns, burst_gap_ns)
+    cls = _compiled.get(key)
+    if cls is not None:
+        return cls
+    mask = (1 << spec.counter_bits) - 1
+    modulo = mask  # counter values 0 .. 2**bits - 2
+    lines = ["def check(self, data, t_rx_ns, T=T, generic=generic):",
+             f"    if len(data) == {spec.length} and self._synced:"]
+    lines += crc_source(spec.data_id, spec.length, spec.crc_index, "data", "c", "        ")
+    shift = f" >> {spec.counter_shift}" if spec.counter_shift else ""
+    lines += [f"        if c == data[{spec.crc_index}]:",
+              f"            counter = (data[{spec.counter_index}]{shift}) & {mask}",
+              f"            if counter != {mask} and (counter - self._last_counter) % {modulo} == 1:"]
+    body = ["self._last_counter = counter", "self._t_last_ns = t_rx_ns", "self._cand_run = 0",
+            "self.accepted += 1", "self.consecutive_errors = 0", "self.last_status = 0", "return 0"]
+    if period_ns:
+        lines += ["                dt = t_rx_ns - self._t_last_ns",
+                  f"                if {burst_gap_ns} <= dt <= {timeout_ns}:",
+                  "                    self._bunched_run = 0",
+                  "                    self.live = t_rx_ns >= self._live_from_ns"]
+        lines += [f"                    {b}" for b in body]
+    else:
+        lines += [f"                {b}" for b in body]
+    lines.append("    return generic(self, data, t_rx_ns)")
+    ns: dict = {"T": CRC8_TABLE, "generic": base.check}
+    exec(compile("\n".join(lines), f"<e2e check id=0x{spec.data_id:04x}>", "exec"), ns)  # noqa: S102
+    check = ns["check"]
+    check.__doc__ = E2EChecker.check.__doc__
+    cls = type(base.__name__, (base,), {"__slots__": (), "check": check, "__module__": base.__module__,
+                                          "__qualname__": base.__qualname__, "_check_source": "\n".join(lines)})
+    _compiled[key] = cls
+    return cls

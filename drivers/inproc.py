@@ -153,6 +153,13 @@ class InProcessBus(BusABC):
         self._rx_waiting = False  # the reader is (about to be) in _not_empty.wait
         self._tx_waiting = 0      # senders in _not_full.wait
         self._accept: tuple | None = None
+        self._members_seen: tuple | None = None  # send_data's receivers were listed for these members
+        # Received Messages whose reader is done with them, for send_data to fill in
+        # again instead of allocating (drivers.bus.CanLink hands back the
+        # standard data frames it took from the queue, which it never lets out:
+        # nodes see (can_id, bytes, t_rx_ns)).  Only ever filled by such a reader.
+        self.spare: list[Message] = []
+        self._targets: tuple = ()
         self._open = False
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         with _channels_lock:
@@ -242,33 +249,38 @@ class InProcessBus(BusABC):
         sender's Message first and reading its twelve fields back (the
         lockstep loop sends four frames a cycle).  Timestamp: 0.0 with
         ``preserve_timestamps`` (a fresh Message's), else ``timestamp_clock()``.
+        The receivers (every other bus of the channel, and this one with
+        ``receive_own_messages``) are listed again only when the channel's
+        members change; filters are looked at on every frame.
         Raises as :meth:`send` does.
         """
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
+        members = self._channel.members
+        if members is not self._members_seen:
+            own = self.receive_own_messages
+            self._targets = tuple((rx, rx is not self) for rx in members if own or rx is not self)
+            self._members_seen = members
         timestamp = 0.0 if self.preserve_timestamps else self._timestamp_clock()
-        name = self.channel_id
         dlc = len(data)
         missed = 0
         deadline = None
-        new = _new_message
-        for rx in self._channel.members:
-            if rx is self:
-                if not self.receive_own_messages:
-                    continue
-                is_rx = False
-            else:
-                is_rx = True
+        for rx, is_rx in self._targets:
             accept = rx._accept
             if accept is not None and not _accepts(accept, can_id, False):
                 continue
-            copy = new(Message)
+            try:
+                # A Message this receiver's CanLink is done with (see ``spare``): a
+                # standard data frame of this channel, so those four fields hold.
+                copy = rx.spare.pop()
+            except IndexError:
+                copy = _new_message(Message)
+                copy.is_extended_id = False
+                copy.is_remote_frame = False
+                copy.is_error_frame = False
+                copy.channel = self.channel_id
             copy.timestamp = timestamp
             copy.arbitration_id = can_id
-            copy.is_extended_id = False
-            copy.is_remote_frame = False
-            copy.is_error_frame = False
-            copy.channel = name
             copy.dlc = dlc
             copy.data = bytearray(data)
             copy.is_fd = is_fd
@@ -286,8 +298,8 @@ class InProcessBus(BusABC):
                 if not rx._put_before(copy, deadline):
                     missed += 1
         if missed:
-            raise CanOperationError(
-                f"Could not send message to {missed} recipient(s) on channel {name!r}: receive queue full")
+            raise CanOperationError(f"Could not send message to {missed} recipient(s) on channel "
+                                    f"{self.channel_id!r}: receive queue full")
 
     def _wake_reader(self) -> None:
         with self._lock:

@@ -42,7 +42,7 @@ from typing import Any
 
 from drivers import DriverConfigError, LayoutError
 from drivers.dbc import Database, Message, Signal, load_dbc
-from drivers.e2e import E2ESpec, compile_crc
+from drivers.e2e import CRC8_TABLE, E2ESpec, crc_source
 
 __all__ = [
     "DEFAULT_CONFIG_DIR",
@@ -282,7 +282,7 @@ class FrameCodec:
         n = len(self._placed)
         dlc = self.dlc
         vs = [f"v{i}" for i in range(n)]
-        lines = [f"def encode(values, counter=0, _round=round, _codec=_codec, _crc=_crc, _slow=_slow):"]
+        lines = [f"def encode(values, counter=0, _round=round, _codec=_codec, _slow=_slow, T=_T):"]
         lines.append(f"    {', '.join(vs)}{',' if n == 1 else ''} = values")
         lines.append("    try:")
         for i, p in enumerate(self._placed):
@@ -313,13 +313,16 @@ class FrameCodec:
         else:
             lines.append(f"    a = {le}")
         if self._crc_index is not None:
+            # The E2E CRC inlined (drivers.e2e.crc_source): one call fewer a frame.
             sh = f" << {8 * self._crc_index}" if self._crc_index else ""
-            lines.append(f"    return (a | (_crc(a.to_bytes({dlc}, 'little')){sh})).to_bytes({dlc}, 'little')")
+            lines.append(f"    d = a.to_bytes({dlc}, 'little')")
+            lines += crc_source(self.e2e.data_id, dlc, self.e2e.crc_index, "d", "c", "    ")
+            lines.append(f"    return (a | (c{sh})).to_bytes({dlc}, 'little')")
         else:
             lines.append(f"    return a.to_bytes({dlc}, 'little')")
         ns: dict[str, Any] = {
             "_codec": self,
-            "_crc": compile_crc(self.e2e.data_id, self.dlc, self.e2e.crc_index) if self.e2e else None,
+            "_T": CRC8_TABLE,
             "_slow": self._encode_nonfinite,
         }
         exec(compile("\n".join(lines), f"<codec {self.name} encode>", "exec"), ns)  # noqa: S102
