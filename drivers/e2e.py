@@ -157,21 +157,58 @@ def crc8_j1850(data: bytes, init: int = 0xFF) -> int:
     return crc8_j1850_update(init & 0xFF, data) ^ 0xFF
 
 
+_position_tables: list[bytes] = []
+
+
+def _position_table(j: int) -> bytes:
+    """``P[b]``: what byte ``b`` adds to the CRC register when ``j`` more bytes follow it.
+
+    The table-driven register update ``r = T[r ^ b]`` is linear over GF(2)
+    (``T[x ^ y] == T[x] ^ T[y]``), so after ``n`` bytes the register is
+    ``T^n(r0) ^ P_{n-1}[b_1] ^ ... ^ P_0[b_n]`` with ``P_j = T^(j+1)``: one
+    independent look-up a byte instead of a chain (two operations fewer a
+    byte in CPython).  Built on first use, 256 bytes each.
+    """
+    while len(_position_tables) <= j:
+        prev = _position_tables[-1] if _position_tables else bytes(range(256))
+        _position_tables.append(bytes(CRC8_TABLE[x] for x in prev))
+    return _position_tables[j]
+
+
 def crc_source(data_id: int, length: int, crc_index: int, data: str, out: str, indent: str) -> list[str]:
     """Source lines (for generated code) that set ``out`` to the E2E CRC of the bytes in ``data``.
 
-    The unrolled table loop of :func:`compile_crc`, for code that inlines it
-    (the codecs' ``encode``, the compiled :meth:`E2EChecker.check`); the
-    table is the name ``T``.  The data-ID bytes are folded into the start value.
+    For code that inlines the CRC (the codecs' ``encode``, the compiled
+    :meth:`E2EChecker.check`, :func:`compile_crc`): one expression of
+    independent table look-ups (:func:`_position_table`), the data-ID bytes,
+    the start value and the final XOR folded into one constant.  The tables
+    are the names ``P0``, ``P1``, ...: run the code in a namespace updated
+    with :func:`crc_namespace` (after this call).
     """
     start = crc8_j1850_update(0xFF, bytes((data_id & 0xFF, data_id >> 8)))
     body = [i for i in range(length) if i != crc_index]
-    if not body:
-        return [f"{indent}{out} = {start ^ 0xFF}"]
-    lines = [f"{indent}{out} = T[{start} ^ {data}[{body[0]}]]"]
-    lines += [f"{indent}{out} = T[{out} ^ {data}[{i}]]" for i in body[1:]]
-    lines.append(f"{indent}{out} ^= 0xFF")
-    return lines
+    n = len(body)
+    const = crc8_j1850_update(start, bytes(n)) ^ 0xFF  # T^n(start): every body byte 0
+    terms = [str(const)]
+    for pos, i in enumerate(body):
+        j = n - 1 - pos
+        _position_table(j)
+        terms.append(f"P{j}[{data}[{i}]]")
+    return [f"{indent}{out} = {' ^ '.join(terms)}"]
+
+
+def crc_defaults(length: int, crc_index: int) -> str:
+    """``", P0=P0, P1=P1, ..."``: the tables of :func:`crc_source` as default arguments of a
+    generated function (local variables, cheaper to read than globals)."""
+    n = length - 1 if 0 <= crc_index < length else length
+    return "".join(f", P{j}=P{j}" for j in range(n))
+
+
+def crc_namespace() -> dict[str, bytes]:
+    """The tables :func:`crc_source` code reads, by name."""
+    ns: dict[str, bytes] = {"T": CRC8_TABLE}
+    ns.update((f"P{j}", t) for j, t in enumerate(_position_tables))
+    return ns
 
 
 def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], int]:
@@ -187,9 +224,9 @@ def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], 
         raise LayoutError(f"E2E data ID {data_id!r} is not a 16-bit value")
     if not 0 <= crc_index < length <= 64:
         raise LayoutError(f"CRC byte {crc_index} is outside a {length}-byte payload")
-    lines = ["def crc(d, T=T):"] + crc_source(data_id, length, crc_index, "d", "c", "    ")
+    lines = [f"def crc(d{crc_defaults(length, crc_index)}):"] + crc_source(data_id, length, crc_index, "d", "c", "    ")
     lines.append("    return c")
-    namespace: dict = {"T": CRC8_TABLE}
+    namespace: dict = crc_namespace()
     exec(compile("\n".join(lines), f"<e2e crc id=0x{data_id:04x}>", "exec"), namespace)  # noqa: S102
     fn = namespace["crc"]
     fn.__doc__ = f"E2E CRC-8/J1850 of a {length}-byte payload, data ID 0x{data_id:04x}, CRC byte {crc_index}."
@@ -550,7 +587,7 @@ def _compiled_class(base: type, spec: E2ESpec, period_ns: int, timeout_ns: int |
         return cls
     mask = (1 << spec.counter_bits) - 1
     modulo = mask  # counter values 0 .. 2**bits - 2
-    lines = ["def check(self, data, t_rx_ns, T=T, generic=generic):",
+    lines = [f"def check(self, data, t_rx_ns, generic=generic{crc_defaults(spec.length, spec.crc_index)}):",
              f"    if len(data) == {spec.length} and self._synced:"]
     lines += crc_source(spec.data_id, spec.length, spec.crc_index, "data", "c", "        ")
     shift = f" >> {spec.counter_shift}" if spec.counter_shift else ""
@@ -568,7 +605,8 @@ def _compiled_class(base: type, spec: E2ESpec, period_ns: int, timeout_ns: int |
     else:
         lines += [f"                {b}" for b in body]
     lines.append("    return generic(self, data, t_rx_ns)")
-    ns: dict = {"T": CRC8_TABLE, "generic": base.check}
+    ns: dict = crc_namespace()
+    ns["generic"] = base.check
     exec(compile("\n".join(lines), f"<e2e check id=0x{spec.data_id:04x}>", "exec"), ns)  # noqa: S102
     check = ns["check"]
     check.__doc__ = E2EChecker.check.__doc__

@@ -42,7 +42,7 @@ from typing import Any
 
 from drivers import DriverConfigError, LayoutError
 from drivers.dbc import Database, Message, Signal, load_dbc
-from drivers.e2e import CRC8_TABLE, E2ESpec, crc_source
+from drivers.e2e import E2ESpec, crc_defaults, crc_namespace, crc_source
 
 __all__ = [
     "DEFAULT_CONFIG_DIR",
@@ -282,7 +282,8 @@ class FrameCodec:
         n = len(self._placed)
         dlc = self.dlc
         vs = [f"v{i}" for i in range(n)]
-        lines = [f"def encode(values, counter=0, _round=round, _codec=_codec, _slow=_slow, T=_T):"]
+        crc_args = crc_defaults(self.dlc, self.e2e.crc_index) if self.e2e else ""
+        lines = [f"def encode(values, counter=0, _round=round, _codec=_codec, _slow=_slow{crc_args}):"]
         lines.append(f"    {', '.join(vs)}{',' if n == 1 else ''} = values")
         lines.append("    try:")
         for i, p in enumerate(self._placed):
@@ -322,9 +323,9 @@ class FrameCodec:
             lines.append(f"    return a.to_bytes({dlc}, 'little')")
         ns: dict[str, Any] = {
             "_codec": self,
-            "_T": CRC8_TABLE,
             "_slow": self._encode_nonfinite,
         }
+        ns.update(crc_namespace())
         exec(compile("\n".join(lines), f"<codec {self.name} encode>", "exec"), ns)  # noqa: S102
         fn = ns["encode"]
         fn.__doc__ = (f"Encode {self.name} {self.signal_names} -> {dlc} bytes (see FrameCodec). "
