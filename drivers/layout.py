@@ -278,27 +278,38 @@ class FrameCodec:
 
     # -- code generation ------------------------------------------------------------
 
-    def _compile_encode(self):
+    def encode_parts(self, out: str = "data") -> tuple[list[str], str, dict[str, Any]]:
+        """The generated ``encode`` as parts, for code that inlines it (:class:`runtime.frames.Transmitter`).
+
+        Returns ``(body, defaults, namespace)``: ``body`` is source lines
+        (indented 4) that set the variable ``out`` to the payload of the
+        physical values in ``values`` with alive counter ``counter`` -- exactly
+        what ``encode(values, counter)`` returns, including the slow path and
+        the saturation count; ``defaults`` is the extra parameter list
+        (``", _round=round, ..."``) the enclosing ``def`` must declare; the
+        code runs with ``namespace`` as its globals.
+        """
         n = len(self._placed)
         dlc = self.dlc
         vs = [f"v{i}" for i in range(n)]
-        crc_args = crc_defaults(self.dlc, self.e2e.crc_index) if self.e2e else ""
-        lines = [f"def encode(values, counter=0, _round=round, _codec=_codec, _slow=_slow{crc_args}):"]
-        lines.append(f"    {', '.join(vs)}{',' if n == 1 else ''} = values")
+        defaults = ", _round=round, _codec=_codec, _slow=_slow"
+        defaults += crc_defaults(self.dlc, self.e2e.crc_index) if self.e2e else ""
+        lines = [f"    {', '.join(vs)}{',' if n == 1 else ''} = values"]
         lines.append("    try:")
         for i, p in enumerate(self._placed):
             num = f"(v{i} - {_r(p.sig.offset)})" if p.sig.offset else f"v{i}"
             lines.append(f"        r{i} = _round({num} / {_r(p.sig.scale)})")
         lines.append("    except (ValueError, OverflowError):")
-        lines.append("        return _slow(values, counter)")
-        lines.append("    s = 0")
+        lines.append(f"        {out} = _slow(values, counter)")
+        lines.append("    else:")
+        body = ["s = 0"]
         for i, p in enumerate(self._placed):
-            lines.append(f"    if r{i} > {p.raw_hi}:")
-            lines.append(f"        r{i} = {p.raw_hi}; s = 1")
-            lines.append(f"    elif r{i} < {p.raw_lo}:")
-            lines.append(f"        r{i} = {p.raw_lo}; s = 1")
-        lines.append("    if s:")
-        lines.append("        _codec.saturations += 1")
+            body.append(f"if r{i} > {p.raw_hi}:")
+            body.append(f"    r{i} = {p.raw_hi}; s = 1")
+            body.append(f"elif r{i} < {p.raw_lo}:")
+            body.append(f"    r{i} = {p.raw_lo}; s = 1")
+        body.append("if s:")
+        body.append("    _codec.saturations += 1")
         le_terms, be_terms = [], []
         for i, p in enumerate(self._placed):
             term = f"(r{i} & {hex(p.mask)})" if p.sig.signed else f"r{i}"
@@ -310,25 +321,31 @@ class FrameCodec:
         le = " | ".join(le_terms) if le_terms else "0"
         if be_terms:
             be = " | ".join(be_terms)
-            lines.append(f"    a = {le} | int.from_bytes(({be}).to_bytes({dlc}, 'big'), 'little')")
+            body.append(f"a = {le} | int.from_bytes(({be}).to_bytes({dlc}, 'big'), 'little')")
         else:
-            lines.append(f"    a = {le}")
+            body.append(f"a = {le}")
         if self._crc_index is not None:
             # The E2E CRC inlined (drivers.e2e.crc_source): one call fewer a frame.
             sh = f" << {8 * self._crc_index}" if self._crc_index else ""
-            lines.append(f"    d = a.to_bytes({dlc}, 'little')")
-            lines += crc_source(self.e2e.data_id, dlc, self.e2e.crc_index, "d", "c", "    ")
-            lines.append(f"    return (a | (c{sh})).to_bytes({dlc}, 'little')")
+            body.append(f"d = a.to_bytes({dlc}, 'little')")
+            body += crc_source(self.e2e.data_id, dlc, self.e2e.crc_index, "d", "c", "")
+            body.append(f"{out} = (a | (c{sh})).to_bytes({dlc}, 'little')")
         else:
-            lines.append(f"    return a.to_bytes({dlc}, 'little')")
+            body.append(f"{out} = a.to_bytes({dlc}, 'little')")
+        lines += [f"        {b}" for b in body]
         ns: dict[str, Any] = {
             "_codec": self,
             "_slow": self._encode_nonfinite,
         }
         ns.update(crc_namespace())
+        return lines, defaults, ns
+
+    def _compile_encode(self):
+        body, defaults, ns = self.encode_parts("data")
+        lines = [f"def encode(values, counter=0{defaults}):", *body, "    return data"]
         exec(compile("\n".join(lines), f"<codec {self.name} encode>", "exec"), ns)  # noqa: S102
         fn = ns["encode"]
-        fn.__doc__ = (f"Encode {self.name} {self.signal_names} -> {dlc} bytes (see FrameCodec). "
+        fn.__doc__ = (f"Encode {self.name} {self.signal_names} -> {self.dlc} bytes (see FrameCodec). "
                       "Real-time safe: no logging, no blocking.")
         self._encode_source = "\n".join(lines)
         return fn

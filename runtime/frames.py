@@ -214,20 +214,23 @@ class Transmitter:
         """``send(values) -> bool`` for frame ``name``: :meth:`send` with the look-ups done once.
 
         For the loop path (a cycle sends three or four frames).  Shares the
-        alive counter and the failure counts with :meth:`send`.
+        alive counter and the failure counts with :meth:`send`.  The codec's
+        ``encode`` is inlined (:meth:`drivers.layout.FrameCodec.encode_parts`):
+        the same bytes, one Python call fewer a frame.  ``link.send`` is
+        looked up on every call (fault drills replace it).
         """
         codec = self.codecs[name]
-        can_id, encode = codec.can_id, codec.encode
-        counters, link = self.counters, self.link
-
-        def send(values) -> bool:
-            c = counters[name]
-            counters[name] = c + 1
-            if link.send(can_id, encode(values, c)):  # looked up per call: fault drills replace it
-                self.fail_streak = 0
-                return True
-            self.failures += 1
-            self.fail_streak += 1
-            return False
-
-        return send
+        body, defaults, ns = codec.encode_parts("data")
+        ns.update(_counters=self.counters, _link=self.link, _tx=self)
+        lines = [f"def send(values, _counters=_counters, _link=_link, _tx=_tx{defaults}):",
+                 f"    counter = _counters[{name!r}]",
+                 f"    _counters[{name!r}] = counter + 1",
+                 *body,
+                 f"    if _link.send({codec.can_id}, data):",
+                 "        _tx.fail_streak = 0",
+                 "        return True",
+                 "    _tx.failures += 1",
+                 "    _tx.fail_streak += 1",
+                 "    return False"]
+        exec(compile("\n".join(lines), f"<sender {name}>", "exec"), ns)  # noqa: S102
+        return ns["send"]
