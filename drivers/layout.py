@@ -365,13 +365,24 @@ class FrameCodec:
         self.nonfinite += 1
         return self.encode(clean, counter)
 
-    def _compile_decode(self):
+    def decode_parts(self, targets: Sequence[str], indent: str = "    ") -> tuple[list[str], str]:
+        """The generated ``decode`` as parts, for code that inlines it (:mod:`runtime.frames` ports).
+
+        Returns ``(lines, defaults)``: source lines that assign the physical
+        values ``decode(data)`` would return, in logical order, to the
+        expressions in ``targets`` (names or attributes), reading the payload
+        from the variable ``data`` and using the locals ``a`` and ``b``;
+        ``defaults`` (``", _fb=int.from_bytes"``) is what the enclosing ``def``
+        must declare.
+        """
         dlc = self.dlc
-        lines = ["def decode(data, _fb=int.from_bytes):"]
+        if len(targets) != len(self._placed):
+            raise ValueError(f"{self.name}: {len(self._placed)} targets needed, got {len(targets)}")
+        lines = []
         if any(p.le for p in self._placed):
-            lines.append("    a = _fb(data, 'little')")
+            lines.append(f"{indent}a = _fb(data, 'little')")
         if any(not p.le for p in self._placed):
-            lines.append(f"    b = _fb(data.ljust({dlc}, b'\\0') if len(data) < {dlc} else data, 'big')")
+            lines.append(f"{indent}b = _fb(data.ljust({dlc}, b'\\0') if len(data) < {dlc} else data, 'big')")
         outs = []
         for p in self._placed:
             src = "a" if p.le else "b"
@@ -383,7 +394,18 @@ class FrameCodec:
             if p.sig.offset:
                 x = f"{x} + {_r(p.sig.offset)}"
             outs.append(x)
-        lines.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
+        if outs:
+            lines.append(f"{indent}{', '.join(targets)}{',' if len(outs) == 1 else ''} = "
+                         f"{', '.join(outs)}{',' if len(outs) == 1 else ''}")
+        return lines, ", _fb=int.from_bytes"
+
+    def _compile_decode(self):
+        dlc = self.dlc
+        n = len(self._placed)
+        names = [f"x{i}" for i in range(n)]
+        body, defaults = self.decode_parts(names)
+        lines = [f"def decode(data{defaults}):", *body,
+                 f"    return ({', '.join(names)}{',' if n == 1 else ''})"]
         ns: dict[str, Any] = {}
         exec(compile("\n".join(lines), f"<codec {self.name} decode>", "exec"), ns)  # noqa: S102
         fn = ns["decode"]

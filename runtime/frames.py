@@ -69,6 +69,13 @@ def frame_rates(cfg, layout) -> dict[str, float]:
 FOREIGN = -1  # offer(): the frame is not one this port reads
 
 
+def _compile(source: str, filename: str, name: str, **env):
+    """Compile generated loop-path code (the ports' offers, the senders) and return ``name``."""
+    ns = {"int": int, **env}
+    exec(compile(source, filename, "exec"), ns)  # noqa: S102 - our own generated source
+    return ns[name]
+
+
 class SensorInput:
     """Latest accepted sensor values and their age (controller side).
 
@@ -88,6 +95,37 @@ class SensorInput:
         self.prs_check = E2EChecker.for_codec(self.prs_codec, e2e, period_s)
         self.rx_ids = frozenset((self.pos_id, self.prs_id))
         self.reset()
+        self.offer = self._compile_offer()
+
+    def _compile_offer(self):
+        """:meth:`offer` with the codecs' decode inlined and the IDs and checkers bound: the same
+        state changes and result, one Python call fewer a frame (two sensor frames a cycle)."""
+        pos, _ = self.pos_codec.decode_parts(["s.position_m", "s.velocity_m_s"], "            ")
+        prs, defaults = self.prs_codec.decode_parts(["s.p1_pa", "s.p2_pa"], "            ")
+        lines = [f"def offer(can_id, data, t_rx_ns, s=s, pos_check=pos_check, prs_check=prs_check{defaults}):",
+                 f"    if can_id == {self.pos_id}:",
+                 "        status = pos_check.check(data, t_rx_ns)",
+                 f"        if status <= {OK_SYNC}:",
+                 *pos,
+                 "            s.position_rx_ns = t_rx_ns",
+                 "            s.position_seq += 1",
+                 "        else:",
+                 "            s.rejected += 1",
+                 "            s.last_reject_status = status",
+                 "        return status",
+                 f"    if can_id == {self.prs_id}:",
+                 "        status = prs_check.check(data, t_rx_ns)",
+                 f"        if status <= {OK_SYNC}:",
+                 *prs,
+                 "            s.pressure_rx_ns = t_rx_ns",
+                 "            s.pressure_seq += 1",
+                 "        else:",
+                 "            s.rejected += 1",
+                 "            s.last_reject_status = status",
+                 "        return status",
+                 f"    return {FOREIGN}"]
+        return _compile("\n".join(lines), "<SensorInput.offer>", "offer",
+                        s=self, pos_check=self.pos_check, prs_check=self.prs_check)
 
     def reset(self) -> None:
         self.position_m = self.velocity_m_s = 0.0
@@ -130,7 +168,8 @@ class SensorInput:
         return max(self.pos_check.age_ns(now_ns), self.prs_check.age_ns(now_ns))
 
     def error_streak(self) -> int:
-        return max(self.pos_check.consecutive_errors, self.prs_check.consecutive_errors)
+        a, b = self.pos_check.consecutive_errors, self.prs_check.consecutive_errors
+        return a if a >= b else b  # max(), without the builtin call (once a cycle)
 
     def live(self, now_ns: int) -> bool:
         """Both latest samples are fresh by counter, age and stream timing (not a backlog).
@@ -164,6 +203,26 @@ class CommandInput:
         self.check = E2EChecker.for_codec(self.codec, e2e, period_s)
         self.rx_ids = frozenset((self.can_id,))
         self.reset()
+        self.offer = self._compile_offer()
+
+    def _compile_offer(self):
+        """:meth:`offer` with the codec's decode inlined and the ID and checker bound (same
+        state changes and result, one Python call fewer a frame)."""
+        body, defaults = self.codec.decode_parts(["command", "enable"], "        ")
+        lines = [f"def offer(can_id, data, t_rx_ns, c=c, check=check{defaults}):",
+                 f"    if can_id != {self.can_id}:",
+                 f"        return {FOREIGN}",
+                 "    status = check.check(data, t_rx_ns)",
+                 f"    if status <= {OK_SYNC}:",
+                 *body,
+                 "        c.command_v = command",
+                 "        c.enabled = enable >= 0.5",
+                 "        c.rx_ns = t_rx_ns",
+                 "        c.seq += 1",
+                 "    else:",
+                 "        c.rejected += 1",
+                 "    return status"]
+        return _compile("\n".join(lines), "<CommandInput.offer>", "offer", c=self, check=self.check)
 
     def reset(self) -> None:
         self.command_v = 0.0

@@ -53,3 +53,33 @@ def test_compiled_check_matches_the_generic_one(name, period_s):
             fast_path += got == OK
             assert [getattr(fast, s) for s in slots] == [getattr(slow, s) for s in slots]
     assert fast_path > 500  # the mix holds plenty of the common case (in-sequence OK frames)
+
+
+def test_compiled_port_offers_match_the_class_methods():
+    """SensorInput/CommandInput offer (decode inlined, compiled at construction) against the
+    class's own offer: same status and the same port and checker state after every frame."""
+    from runtime.frames import CommandInput, SensorInput
+
+    layout = load_frames()
+    rng = random.Random(7)
+    codecs = [layout["position"], layout["pressure"], layout["valve"], layout["sync"]]
+    for make, attrs in ((lambda: SensorInput(layout, E2EConfig(), 1e-3),
+                         ("position_m", "velocity_m_s", "p1_pa", "p2_pa", "position_rx_ns", "pressure_rx_ns",
+                          "position_seq", "pressure_seq", "rejected", "last_reject_status")),
+                        (lambda: CommandInput(layout, E2EConfig(), 1e-3),
+                         ("command_v", "enabled", "rx_ns", "seq", "rejected"))):
+        fast, slow = make(), make()
+        assert fast.offer.__name__ == "offer" and "offer" in vars(fast)  # the compiled one is installed
+        counters = [0] * len(codecs)
+        t = 0
+        for _ in range(2000):
+            i = rng.randrange(len(codecs))
+            counters[i] += 1 if rng.random() < 0.8 else rng.randrange(0, 5)
+            codec = codecs[i]
+            data = codec.encode(tuple(rng.uniform(-2.0, 2.0) for _ in codec.signal_names), counters[i])
+            if rng.random() < 0.05:
+                data = bytes([data[0] ^ 0x10]) + data[1:]
+            t += rng.choice([500_000, MS, 3 * MS])
+            assert fast.offer(codec.can_id, data, t) == type(slow).offer(slow, codec.can_id, data, t)
+            assert [getattr(fast, a) for a in attrs] == [getattr(slow, a) for a in attrs]
+        assert fast.rejected > 0 and fast.rejected < 1000  # both accepted and rejected frames were seen

@@ -175,6 +175,8 @@ class Supervisor:
         self.reset_requested = False
         self.just_armed = False
         self.faults_latched = 0
+        self._limits_of = None  # inputs_fault's limits were unpacked from this cfg
+        self._limits = ()
 
     @property
     def armed(self) -> bool:
@@ -201,17 +203,20 @@ class Supervisor:
     def inputs_fault(self, sensors, fresh_data: bool) -> Fault:
         """The first input problem visible this cycle, or NONE. Real-time safe."""
         cfg = self.cfg
-        if sensors.error_streak() >= cfg.e2e_error_streak:
+        if cfg is not self._limits_of:  # the limits, unpacked once per configuration
+            self._limits = (cfg.e2e_error_streak, cfg.position_min_m, cfg.position_max_m, cfg.velocity_limit_m_s,
+                            cfg.pressure_min_pa, cfg.pressure_max_pa)
+            self._limits_of = cfg
+        streak, y_lo, y_hi, v_max, lo, hi = self._limits
+        if sensors.error_streak() >= streak:
             return Fault.E2E_ERROR_STREAK
         self.stale_cycles = stale = 0 if fresh_data else self.stale_cycles + 1
         if stale >= self.timeout_cycles or sensors.position_rx_ns < 0 or sensors.pressure_rx_ns < 0:
             return Fault.SENSOR_TIMEOUT
-        y = sensors.position_m
-        if not (cfg.position_min_m <= y <= cfg.position_max_m):
+        if not (y_lo <= sensors.position_m <= y_hi):
             return Fault.POSITION_OUT_OF_RANGE
-        if not abs(sensors.velocity_m_s) <= cfg.velocity_limit_m_s:
+        if not abs(sensors.velocity_m_s) <= v_max:
             return Fault.VELOCITY_OUT_OF_RANGE
-        lo, hi = cfg.pressure_min_pa, cfg.pressure_max_pa
         if not (lo <= sensors.p1_pa <= hi and lo <= sensors.p2_pa <= hi):
             return Fault.PRESSURE_OUT_OF_RANGE
         return _NONE
