@@ -286,19 +286,21 @@ class FrameCodec:
         physical values in ``values`` with alive counter ``counter`` -- exactly
         what ``encode(values, counter)`` returns, including the slow path and
         the saturation count; ``defaults`` is the extra parameter list
-        (``", _round=round, ..."``) the enclosing ``def`` must declare; the
+        (``", _codec=_codec, ..."``) the enclosing ``def`` must declare; the
         code runs with ``namespace`` as its globals.
         """
         n = len(self._placed)
         dlc = self.dlc
         vs = [f"v{i}" for i in range(n)]
-        defaults = ", _round=round, _codec=_codec, _slow=_slow"
+        defaults = ", _codec=_codec, _slow=_slow"
         defaults += crc_defaults(self.dlc, self.e2e.crc_index) if self.e2e else ""
         lines = [f"    {', '.join(vs)}{',' if n == 1 else ''} = values"]
         lines.append("    try:")
         for i, p in enumerate(self._placed):
             num = f"(v{i} - {_r(p.sig.offset)})" if p.sig.offset else f"v{i}"
-            lines.append(f"        r{i} = _round({num} / {_r(p.sig.scale)})")
+            # ``x.__round__()`` is what ``round(x)`` calls (same result, same errors), without
+            # the builtin's argument parsing and special-method look-up (~50 ns a value).
+            lines.append(f"        r{i} = ({num} / {_r(p.sig.scale)}).__round__()")
         lines.append("    except (ValueError, OverflowError):")
         lines.append(f"        {out} = _slow(values, counter)")
         lines.append("    else:")

@@ -44,10 +44,12 @@ class SensorModel:
         pmax = self.pmax
         p1 = 0.0 if p1 < 0.0 else (pmax if p1 > pmax else p1)
         p2 = 0.0 if p2 < 0.0 else (pmax if p2 > pmax else p2)
-        # quantise(), inlined: the same expression, so the same bits.
+        # quantise(), inlined; ``x.__round__()`` is what ``round(x)`` calls, so the same bits
+        # (without the builtin's argument parsing and special-method look-up).
         q, qv, qpr = self.qp, self.qv, self.qpr
-        out = (round(y / q) * q if q > 0.0 else y, round(v / qv) * qv if qv > 0.0 else v,
-               round(p1 / qpr) * qpr if qpr > 0.0 else p1, round(p2 / qpr) * qpr if qpr > 0.0 else p2)
+        out = ((y / q).__round__() * q if q > 0.0 else y, (v / qv).__round__() * qv if qv > 0.0 else v,
+               (p1 / qpr).__round__() * qpr if qpr > 0.0 else p1,
+               (p2 / qpr).__round__() * qpr if qpr > 0.0 else p2)
         n = cfg.latency_samples
         if n == 0:
             return out
