@@ -102,6 +102,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from drivers import DriverConfigError, LayoutError
+from drivers.codegen import run_source
 
 __all__ = [
     "CRC8_TABLE",
@@ -227,7 +228,7 @@ def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], 
     lines = [f"def crc(d{crc_defaults(length, crc_index)}):"] + crc_source(data_id, length, crc_index, "d", "c", "    ")
     lines.append("    return c")
     namespace: dict = crc_namespace()
-    exec(compile("\n".join(lines), f"<e2e crc id=0x{data_id:04x}>", "exec"), namespace)  # noqa: S102
+    run_source("\n".join(lines), f"<e2e crc id=0x{data_id:04x}>", namespace)
     fn = namespace["crc"]
     fn.__doc__ = f"E2E CRC-8/J1850 of a {length}-byte payload, data ID 0x{data_id:04x}, CRC byte {crc_index}."
     return fn
@@ -607,7 +608,7 @@ def _compiled_class(base: type, spec: E2ESpec, period_ns: int, timeout_ns: int |
     lines.append("    return generic(self, data, t_rx_ns)")
     ns: dict = crc_namespace()
     ns["generic"] = base.check
-    exec(compile("\n".join(lines), f"<e2e check id=0x{spec.data_id:04x}>", "exec"), ns)  # noqa: S102
+    run_source("\n".join(lines), f"<e2e check id=0x{spec.data_id:04x}>", ns)
     check = ns["check"]
     check.__doc__ = E2EChecker.check.__doc__
     cls = type(base.__name__, (base,), {"__slots__": (), "check": check, "__module__": base.__module__,

@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers import DriverConfigError, LayoutError
+from drivers.codegen import run_source
 from drivers.dbc import Database, Message, Signal, load_dbc
 from drivers.e2e import E2ESpec, crc_defaults, crc_namespace, crc_source
 
@@ -345,7 +346,7 @@ class FrameCodec:
     def _compile_encode(self):
         body, defaults, ns = self.encode_parts("data")
         lines = [f"def encode(values, counter=0{defaults}):", *body, "    return data"]
-        exec(compile("\n".join(lines), f"<codec {self.name} encode>", "exec"), ns)  # noqa: S102
+        run_source("\n".join(lines), f"<codec {self.name} encode>", ns)
         fn = ns["encode"]
         fn.__doc__ = (f"Encode {self.name} {self.signal_names} -> {self.dlc} bytes (see FrameCodec). "
                       "Real-time safe: no logging, no blocking.")
@@ -409,7 +410,7 @@ class FrameCodec:
         lines = [f"def decode(data{defaults}):", *body,
                  f"    return ({', '.join(names)}{',' if n == 1 else ''})"]
         ns: dict[str, Any] = {}
-        exec(compile("\n".join(lines), f"<codec {self.name} decode>", "exec"), ns)  # noqa: S102
+        run_source("\n".join(lines), f"<codec {self.name} decode>", ns)
         fn = ns["decode"]
         fn.__doc__ = (f"Decode {dlc} bytes -> {self.name} {self.signal_names} (see FrameCodec). "
                       "Real-time safe: no logging, no blocking.")
@@ -653,7 +654,9 @@ def load_layout(
             import yaml
 
             with open(frames_path, encoding="utf-8") as fh:
-                mapping = yaml.safe_load(fh)
+                # libyaml's safe loader when PyYAML has it (every lockstep run loads the
+                # layout: the pure-Python parser was 6 of its 10 ms of set-up).
+                mapping = yaml.load(fh, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # noqa: S506
         except OSError as exc:
             raise LayoutError(f"cannot read frame mapping {frames_path}: {exc}") from exc
         except yaml.YAMLError as exc:

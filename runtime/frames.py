@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 
 from drivers.e2e import OK_SYNC, E2EChecker, E2EConfig, is_accepted  # noqa: F401 - is_accepted re-exported
+from drivers.codegen import run_source
 from drivers.layout import load_layout
 
 #: The program's frames and their signals, in the order codecs use.
@@ -72,7 +73,7 @@ FOREIGN = -1  # offer(): the frame is not one this port reads
 def _compile(source: str, filename: str, name: str, **env):
     """Compile generated loop-path code (the ports' offers, the senders) and return ``name``."""
     ns = {"int": int, **env}
-    exec(compile(source, filename, "exec"), ns)  # noqa: S102 - our own generated source
+    run_source(source, filename, ns)
     return ns[name]
 
 
@@ -291,5 +292,5 @@ class Transmitter:
                  "    _tx.failures += 1",
                  "    _tx.fail_streak += 1",
                  "    return False"]
-        exec(compile("\n".join(lines), f"<sender {name}>", "exec"), ns)  # noqa: S102
+        run_source("\n".join(lines), f"<sender {name}>", ns)
         return ns["send"]
