@@ -173,7 +173,10 @@ class ControllerNode:
             pos0, prs0 = sensors.position_seq, sensors.pressure_seq
             # A late wake sends SYNC late: the sensors answer SYNC, not the schedule.
             now = link.clock_ns()
-            deadline = min((now if now > t_ns else t_ns) + self.gather_ns, t_ns + self.gather_cap_ns)
+            deadline = (now if now > t_ns else t_ns) + self.gather_ns  # min(.., cap) without the builtin
+            cap = t_ns + self.gather_cap_ns
+            if cap < deadline:
+                deadline = cap
         else:
             # Free-running sensors: whatever arrived since the last cycle is new.
             pos0, prs0 = self.seen_seq

@@ -152,7 +152,7 @@ def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
             record(k * ts, y, v, p1, p2, plant, control, u)
             if cycle_rec is not None:
                 cycle_rec.put(k, t_ns, sensors.position_seq != pos_seq and sensors.pressure_seq != prs_seq)
-            if not isfinite(u) or abs(u) > limit_u or supervisor.fault:
+            if not isfinite(u) or u > limit_u or u < -limit_u or supervisor.fault:  # |u| > limit
                 break
     result = finish(rec.result(controller_name, case, "bus"), cfg, wall0)
     if sim_record is not None:
