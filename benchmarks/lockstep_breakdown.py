@@ -1,0 +1,116 @@
+"""Where a lockstep cycle's CPU goes, by part, from a statistical profile (a plain script, not a test).
+
+    python3 benchmarks/lockstep_breakdown.py [--controller pid] [--case 4] [--runs 15]
+
+Runs ``arcnn-hil sim`` over the bus (20 s, 20 000 cycles) ``--runs`` times
+in this process with a ``SIGPROF`` interval timer (0.5 ms of CPU) and files
+every sample under the innermost stack frame that belongs to a part of the
+cycle: the plant model, the sensor model, the controller step and the signal
+record (all four are in the direct path too), and the bus path's own parts --
+sending the cycle's four frames (encode with CRC, CanLink, one Message per
+receiver), receiving them (queue, filters, E2E check, decode, port), the
+controller node's and the emulator node's own logic, the harness loop.
+Prints CPU per cycle (``time.process_time``) and a Markdown table of the
+parts' shares and µs per cycle.
+
+Read it as a profile, not a stopwatch: CPython runs a signal handler at its
+next check point (a function entry, a loop's back-edge, after a C call), so a
+few hundred nanoseconds at a time are filed under the code that runs next;
+the parts are coarse enough for that not to matter much.  Code shared with
+the direct path runs slower here than there (more code and data per cycle):
+compare its rows with ``--direct``.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import signal
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from runtime.config.tree import load_config  # noqa: E402
+from runtime.sim.runs import simulate  # noqa: E402
+
+CONTROL = {"control_side.py", "pid.py", "indirect.py", "estimation.py", "network.py", "arcnn.py",
+           "trajectories.py", "shaping.py", "velocity.py", "valve.py", "base.py", "registry.py", "model.py"}
+
+
+def part(code) -> str | None:
+    """The part of the cycle a code object belongs to, or None (look further out)."""
+    fn, name = code.co_filename, code.co_name
+    base = fn.rsplit("/", 1)[-1]
+    folder = fn.rsplit("/", 2)[-2] if fn.count("/") >= 2 else ""
+    if "RK4" in fn or (folder == "plant_emulator" and base == "model.py") or (base == "side.py" and name == "advance"):
+        return "plant model (RK4)"
+    if base == "sensors.py" or (base == "side.py" and name == "sample"):
+        return "sensor model"
+    if folder == "control" and base in CONTROL or base == "control_side.py":
+        return "controller step"
+    if base == "direct.py" and name == "record":
+        return "signal record"
+    if base in ("metrics.py", "layout.py", "dbc.py", "codegen.py") or "yaml" in fn or name == "finish" \
+            or (base == "lockstep.py" and name == "__init__"):
+        return "set-up and metrics"
+    if fn.startswith("<sender") or name in ("_send_inproc", "send_data"):
+        return "bus: send 4 frames (encode + CRC, CanLink, a Message per receiver)"
+    if fn.startswith(("<e2e check", "<codec", "<SensorInput", "<CommandInput")) \
+            or name in ("_drain_inproc", "_recv_inproc", "_recv_skipping") or (base == "e2e.py" and name == "check"):
+        return "bus: receive 4 frames (queue, filters, E2E check, decode, port)"
+    if base == "node.py" and folder == "plant_emulator":
+        return "bus: emulator node logic (SYNC, sample, valve timer)"
+    if base in ("controller_node.py", "supervisor.py", "frames.py"):
+        return "bus: controller node logic (gather, supervisor, windows)"
+    if base == "lockstep.py":
+        return "bus: harness loop"
+    if base == "direct.py":
+        return "direct: harness loop"
+    return None
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--controller", default="pid")
+    ap.add_argument("--case", type=int, default=4)
+    ap.add_argument("--runs", type=int, default=15)
+    ap.add_argument("--direct", action="store_true", help="profile the direct path instead")
+    args = ap.parse_args()
+    cfg = load_config()
+    transport = "direct" if args.direct else "bus"
+    simulate(cfg, args.controller, args.case, transport)  # imports and first-call costs out of the figures
+    counts: collections.Counter = collections.Counter()
+
+    def on_sample(signum, frame):
+        f = frame
+        while f is not None:
+            p = part(f.f_code)
+            if p:
+                counts[p] += 1
+                return
+            f = f.f_back
+        counts["other"] += 1
+
+    signal.signal(signal.SIGPROF, on_sample)
+    signal.setitimer(signal.ITIMER_PROF, 0.0005, 0.0005)
+    t0 = time.process_time()
+    for _ in range(args.runs):
+        simulate(cfg, args.controller, args.case, transport)
+    cpu = time.process_time() - t0
+    signal.setitimer(signal.ITIMER_PROF, 0, 0)
+    cycles = int(round(cfg.sim.duration_s / cfg.loop.period_s)) * args.runs
+    per = cpu / cycles * 1e6
+    total = sum(counts.values())
+    print(f"{args.controller}, case {args.case}, {transport}: {per:.1f} µs CPU a cycle "
+          f"({args.runs} runs, {total} samples; the profiler's handler included)\n")
+    print("| part | share | µs a cycle |")
+    print("|---|---:|---:|")
+    for name, n in counts.most_common():
+        print(f"| {name} | {100 * n / total:.1f} % | {per * n / total:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
