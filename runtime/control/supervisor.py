@@ -204,10 +204,10 @@ class Supervisor:
         """The first input problem visible this cycle, or NONE. Real-time safe."""
         cfg = self.cfg
         if cfg is not self._limits_of:  # the limits, unpacked once per configuration
-            self._limits = (cfg.e2e_error_streak, cfg.position_min_m, cfg.position_max_m, cfg.velocity_limit_m_s,
-                            cfg.pressure_min_pa, cfg.pressure_max_pa)
+            self._limits = (cfg.e2e_error_streak, cfg.position_min_m, cfg.position_max_m, -cfg.velocity_limit_m_s,
+                            cfg.velocity_limit_m_s, cfg.pressure_min_pa, cfg.pressure_max_pa)
             self._limits_of = cfg
-        streak, y_lo, y_hi, v_max, lo, hi = self._limits
+        streak, y_lo, y_hi, v_lo, v_hi, lo, hi = self._limits
         if sensors.error_streak() >= streak:
             return Fault.E2E_ERROR_STREAK
         self.stale_cycles = stale = 0 if fresh_data else self.stale_cycles + 1
@@ -215,7 +215,7 @@ class Supervisor:
             return Fault.SENSOR_TIMEOUT
         if not (y_lo <= sensors.position_m <= y_hi):
             return Fault.POSITION_OUT_OF_RANGE
-        if not abs(sensors.velocity_m_s) <= v_max:
+        if not (v_lo <= sensors.velocity_m_s <= v_hi):  # |v| <= limit (NaN fails), without abs()
             return Fault.VELOCITY_OUT_OF_RANGE
         if not (lo <= sensors.p1_pa <= hi and lo <= sensors.p2_pa <= hi):
             return Fault.PRESSURE_OUT_OF_RANGE
