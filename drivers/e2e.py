@@ -102,6 +102,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from drivers import DriverConfigError, LayoutError
+from drivers.codegen import run_source
 
 __all__ = [
     "CRC8_TABLE",
@@ -157,6 +158,60 @@ def crc8_j1850(data: bytes, init: int = 0xFF) -> int:
     return crc8_j1850_update(init & 0xFF, data) ^ 0xFF
 
 
+_position_tables: list[bytes] = []
+
+
+def _position_table(j: int) -> bytes:
+    """``P[b]``: what byte ``b`` adds to the CRC register when ``j`` more bytes follow it.
+
+    The table-driven register update ``r = T[r ^ b]`` is linear over GF(2)
+    (``T[x ^ y] == T[x] ^ T[y]``), so after ``n`` bytes the register is
+    ``T^n(r0) ^ P_{n-1}[b_1] ^ ... ^ P_0[b_n]`` with ``P_j = T^(j+1)``: one
+    independent look-up a byte instead of a chain (two operations fewer a
+    byte in CPython).  Built on first use, 256 bytes each.
+    """
+    while len(_position_tables) <= j:
+        prev = _position_tables[-1] if _position_tables else bytes(range(256))
+        _position_tables.append(bytes(CRC8_TABLE[x] for x in prev))
+    return _position_tables[j]
+
+
+def crc_source(data_id: int, length: int, crc_index: int, data: str, out: str, indent: str) -> list[str]:
+    """Source lines (for generated code) that set ``out`` to the E2E CRC of the bytes in ``data``.
+
+    For code that inlines the CRC (the codecs' ``encode``, the compiled
+    :meth:`E2EChecker.check`, :func:`compile_crc`): one expression of
+    independent table look-ups (:func:`_position_table`), the data-ID bytes,
+    the start value and the final XOR folded into one constant.  The tables
+    are the names ``P0``, ``P1``, ...: run the code in a namespace updated
+    with :func:`crc_namespace` (after this call).
+    """
+    start = crc8_j1850_update(0xFF, bytes((data_id & 0xFF, data_id >> 8)))
+    body = [i for i in range(length) if i != crc_index]
+    n = len(body)
+    const = crc8_j1850_update(start, bytes(n)) ^ 0xFF  # T^n(start): every body byte 0
+    terms = [str(const)]
+    for pos, i in enumerate(body):
+        j = n - 1 - pos
+        _position_table(j)
+        terms.append(f"P{j}[{data}[{i}]]")
+    return [f"{indent}{out} = {' ^ '.join(terms)}"]
+
+
+def crc_defaults(length: int, crc_index: int) -> str:
+    """``", P0=P0, P1=P1, ..."``: the tables of :func:`crc_source` as default arguments of a
+    generated function (local variables, cheaper to read than globals)."""
+    n = length - 1 if 0 <= crc_index < length else length
+    return "".join(f", P{j}=P{j}" for j in range(n))
+
+
+def crc_namespace() -> dict[str, bytes]:
+    """The tables :func:`crc_source` code reads, by name."""
+    ns: dict[str, bytes] = {"T": CRC8_TABLE}
+    ns.update((f"P{j}", t) for j, t in enumerate(_position_tables))
+    return ns
+
+
 def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], int]:
     """Build ``f(payload) -> crc`` for one message (done once, at layout load).
 
@@ -170,18 +225,10 @@ def compile_crc(data_id: int, length: int, crc_index: int) -> Callable[[bytes], 
         raise LayoutError(f"E2E data ID {data_id!r} is not a 16-bit value")
     if not 0 <= crc_index < length <= 64:
         raise LayoutError(f"CRC byte {crc_index} is outside a {length}-byte payload")
-    start = crc8_j1850_update(0xFF, bytes((data_id & 0xFF, data_id >> 8)))
-    body = [i for i in range(length) if i != crc_index]
-    lines = ["def crc(d, T=T):"]
-    if not body:
-        lines.append(f"    return {start ^ 0xFF}")
-    else:
-        lines.append(f"    c = T[{start} ^ d[{body[0]}]]")
-        for i in body[1:]:
-            lines.append(f"    c = T[c ^ d[{i}]]")
-        lines.append("    return c ^ 0xFF")
-    namespace: dict = {"T": CRC8_TABLE}
-    exec(compile("\n".join(lines), f"<e2e crc id=0x{data_id:04x}>", "exec"), namespace)  # noqa: S102
+    lines = [f"def crc(d{crc_defaults(length, crc_index)}):"] + crc_source(data_id, length, crc_index, "d", "c", "    ")
+    lines.append("    return c")
+    namespace: dict = crc_namespace()
+    run_source("\n".join(lines), f"<e2e crc id=0x{data_id:04x}>", namespace)
     fn = namespace["crc"]
     fn.__doc__ = f"E2E CRC-8/J1850 of a {length}-byte payload, data ID 0x{data_id:04x}, CRC byte {crc_index}."
     return fn
@@ -333,6 +380,9 @@ class E2EChecker:
         self.consecutive_errors = 0
         self.last_status = -1
         self.reset()
+        # The common case of check() compiled for this checker's constants (a
+        # subclass with no state of its own; see _compiled_class).
+        self.__class__ = _compiled_class(type(self), spec, self.period_ns, self.timeout_ns, self.burst_gap_ns)
 
     @classmethod
     def for_codec(cls, codec, cfg: E2EConfig | None = None, period_s: float | None = None,
@@ -379,6 +429,8 @@ class E2EChecker:
 
         Real-time safe: no logging, no blocking, no allocation beyond ints.
         A rejected frame leaves the acceptance state untouched.
+        The live/backlog judgement (module docstring) is inlined: four checks
+        a cycle in lockstep, and a method call costs as much as the judgement.
         """
         if len(data) != self._length:
             self.length_errors += 1
@@ -386,8 +438,9 @@ class E2EChecker:
         if self._crc(data) != data[self._crc_index]:
             self.crc_errors += 1
             return self._reject(CRC_ERROR)
-        counter = (data[self._cnt_index] >> self._cnt_shift) & self._cnt_mask
-        if counter == self._cnt_mask:
+        mask = self._cnt_mask
+        counter = (data[self._cnt_index] >> self._cnt_shift) & mask
+        if counter == mask:
             self.counter_errors += 1
             return self._reject(COUNTER_INVALID)
         if not self._synced:
@@ -419,7 +472,35 @@ class E2EChecker:
                 else:
                     return self._reject(COUNTER_JUMP)
         if self.period_ns:
-            self._judge_live(status, t_rx_ns)
+            # Live or backlog, from the receipt spacing (module docstring).
+            t_prev = self._t_last_ns
+            if t_prev is None:
+                # The first frame after start or reset: nothing to judge it by (a
+                # backlog shows in the frames that follow it).
+                self._bunched_run = 0
+                self.live = t_rx_ns >= self._live_from_ns
+            elif status == OK_SYNC:
+                self._bunched_run = 0
+                self._live_from_ns = t_rx_ns + self.settle_ns
+                self.live = False
+            else:
+                dt = t_rx_ns - t_prev
+                if dt > self.timeout_ns:
+                    self.stalls += 1
+                    self._bunched_run = 0
+                    self._live_from_ns = t_rx_ns + self.settle_ns
+                    self.live = False
+                elif dt < self.burst_gap_ns:
+                    run = self._bunched_run = self._bunched_run + 1
+                    if run >= self.burst_frames:
+                        self.bursts += 1
+                        self._live_from_ns = t_rx_ns + self.settle_ns
+                        self.live = False
+                    else:
+                        self.live = t_rx_ns >= self._live_from_ns
+                else:
+                    self._bunched_run = 0
+                    self.live = t_rx_ns >= self._live_from_ns
         self._synced = True
         self._last_counter = counter
         self._t_last_ns = t_rx_ns
@@ -428,36 +509,6 @@ class E2EChecker:
         self.consecutive_errors = 0
         self.last_status = status
         return status
-
-    def _judge_live(self, status: int, t_rx_ns: int) -> None:
-        """Live or backlog, from the receipt spacing (module docstring). Real-time safe: ints only."""
-        t_prev = self._t_last_ns
-        suspect = False
-        if t_prev is None:
-            # The first frame after start or reset: nothing to judge it by (a
-            # backlog shows in the frames that follow it).
-            self._bunched_run = 0
-        elif status == OK_SYNC:
-            suspect = True
-            self._bunched_run = 0
-        else:
-            dt = t_rx_ns - t_prev
-            if dt > self.timeout_ns:
-                suspect = True
-                self.stalls += 1
-                self._bunched_run = 0
-            elif dt < self.burst_gap_ns:
-                self._bunched_run += 1
-                if self._bunched_run >= self.burst_frames:
-                    suspect = True
-                    self.bursts += 1
-            else:
-                self._bunched_run = 0
-        if suspect:
-            self._live_from_ns = t_rx_ns + self.settle_ns
-            self.live = False
-        else:
-            self.live = t_rx_ns >= self._live_from_ns
 
     @property
     def last_counter(self) -> int:
@@ -513,3 +564,54 @@ class E2EChecker:
             "stalls": self.stalls,
             "bursts": self.bursts,
         }
+
+
+_compiled: dict[tuple, type] = {}
+
+
+def _compiled_class(base: type, spec: E2ESpec, period_ns: int, timeout_ns: int | None, burst_gap_ns: int) -> type:
+    """A subclass of ``base`` whose ``check`` takes the common case -- right length, CRC good,
+    counter advanced by exactly 1, spaced like a live stream -- in straight-line code with the
+    frame's constants folded in and the CRC inlined, and hands everything else to
+    :meth:`E2EChecker.check`.
+
+    The fast path makes exactly the state changes the generic method makes in
+    that case (tests/test_drivers_e2e.py runs every case through it); the
+    generic method sees the untouched state otherwise.  The constants are the
+    checker's set-up (spec, ``period_ns``, ``timeout_ns``, ``burst_gap_ns``),
+    fixed at construction like everything else of a checker but its state.
+    """
+    key = (base, spec.data_id, spec.length, spec.crc_index, spec.counter_index, spec.counter_shift,
+           spec.counter_bits, period_ns, timeout_ns, burst_gap_ns)
+    cls = _compiled.get(key)
+    if cls is not None:
+        return cls
+    mask = (1 << spec.counter_bits) - 1
+    modulo = mask  # counter values 0 .. 2**bits - 2
+    lines = [f"def check(self, data, t_rx_ns, generic=generic{crc_defaults(spec.length, spec.crc_index)}):",
+             f"    if len(data) == {spec.length} and self._synced:"]
+    lines += crc_source(spec.data_id, spec.length, spec.crc_index, "data", "c", "        ")
+    shift = f" >> {spec.counter_shift}" if spec.counter_shift else ""
+    lines += [f"        if c == data[{spec.crc_index}]:",
+              f"            counter = (data[{spec.counter_index}]{shift}) & {mask}",
+              f"            if counter != {mask} and (counter - self._last_counter) % {modulo} == 1:"]
+    body = ["self._last_counter = counter", "self._t_last_ns = t_rx_ns", "self._cand_run = 0",
+            "self.accepted += 1", "self.consecutive_errors = 0", "self.last_status = 0", "return 0"]
+    if period_ns:
+        lines += ["                dt = t_rx_ns - self._t_last_ns",
+                  f"                if {burst_gap_ns} <= dt <= {timeout_ns}:",
+                  "                    self._bunched_run = 0",
+                  "                    self.live = t_rx_ns >= self._live_from_ns"]
+        lines += [f"                    {b}" for b in body]
+    else:
+        lines += [f"                {b}" for b in body]
+    lines.append("    return generic(self, data, t_rx_ns)")
+    ns: dict = crc_namespace()
+    ns["generic"] = base.check
+    run_source("\n".join(lines), f"<e2e check id=0x{spec.data_id:04x}>", ns)
+    check = ns["check"]
+    check.__doc__ = E2EChecker.check.__doc__
+    cls = type(base.__name__, (base,), {"__slots__": (), "check": check, "__module__": base.__module__,
+                                          "__qualname__": base.__qualname__, "_check_source": "\n".join(lines)})
+    _compiled[key] = cls
+    return cls

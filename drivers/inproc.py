@@ -153,6 +153,13 @@ class InProcessBus(BusABC):
         self._rx_waiting = False  # the reader is (about to be) in _not_empty.wait
         self._tx_waiting = 0      # senders in _not_full.wait
         self._accept: tuple | None = None
+        self._members_seen: tuple | None = None  # send_data's receivers were listed for these members
+        # Received Messages whose reader is done with them, for send_data to fill in
+        # again instead of allocating (drivers.bus.CanLink hands back the
+        # standard data frames it took from the queue, which it never lets out:
+        # nodes see (can_id, bytes, t_rx_ns)).  Only ever filled by such a reader.
+        self.spare: list[Message] = []
+        self._targets: tuple = ()
         self._open = False
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         with _channels_lock:
@@ -232,6 +239,67 @@ class InProcessBus(BusABC):
         if missed:
             raise CanOperationError(
                 f"Could not send message to {missed} recipient(s) on channel {name!r}: receive queue full")
+
+    def send_data(self, can_id: int, data, is_fd: bool = False, timeout: float | None = None) -> None:
+        """:meth:`send` of a standard-ID data frame given as ``(can_id, data)``, for :class:`drivers.bus.CanLink`.
+
+        The same delivery as ``send(Message(arbitration_id=can_id, data=data,
+        is_extended_id=False, is_fd=is_fd))`` -- each receiver gets its own
+        :class:`can.Message` with its own ``bytearray`` -- without filling in a
+        sender's Message first and reading its twelve fields back (the
+        lockstep loop sends four frames a cycle).  Timestamp: 0.0 with
+        ``preserve_timestamps`` (a fresh Message's), else ``timestamp_clock()``.
+        The receivers (every other bus of the channel, and this one with
+        ``receive_own_messages``) are listed again only when the channel's
+        members change; filters are looked at on every frame.
+        Raises as :meth:`send` does.
+        """
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+        members = self._channel.members
+        if members is not self._members_seen:
+            own = self.receive_own_messages
+            self._targets = tuple((rx, rx is not self) for rx in members if own or rx is not self)
+            self._members_seen = members
+        timestamp = 0.0 if self.preserve_timestamps else self._timestamp_clock()
+        dlc = len(data)
+        missed = 0
+        deadline = None
+        for rx, is_rx in self._targets:
+            accept = rx._accept
+            if accept is not None and not _accepts(accept, can_id, False):
+                continue
+            try:
+                # A Message this receiver's CanLink is done with (see ``spare``): a
+                # standard data frame of this channel, so those four fields hold.
+                copy = rx.spare.pop()
+            except IndexError:
+                copy = _new_message(Message)
+                copy.is_extended_id = False
+                copy.is_remote_frame = False
+                copy.is_error_frame = False
+                copy.channel = self.channel_id
+            copy.timestamp = timestamp
+            copy.arbitration_id = can_id
+            copy.dlc = dlc
+            copy.data = bytearray(data)
+            copy.is_fd = is_fd
+            copy.is_rx = is_rx
+            copy.bitrate_switch = False
+            copy.error_state_indicator = False
+            if not rx._maxlen:
+                rx._queue.append(copy)
+                if rx._rx_waiting:
+                    rx._wake_reader()
+            elif not rx._offer(copy):
+                if deadline is None:
+                    wait = self.max_send_timeout if timeout is None else min(max(timeout, 0.0), self.max_send_timeout)
+                    deadline = _monotonic() + wait
+                if not rx._put_before(copy, deadline):
+                    missed += 1
+        if missed:
+            raise CanOperationError(f"Could not send message to {missed} recipient(s) on channel "
+                                    f"{self.channel_id!r}: receive queue full")
 
     def _wake_reader(self) -> None:
         with self._lock:

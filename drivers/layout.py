@@ -41,8 +41,9 @@ from pathlib import Path
 from typing import Any
 
 from drivers import DriverConfigError, LayoutError
+from drivers.codegen import run_source
 from drivers.dbc import Database, Message, Signal, load_dbc
-from drivers.e2e import E2ESpec, compile_crc
+from drivers.e2e import E2ESpec, crc_defaults, crc_namespace, crc_source
 
 __all__ = [
     "DEFAULT_CONFIG_DIR",
@@ -278,26 +279,40 @@ class FrameCodec:
 
     # -- code generation ------------------------------------------------------------
 
-    def _compile_encode(self):
+    def encode_parts(self, out: str = "data") -> tuple[list[str], str, dict[str, Any]]:
+        """The generated ``encode`` as parts, for code that inlines it (:class:`runtime.frames.Transmitter`).
+
+        Returns ``(body, defaults, namespace)``: ``body`` is source lines
+        (indented 4) that set the variable ``out`` to the payload of the
+        physical values in ``values`` with alive counter ``counter`` -- exactly
+        what ``encode(values, counter)`` returns, including the slow path and
+        the saturation count; ``defaults`` is the extra parameter list
+        (``", _codec=_codec, ..."``) the enclosing ``def`` must declare; the
+        code runs with ``namespace`` as its globals.
+        """
         n = len(self._placed)
         dlc = self.dlc
         vs = [f"v{i}" for i in range(n)]
-        lines = [f"def encode(values, counter=0, _round=round, _codec=_codec, _crc=_crc, _slow=_slow):"]
-        lines.append(f"    {', '.join(vs)}{',' if n == 1 else ''} = values")
+        defaults = ", _codec=_codec, _slow=_slow"
+        defaults += crc_defaults(self.dlc, self.e2e.crc_index) if self.e2e else ""
+        lines = [f"    {', '.join(vs)}{',' if n == 1 else ''} = values"]
         lines.append("    try:")
         for i, p in enumerate(self._placed):
             num = f"(v{i} - {_r(p.sig.offset)})" if p.sig.offset else f"v{i}"
-            lines.append(f"        r{i} = _round({num} / {_r(p.sig.scale)})")
+            # ``x.__round__()`` is what ``round(x)`` calls (same result, same errors), without
+            # the builtin's argument parsing and special-method look-up (~50 ns a value).
+            lines.append(f"        r{i} = ({num} / {_r(p.sig.scale)}).__round__()")
         lines.append("    except (ValueError, OverflowError):")
-        lines.append("        return _slow(values, counter)")
-        lines.append("    s = 0")
+        lines.append(f"        {out} = _slow(values, counter)")
+        lines.append("    else:")
+        body = ["s = 0"]
         for i, p in enumerate(self._placed):
-            lines.append(f"    if r{i} > {p.raw_hi}:")
-            lines.append(f"        r{i} = {p.raw_hi}; s = 1")
-            lines.append(f"    elif r{i} < {p.raw_lo}:")
-            lines.append(f"        r{i} = {p.raw_lo}; s = 1")
-        lines.append("    if s:")
-        lines.append("        _codec.saturations += 1")
+            body.append(f"if r{i} > {p.raw_hi}:")
+            body.append(f"    r{i} = {p.raw_hi}; s = 1")
+            body.append(f"elif r{i} < {p.raw_lo}:")
+            body.append(f"    r{i} = {p.raw_lo}; s = 1")
+        body.append("if s:")
+        body.append("    _codec.saturations += 1")
         le_terms, be_terms = [], []
         for i, p in enumerate(self._placed):
             term = f"(r{i} & {hex(p.mask)})" if p.sig.signed else f"r{i}"
@@ -309,22 +324,31 @@ class FrameCodec:
         le = " | ".join(le_terms) if le_terms else "0"
         if be_terms:
             be = " | ".join(be_terms)
-            lines.append(f"    a = {le} | int.from_bytes(({be}).to_bytes({dlc}, 'big'), 'little')")
+            body.append(f"a = {le} | int.from_bytes(({be}).to_bytes({dlc}, 'big'), 'little')")
         else:
-            lines.append(f"    a = {le}")
+            body.append(f"a = {le}")
         if self._crc_index is not None:
+            # The E2E CRC inlined (drivers.e2e.crc_source): one call fewer a frame.
             sh = f" << {8 * self._crc_index}" if self._crc_index else ""
-            lines.append(f"    return (a | (_crc(a.to_bytes({dlc}, 'little')){sh})).to_bytes({dlc}, 'little')")
+            body.append(f"d = a.to_bytes({dlc}, 'little')")
+            body += crc_source(self.e2e.data_id, dlc, self.e2e.crc_index, "d", "c", "")
+            body.append(f"{out} = (a | (c{sh})).to_bytes({dlc}, 'little')")
         else:
-            lines.append(f"    return a.to_bytes({dlc}, 'little')")
+            body.append(f"{out} = a.to_bytes({dlc}, 'little')")
+        lines += [f"        {b}" for b in body]
         ns: dict[str, Any] = {
             "_codec": self,
-            "_crc": compile_crc(self.e2e.data_id, self.dlc, self.e2e.crc_index) if self.e2e else None,
             "_slow": self._encode_nonfinite,
         }
-        exec(compile("\n".join(lines), f"<codec {self.name} encode>", "exec"), ns)  # noqa: S102
+        ns.update(crc_namespace())
+        return lines, defaults, ns
+
+    def _compile_encode(self):
+        body, defaults, ns = self.encode_parts("data")
+        lines = [f"def encode(values, counter=0{defaults}):", *body, "    return data"]
+        run_source("\n".join(lines), f"<codec {self.name} encode>", ns)
         fn = ns["encode"]
-        fn.__doc__ = (f"Encode {self.name} {self.signal_names} -> {dlc} bytes (see FrameCodec). "
+        fn.__doc__ = (f"Encode {self.name} {self.signal_names} -> {self.dlc} bytes (see FrameCodec). "
                       "Real-time safe: no logging, no blocking.")
         self._encode_source = "\n".join(lines)
         return fn
@@ -344,13 +368,24 @@ class FrameCodec:
         self.nonfinite += 1
         return self.encode(clean, counter)
 
-    def _compile_decode(self):
+    def decode_parts(self, targets: Sequence[str], indent: str = "    ") -> tuple[list[str], str]:
+        """The generated ``decode`` as parts, for code that inlines it (:mod:`runtime.frames` ports).
+
+        Returns ``(lines, defaults)``: source lines that assign the physical
+        values ``decode(data)`` would return, in logical order, to the
+        expressions in ``targets`` (names or attributes), reading the payload
+        from the variable ``data`` and using the locals ``a`` and ``b``;
+        ``defaults`` (``", _fb=int.from_bytes"``) is what the enclosing ``def``
+        must declare.
+        """
         dlc = self.dlc
-        lines = ["def decode(data, _fb=int.from_bytes):"]
+        if len(targets) != len(self._placed):
+            raise ValueError(f"{self.name}: {len(self._placed)} targets needed, got {len(targets)}")
+        lines = []
         if any(p.le for p in self._placed):
-            lines.append("    a = _fb(data, 'little')")
+            lines.append(f"{indent}a = _fb(data, 'little')")
         if any(not p.le for p in self._placed):
-            lines.append(f"    b = _fb(data.ljust({dlc}, b'\\0') if len(data) < {dlc} else data, 'big')")
+            lines.append(f"{indent}b = _fb(data.ljust({dlc}, b'\\0') if len(data) < {dlc} else data, 'big')")
         outs = []
         for p in self._placed:
             src = "a" if p.le else "b"
@@ -362,9 +397,20 @@ class FrameCodec:
             if p.sig.offset:
                 x = f"{x} + {_r(p.sig.offset)}"
             outs.append(x)
-        lines.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
+        if outs:
+            lines.append(f"{indent}{', '.join(targets)}{',' if len(outs) == 1 else ''} = "
+                         f"{', '.join(outs)}{',' if len(outs) == 1 else ''}")
+        return lines, ", _fb=int.from_bytes"
+
+    def _compile_decode(self):
+        dlc = self.dlc
+        n = len(self._placed)
+        names = [f"x{i}" for i in range(n)]
+        body, defaults = self.decode_parts(names)
+        lines = [f"def decode(data{defaults}):", *body,
+                 f"    return ({', '.join(names)}{',' if n == 1 else ''})"]
         ns: dict[str, Any] = {}
-        exec(compile("\n".join(lines), f"<codec {self.name} decode>", "exec"), ns)  # noqa: S102
+        run_source("\n".join(lines), f"<codec {self.name} decode>", ns)
         fn = ns["decode"]
         fn.__doc__ = (f"Decode {dlc} bytes -> {self.name} {self.signal_names} (see FrameCodec). "
                       "Real-time safe: no logging, no blocking.")
@@ -608,7 +654,9 @@ def load_layout(
             import yaml
 
             with open(frames_path, encoding="utf-8") as fh:
-                mapping = yaml.safe_load(fh)
+                # libyaml's safe loader when PyYAML has it (every lockstep run loads the
+                # layout: the pure-Python parser was 6 of its 10 ms of set-up).
+                mapping = yaml.load(fh, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # noqa: S506
         except OSError as exc:
             raise LayoutError(f"cannot read frame mapping {frames_path}: {exc}") from exc
         except yaml.YAMLError as exc:

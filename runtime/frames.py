@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 
 from drivers.e2e import OK_SYNC, E2EChecker, E2EConfig, is_accepted  # noqa: F401 - is_accepted re-exported
+from drivers.codegen import run_source
 from drivers.layout import load_layout
 
 #: The program's frames and their signals, in the order codecs use.
@@ -69,6 +70,13 @@ def frame_rates(cfg, layout) -> dict[str, float]:
 FOREIGN = -1  # offer(): the frame is not one this port reads
 
 
+def _compile(source: str, filename: str, name: str, **env):
+    """Compile generated loop-path code (the ports' offers, the senders) and return ``name``."""
+    ns = {"int": int, **env}
+    run_source(source, filename, ns)
+    return ns[name]
+
+
 class SensorInput:
     """Latest accepted sensor values and their age (controller side).
 
@@ -88,6 +96,37 @@ class SensorInput:
         self.prs_check = E2EChecker.for_codec(self.prs_codec, e2e, period_s)
         self.rx_ids = frozenset((self.pos_id, self.prs_id))
         self.reset()
+        self.offer = self._compile_offer()
+
+    def _compile_offer(self):
+        """:meth:`offer` with the codecs' decode inlined and the IDs and checkers bound: the same
+        state changes and result, one Python call fewer a frame (two sensor frames a cycle)."""
+        pos, _ = self.pos_codec.decode_parts(["s.position_m", "s.velocity_m_s"], "            ")
+        prs, defaults = self.prs_codec.decode_parts(["s.p1_pa", "s.p2_pa"], "            ")
+        lines = [f"def offer(can_id, data, t_rx_ns, s=s, pos_check=pos_check, prs_check=prs_check{defaults}):",
+                 f"    if can_id == {self.pos_id}:",
+                 "        status = pos_check.check(data, t_rx_ns)",
+                 f"        if status <= {OK_SYNC}:",
+                 *pos,
+                 "            s.position_rx_ns = t_rx_ns",
+                 "            s.position_seq += 1",
+                 "        else:",
+                 "            s.rejected += 1",
+                 "            s.last_reject_status = status",
+                 "        return status",
+                 f"    if can_id == {self.prs_id}:",
+                 "        status = prs_check.check(data, t_rx_ns)",
+                 f"        if status <= {OK_SYNC}:",
+                 *prs,
+                 "            s.pressure_rx_ns = t_rx_ns",
+                 "            s.pressure_seq += 1",
+                 "        else:",
+                 "            s.rejected += 1",
+                 "            s.last_reject_status = status",
+                 "        return status",
+                 f"    return {FOREIGN}"]
+        return _compile("\n".join(lines), "<SensorInput.offer>", "offer",
+                        s=self, pos_check=self.pos_check, prs_check=self.prs_check)
 
     def reset(self) -> None:
         self.position_m = self.velocity_m_s = 0.0
@@ -130,7 +169,8 @@ class SensorInput:
         return max(self.pos_check.age_ns(now_ns), self.prs_check.age_ns(now_ns))
 
     def error_streak(self) -> int:
-        return max(self.pos_check.consecutive_errors, self.prs_check.consecutive_errors)
+        a, b = self.pos_check.consecutive_errors, self.prs_check.consecutive_errors
+        return a if a >= b else b  # max(), without the builtin call (once a cycle)
 
     def live(self, now_ns: int) -> bool:
         """Both latest samples are fresh by counter, age and stream timing (not a backlog).
@@ -138,7 +178,14 @@ class SensorInput:
         Real-time safe.
         """
         p, q = self.pos_check, self.prs_check
-        return p.live and q.live and p.is_fresh(now_ns) and q.is_fresh(now_ns)
+        if not (p.live and q.live):
+            return False
+        # E2EChecker.is_fresh(now_ns) of both, inlined (its receipt stamp read without the
+        # t_last_ns property; a checker made by for_codec has a timeout).
+        tp, tq = p._t_last_ns, q._t_last_ns
+        if tp is None or tq is None or p.timeout_ns is None or q.timeout_ns is None:
+            return p.is_fresh(now_ns) and q.is_fresh(now_ns)
+        return now_ns - tp <= p.timeout_ns and now_ns - tq <= q.timeout_ns
 
     def echoes(self) -> int:
         """CRC-valid frames rejected with a repeated or older counter, both IDs (monotonic)."""
@@ -157,6 +204,26 @@ class CommandInput:
         self.check = E2EChecker.for_codec(self.codec, e2e, period_s)
         self.rx_ids = frozenset((self.can_id,))
         self.reset()
+        self.offer = self._compile_offer()
+
+    def _compile_offer(self):
+        """:meth:`offer` with the codec's decode inlined and the ID and checker bound (same
+        state changes and result, one Python call fewer a frame)."""
+        body, defaults = self.codec.decode_parts(["command", "enable"], "        ")
+        lines = [f"def offer(can_id, data, t_rx_ns, c=c, check=check{defaults}):",
+                 f"    if can_id != {self.can_id}:",
+                 f"        return {FOREIGN}",
+                 "    status = check.check(data, t_rx_ns)",
+                 f"    if status <= {OK_SYNC}:",
+                 *body,
+                 "        c.command_v = command",
+                 "        c.enabled = enable >= 0.5",
+                 "        c.rx_ns = t_rx_ns",
+                 "        c.seq += 1",
+                 "    else:",
+                 "        c.rejected += 1",
+                 "    return status"]
+        return _compile("\n".join(lines), "<CommandInput.offer>", "offer", c=self, check=self.check)
 
     def reset(self) -> None:
         self.command_v = 0.0
@@ -207,20 +274,23 @@ class Transmitter:
         """``send(values) -> bool`` for frame ``name``: :meth:`send` with the look-ups done once.
 
         For the loop path (a cycle sends three or four frames).  Shares the
-        alive counter and the failure counts with :meth:`send`.
+        alive counter and the failure counts with :meth:`send`.  The codec's
+        ``encode`` is inlined (:meth:`drivers.layout.FrameCodec.encode_parts`):
+        the same bytes, one Python call fewer a frame.  ``link.send`` is
+        looked up on every call (fault drills replace it).
         """
         codec = self.codecs[name]
-        can_id, encode = codec.can_id, codec.encode
-        counters, link = self.counters, self.link
-
-        def send(values) -> bool:
-            c = counters[name]
-            counters[name] = c + 1
-            if link.send(can_id, encode(values, c)):  # looked up per call: fault drills replace it
-                self.fail_streak = 0
-                return True
-            self.failures += 1
-            self.fail_streak += 1
-            return False
-
-        return send
+        body, defaults, ns = codec.encode_parts("data")
+        ns.update(_counters=self.counters, _link=self.link, _tx=self)
+        lines = [f"def send(values, _counters=_counters, _link=_link, _tx=_tx{defaults}):",
+                 f"    counter = _counters[{name!r}]",
+                 f"    _counters[{name!r}] = counter + 1",
+                 *body,
+                 f"    if _link.send({codec.can_id}, data):",
+                 "        _tx.fail_streak = 0",
+                 "        return True",
+                 "    _tx.failures += 1",
+                 "    _tx.fail_streak += 1",
+                 "    return False"]
+        run_source("\n".join(lines), f"<sender {name}>", ns)
+        return ns["send"]
