@@ -154,15 +154,16 @@ def test_a_stalled_emulator_does_not_feed_its_backlog(rig_cfg):
         em = rig.emulator
         answers = []  # (SYNC period counter answered, cycle it was handled in, published (y, v))
         pos_codec = rig.node.sensors.pos_codec
-        real_tx = em.tx.send
+        # The emulator sends its position frames through the sender it looked up once
+        # (Transmitter.sender), not through tx.send: spy on that.
+        real_send = em._send_position
 
-        def tx(name, values):
-            if name == "position":
-                answers.append((em.last_sync_counter, rig.k & 0xFF, tuple(pos_codec.decode(
-                    pos_codec.encode(values, 0)))))
-            return real_tx(name, values)
+        def send_position(values):
+            answers.append((em.last_sync_counter, rig.k & 0xFF, tuple(pos_codec.decode(
+                pos_codec.encode(values, 0)))))
+            return real_send(values)
 
-        em.tx.send = tx
+        em._send_position = send_position
         peers = rig.waiter.peers
         rig.waiter.peers = []
         real_poll = em.poll
@@ -175,6 +176,7 @@ def test_a_stalled_emulator_does_not_feed_its_backlog(rig_cfg):
         for _ in range(40):
             rig.step()
         stale = {yv for counter, k, yv in answers if counter != k}
+        assert stale, "no sample answered an old SYNC: the check below would test nothing"
         used = [s for s in steps if s in stale]
         assert not used, f"{len(used)} samples answering old SYNCs were stepped on"
         assert len(steps) >= 30 and rig.supervisor.armed
