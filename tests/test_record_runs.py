@@ -290,6 +290,14 @@ def test_sim_out_writes_one_record_per_run(tmp_path, rig_cfg):
         bound = 2.0 ** -23 * (np.abs(e) + se) + 2.0 ** -TRUTH_BITS * se + 1e-300
         assert np.all(np.abs(true_e - e) <= bound), np.max(np.abs(true_e - e) / bound)
         assert not np.array_equal(true_e, e)  # the sensor error is there (1 µm steps, noise)
+        # the record says which columns are rounded, and they are: no more bits than it says
+        bits = rec.meta["significant_bits"]
+        assert bits["position_m"] == 36 and bits["sensor_error_m"] == TRUTH_BITS
+        for name, n in bits.items():
+            raw = rec.data[name]
+            mant = 52 if raw.dtype.itemsize == 8 else 23
+            low = raw.view(np.uint64 if raw.dtype.itemsize == 8 else np.uint32) & ((1 << (mant - n + 1)) - 1)
+            assert not np.any(low), name
         assert rec.summary["record_files"]["signals"]["dropped"] == 0
         assert rec.summary["record_files"]["can"]["dropped"] == 0
         frames = rec.frames().frames

@@ -81,6 +81,12 @@ POSITION_BITS, TRUTH_BITS = 36, 16
 KEEP_BITS = {"position_m": POSITION_BITS, **{n: TRUTH_BITS for n, _ in TRUTH_COLUMNS}}
 
 
+def significant_bits(columns) -> dict[str, int]:
+    """The columns of ``columns`` stored rounded, with their significant bits (a record's
+    ``summary.json`` says so: ``record.significant_bits``)."""
+    return {c: KEEP_BITS[c] for c in columns if c in KEEP_BITS}
+
+
 def splitter(bits: int) -> float:
     """Veltkamp's constant 2^(53 - bits) + 1 for :func:`keep_bits`."""
     if not 1 <= bits <= 52:

@@ -35,7 +35,7 @@ from runtime.control.supervisor import Fault, State, Supervisor
 from runtime.frames import controller_rx_ids, frame_rates, layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode, PeerWaiter, RealTimeWaiter
-from runtime.node.recorder import CycleRecorder, record_columns
+from runtime.node.recorder import CycleRecorder, record_columns, significant_bits
 from runtime.rt.histogram import Histogram
 from runtime.rt.housekeeping import Housekeeping, Throttle, loop_warnings
 from runtime.rt.pacer import FAULT_OVERRUN_STREAK, FAULT_STALL, Pacer
@@ -272,7 +272,7 @@ def cmd_control(args) -> int:
 
         columns, dtypes = record_columns(loop.control.controller, loop=True)
         recording = open_recording(cfg, args, "control", f"control-{args.controller}", columns, dtypes, link=link,
-                                   controller=args.controller)
+                                   controller=args.controller, significant_bits=significant_bits(columns))
         if recording is not None:
             loop.record_to(recording)
         loop.install_signals()

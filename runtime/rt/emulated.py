@@ -9,7 +9,7 @@ from drivers.bus import check_bus_load, open_link
 from plant_emulator.node import build_emulator
 from runtime.app import EXIT_FAULT, EXIT_OK, load
 from runtime.frames import controller_rx_ids, emulator_rx_ids, frame_rates, layout_for
-from runtime.node.recorder import emulator_truth, record_columns
+from runtime.node.recorder import emulator_truth, record_columns, significant_bits
 from runtime.rt.daemon import ControlLoop, print_summary, setup_logging
 from runtime.rt.recording import open_recording
 
@@ -41,7 +41,8 @@ def cmd_run(args) -> int:
     try:
         columns, dtypes = record_columns(loop.control.controller, loop=True, truth=True)
         recording = open_recording(cfg, args, "run", f"run-{args.controller}-case{case}", columns, dtypes, link=ctrl_link,
-                                   controller=args.controller, case=case)
+                                   controller=args.controller, case=case,
+                                   significant_bits=significant_bits(columns))
         if recording is not None:
             loop.record_to(recording, truth=emulator_truth(emulator))
         loop.install_signals()

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.node.recorder import DERIVED, SAME_AS
+from runtime.node.recorder import DERIVED, SAME_AS, significant_bits
 
 SIGNALS_NAME = "signals.npy.xz"
 CAN_NAMES = ("can.blf", "can.asc", "can.log", "can.csv")
@@ -65,7 +65,8 @@ class SimRecording:
 
             self.can = CanRecorder.for_link(link, self.rec.can_log_path,
                                             capacity=_pow2_at_least(n_rows * frames_per_row + 64))
-        self.extra = {"role": "sim", "transport": transport, "columns": list(columns)}
+        self.extra = {"role": "sim", "transport": transport, "columns": list(columns),
+                      "significant_bits": significant_bits(columns)}
         if self.can is not None:
             self.extra["can_epoch_offset_ns"] = self.can.epoch_offset_ns
         self.rec.summary.write(record=self.extra)
