@@ -103,7 +103,6 @@ import itertools
 import math
 import os
 import struct
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -111,7 +110,7 @@ from typing import Any, NamedTuple
 
 import can
 
-from runtime.threads import WriterHandshake
+from runtime.threads import PollingWriter
 
 __all__ = [
     "FORMATS",
@@ -202,7 +201,7 @@ class _AscWriter(can.ASCWriter):
         return dt.strftime(f"%a %b %d %H:%M:%S.{dt.microsecond // 1000:03d} %Y")
 
 
-class CanRecorder:
+class CanRecorder(PollingWriter):
     """A bounded, non-blocking CAN frame recorder with a writer thread (see the module doc).
 
     ``path``: the log file; its extension picks the format (:data:`FORMATS`).
@@ -281,11 +280,8 @@ class CanRecorder:
         else:
             self._fh = open(self.path, "w", encoding="ascii", newline="\n", buffering=_FILE_BUFFER)  # noqa: SIM115
         self._writer: can.io.generic.MessageWriter | None = None
-        self._handshake = WriterHandshake()
-        self._thread = threading.Thread(target=self._run, name=f"canlog-{self.path.name}", daemon=True)
         self._link = None
-        if start:
-            self._thread.start()
+        self._start_writer_thread(f"canlog-{self.path.name}", start)
 
     @classmethod
     def for_link(cls, link, path: str | os.PathLike, **kwargs: Any) -> CanRecorder:
@@ -385,44 +381,13 @@ class CanRecorder:
             self.fsyncs += 1
         self.flushes += 1
 
-    def _run(self) -> None:
-        mono = time.monotonic
-        next_flush = mono() + self.flush_interval_s
-        last_fsync = mono()
-        try:
-            while True:
-                stopping = self._handshake.wait(self.poll_s)
-                self._drain()
-                now = mono()
-                requested = self._handshake.flush_requested()
-                if stopping:
-                    break
-                if requested or now >= next_flush:
-                    fsync = self.fsync_interval_s > 0 and now - last_fsync >= self.fsync_interval_s
-                    self._flush_file(fsync)
-                    if fsync:
-                        last_fsync = now
-                    next_flush = now + self.flush_interval_s
-                    if requested:
-                        self._handshake.flush_served()
-        except BaseException as exc:  # noqa: BLE001 - stored for check(); the loop must not see it
-            self.error = exc
-            self._cap = -1  # every later put() counts as dropped
-        finally:
-            self._handshake.release()
+    WHAT = "CAN log"
 
-    # -- control (not the loop path) ----------------------------------------------------
+    def _on_wake(self) -> None:
+        self._drain()
 
-    def flush(self, timeout_s: float = 5.0) -> bool:
-        """Ask the writer thread to write and flush what is in the ring now; wait for it."""
-        if not self._thread.is_alive():
-            return False
-        return self._handshake.request_flush(timeout_s) and self.error is None
-
-    def check(self) -> None:
-        """Re-raise the writer thread's exception, if it stopped on one."""
-        if self.error is not None:
-            raise RuntimeError(f"CAN log {self.path}: writer stopped: {self.error!r}") from self.error
+    def _write_out(self, fsync: bool) -> None:
+        self._flush_file(fsync)
 
     def close(self, timeout_s: float = 10.0) -> dict:
         """Detach, write everything still in the ring, finish the file; returns :meth:`stats`."""
@@ -431,11 +396,7 @@ class CanRecorder:
         self.detach()
         self.closed = True
         if self._thread.is_alive():
-            self._handshake.stop()
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                self.error = self.error or TimeoutError(f"writer thread still busy after {timeout_s} s")
-                self._cap = -1
+            if not self._stop_writer_thread(timeout_s):
                 return self.stats()  # it owns the file; leave it be
         elif self.error is None:
             self._drain()  # never started

@@ -85,12 +85,11 @@ import math
 import os
 import struct
 import threading
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from runtime.threads import WriterHandshake
+from runtime.threads import PollingWriter
 
 __all__ = [
     "SignalWriter",
@@ -179,7 +178,7 @@ def _normalise_dtypes(columns: Sequence[str], dtypes) -> list[str]:
     return dtypes
 
 
-class SignalWriter:
+class SignalWriter(PollingWriter):
     """Writes rows of fixed columns to a ``signals.npy.xz`` file from a writer thread.
 
     ``columns``: field names (unique, non-empty); ``dtypes``: one code of
@@ -268,10 +267,7 @@ class SignalWriter:
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
         first = _stored_xz(self._npy_header(0))
         self._write(first)
-        self._handshake = WriterHandshake()
-        self._thread = threading.Thread(target=self._run, name=f"signals-{self.path.name}", daemon=True)
-        if start:
-            self._thread.start()
+        self._start_writer_thread(f"signals-{self.path.name}", start)
 
     # -- NPY header ---------------------------------------------------------------------
 
@@ -371,56 +367,24 @@ class SignalWriter:
             os.pwrite(self._fd, self._npy_header(self.rows_written), _NPY_OFFSET)
         return done
 
-    def _run(self) -> None:
-        mono = time.monotonic
-        next_flush = mono() + self.flush_interval_s
-        last_fsync = mono()
-        try:
-            while True:
-                stopping = self._handshake.wait(self.poll_s)
-                now = mono()
-                requested = self._handshake.flush_requested()
-                if stopping:
-                    break
-                if requested or now >= next_flush or self._head - self._tail >= self.max_block_rows:
-                    self._write_pending()
-                    next_flush = now + self.flush_interval_s
-                    if self.fsync_interval_s and now - last_fsync >= self.fsync_interval_s:
-                        os.fsync(self._fd)
-                        self.fsyncs += 1
-                        last_fsync = now
-                    if requested:
-                        self._handshake.flush_served()
-        except BaseException as exc:  # noqa: BLE001 - stored for check(); the loop must not see it
-            self.error = exc
-            self._cap = -1  # every later put() counts as dropped
-        finally:
-            self._handshake.release()
+    WHAT = "signal log"
 
-    # -- control (not the loop path) ----------------------------------------------------
+    def _write_due(self) -> bool:
+        return self._head - self._tail >= self.max_block_rows
 
-    def flush(self, timeout_s: float = 5.0) -> bool:
-        """Ask the writer thread to write what is in the ring now; wait for it."""
-        if not self._thread.is_alive():
-            return False
-        return self._handshake.request_flush(timeout_s) and self.error is None
-
-    def check(self) -> None:
-        if self.error is not None:
-            raise RuntimeError(f"signal log {self.path}: writer stopped: {self.error!r}") from self.error
+    def _write_out(self, fsync: bool) -> None:
+        self._write_pending()
+        if fsync:
+            os.fsync(self._fd)
+            self.fsyncs += 1
 
     def close(self, timeout_s: float = 10.0) -> dict:
         """Write every row still in the ring, fsync, close; returns :meth:`stats`. Idempotent."""
         if self.closed:
             return self.stats()
         self.closed = True
-        if self._thread.is_alive():
-            self._handshake.stop()
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                self.error = self.error or TimeoutError(f"writer thread still busy after {timeout_s} s")
-                self._cap = -1
-                return self.stats()
+        if not self._stop_writer_thread(timeout_s):
+            return self.stats()
         try:
             if self.error is None:
                 self._write_pending()
