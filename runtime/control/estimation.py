@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from runtime.control.model import NominalModel
-from runtime.control.valve import SpoolModel
+from runtime.control.valve import SpoolModel, g3_of
 
 _sqrt = math.sqrt
 
@@ -360,7 +360,7 @@ class IndirectEstimator:
         list is not filled: nothing in this design reads it).  The spool
         twin's ``position`` is the opening ``xs`` at the sample's instant.
 
-        ``CommandHistory.sent``, ``SpoolModel.advance`` and ``g3_of`` are
+        ``CommandHistory.sent`` and ``SpoolModel.advance`` are
         written out, and the least squares take φ as arguments
         (``update4``/``update2``): the rig step runs at 1 kHz in CPython,
         where a call and its tuples cost as much as the arithmetic they
@@ -376,17 +376,7 @@ class IndirectEstimator:
         xs = p00 * xp + p01 * rp + g0 * u_acting
         sp.position = xs
         sp.rate = p10 * xp + p11 * rp + g1 * u_acting
-        # g3 for the direction of the opening (g3_of).
-        ps, pr = self.ps, self.pr
-        if xs >= 0.0:
-            r1 = _sqrt(ps - p1) if p1 < ps else 0.0
-            r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
-        else:
-            r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
-            r2 = _sqrt(ps - p2) if p2 < ps else 0.0
-        g3 = (self.a1 * r1 / v1 + self.a2 * r2 / v2) * self.g * self.be
-        if not g3 > 1e-9:
-            g3 = 1e-9
+        g3 = g3_of(p1, p2, v1, v2, xs >= 0.0, self.ps, self.pr, self.a1, self.a2, self.g, self.be)
         g3x = g3 * xs
         if not self.started:
             self.started = True

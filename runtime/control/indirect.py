@@ -22,7 +22,7 @@ from runtime.control.shaping import loop_gain_scale
 from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel, assign_geometry
 from runtime.control.network import RbfNetwork
 from runtime.control.trajectories import Reference
-from runtime.control.valve import CommandHistory, g3_of
+from runtime.control.valve import CommandHistory, g3_of, orifice_roots
 
 _atan = math.atan
 _sqrt = math.sqrt
@@ -140,12 +140,7 @@ class IndirectArcnn:
                 xs = xs_new
             else:
                 opening = kv * u + wh
-            if opening >= 0.0:
-                r1 = _sqrt(ps - p1) if p1 < ps else 0.0
-                r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
-            else:
-                r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
-                r2 = _sqrt(ps - p2) if p2 < ps else 0.0
+            r1, r2 = orifice_roots(p1, p2, opening >= 0.0, ps, pr)
             ctpl = th4 * (p1 - p2)
             dp1 = be / (v01 + a1 * x1) * (-a1 * x2 - ctpl + g * r1 * opening)
             dp2 = be / (v02 - a2 * x1) * (a2 * x2 + ctpl - g * r2 * opening)
@@ -163,7 +158,7 @@ class IndirectArcnn:
 
         Written for CPython's cost model (this runs at 1 kHz next to the bus
         and the plant): constants bound once at construction, the small
-        per-sample helpers (``CommandHistory``, ``g3_of``) written out, the
+        per-sample helper ``CommandHistory`` written out, the
         observer's one-period prediction reduced to the pressures it uses,
         nothing computed twice.  Every floating-point operation is the one the plain form
         would do, in the same order (tests/test_fingerprint.py holds the
@@ -171,7 +166,6 @@ class IndirectArcnn:
         """
         k1, k2, k3 = self.k1, self.k2, self.k3
         a1, a2, a1a1, a2a2, be, v01, v02 = self._geometry
-        ts = self.ts
         est = self.estimator
         wv = self.w_hat
 
@@ -273,15 +267,7 @@ class IndirectArcnn:
         # Ŵᵀh ≠ 0): the nearest the valve can give is no command at all.
         positive = numerator >= 0.0
         ps, pr = self.ps, self.pr
-        if positive:  # g3_of(p1, p2, v1, v2, positive, ...), written out
-            r1 = _sqrt(ps - p1) if p1 < ps else 0.0
-            r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
-        else:
-            r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
-            r2 = _sqrt(ps - p2) if p2 < ps else 0.0
-        g3 = (a1 * r1 / v1 + a2 * r2 / v2) * self.g * be
-        if not g3 > 1e-9:
-            g3 = 1e-9
+        g3 = g3_of(p1, p2, v1, v2, positive, ps, pr, a1, a2, self.g, be)
         u_raw = (numerator / g3 - wh) / kv
         if (u_raw >= 0.0) != positive:
             g3_other = g3_of(p1, p2, v1, v2, not positive, ps, pr, a1, a2, self.g, self.be)
@@ -329,12 +315,7 @@ class IndirectArcnn:
         else:
             opening = kv * u + wh
         ps, pr = self.ps, self.pr
-        if opening >= 0.0:
-            r1 = _sqrt(ps - p1) if p1 < ps else 0.0
-            r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
-        else:
-            r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
-            r2 = _sqrt(ps - p2) if p2 < ps else 0.0
+        r1, r2 = orifice_roots(p1, p2, opening >= 0.0, ps, pr)
         a1, a2, _, _, be, v01, v02 = self._geometry
         g = self.g
         ctpl = th4 * (p1 - p2)

@@ -16,19 +16,22 @@ import math
 _sqrt = math.sqrt
 
 
+def orifice_roots(p1: float, p2: float, opening_positive: bool, ps: float, pr: float) -> tuple[float, float]:
+    """``(R1, R2)``: the square roots of the pressure drops across the two metering edges
+    for one direction of the opening (spec §4).  A chamber at a pressure rail has no
+    flow authority in that direction: its root is 0."""
+    if opening_positive:
+        return (_sqrt(ps - p1) if p1 < ps else 0.0), (_sqrt(p2 - pr) if p2 > pr else 0.0)
+    return (_sqrt(p1 - pr) if p1 > pr else 0.0), (_sqrt(ps - p2) if p2 < ps else 0.0)
+
+
 def g3_of(p1: float, p2: float, v1: float, v2: float, opening_positive: bool, ps: float, pr: float,
           a1: float, a2: float, g: float, be: float) -> float:
     """``g3 = (A1 R1/V1 + A2 R2/V2) g βe`` for one direction of the opening (spec §4, eq. 6).
 
-    A chamber at a pressure rail has no flow authority in that direction;
-    the result is floored at 1e-9 so that dividing by it stays finite.
+    The result is floored at 1e-9 so that dividing by it stays finite.
     """
-    if opening_positive:
-        r1 = _sqrt(ps - p1) if p1 < ps else 0.0
-        r2 = _sqrt(p2 - pr) if p2 > pr else 0.0
-    else:
-        r1 = _sqrt(p1 - pr) if p1 > pr else 0.0
-        r2 = _sqrt(ps - p2) if p2 < ps else 0.0
+    r1, r2 = orifice_roots(p1, p2, opening_positive, ps, pr)
     g3 = (a1 * r1 / v1 + a2 * r2 / v2) * g * be
     return g3 if g3 > 1e-9 else 1e-9
 
