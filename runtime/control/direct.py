@@ -69,8 +69,7 @@ class DirectArcnn:
 
     def reset(self, t0: float, position_m: float) -> None:
         """Start the reference at ``t0`` from ``position_m`` and restore initial estimates."""
-        self.reference.origin_s = t0
-        self.reference.offset_m = position_m
+        self.reference.restart(t0, position_m)
         self.theta_hat[:] = self.cfg.theta_init
         self.w_hat[:] = [self.cfg.network.initial_weight] * len(self.w_hat)
         self.valve_gain_hat = self.cfg.valve_gain_init
@@ -88,9 +87,7 @@ class DirectArcnn:
 
     def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
         """Valve command (V) for the measurement taken at ``t``. Real-time safe."""
-        ref = self.reference
-        yd, yd1, yd2, yd3 = ref.trajectory.eval(t - ref.origin_s)
-        yd += ref.offset_m
+        yd, yd1, yd2, yd3 = self.reference.eval(t)
         k1, k2, k3, m, neg_mk1, k1k2 = self._gains
         a1, a2, a1a1, a2a2, be, v01, v02 = self._geometry
         th = self.theta_hat

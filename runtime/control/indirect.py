@@ -87,8 +87,7 @@ class IndirectArcnn:
 
     def reset(self, t0: float, position_m: float) -> None:
         """Start the reference at ``t0`` from ``position_m`` and restore initial estimates."""
-        self.reference.origin_s = t0
-        self.reference.offset_m = position_m
+        self.reference.restart(t0, position_m)
         self.estimator.reset()
         self.history.reset()
         self.w_hat[:] = [0.0] * len(self.w_hat)
@@ -239,8 +238,7 @@ class IndirectArcnn:
                 wh = self._activation(x1, x2, wv)
         ref = self.reference
         shift = self._shift  # the predicted state's instant, in loop time
-        yd, yd1, yd2, yd3 = ref.trajectory.eval(t + shift - ref.origin_s)
-        yd += ref.offset_m
+        yd, yd1, yd2, yd3 = ref.eval(t + shift)
         dsf = SF_SLOPE0 / (1.0 + w1000 * w1000)
 
         # 4. The paper's law (eq. 16, 29, 30) with the estimated mass m̂.

@@ -46,8 +46,7 @@ class PidController:
         self.reset(0.0, 0.0)
 
     def reset(self, t0: float, position_m: float) -> None:
-        self.reference.origin_s = t0
-        self.reference.offset_m = position_m
+        self.reference.restart(t0, position_m)
         self.integral = 0.0
         self.z1 = self.z2 = self.z3 = 0.0
         self.reference_position = position_m
@@ -59,9 +58,7 @@ class PidController:
 
     def step(self, t: float, x1: float, x2: float, p1: float, p2: float) -> float:
         """Valve command (V). Real-time safe."""
-        ref = self.reference
-        yd, yd1, _, _ = ref.trajectory.eval(t - ref.origin_s)
-        yd += ref.offset_m
+        yd, yd1, _, _ = self.reference.eval(t)
         e = yd - x1
         ed = yd1 - x2
         ki = self._ki

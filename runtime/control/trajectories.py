@@ -300,3 +300,8 @@ class Reference:
     def eval(self, t: float) -> tuple[float, float, float, float]:
         x, v, a, j = self.trajectory.eval(t - self.origin_s)
         return x + self.offset_m, v, a, j
+
+    def restart(self, t0: float, position_m: float) -> None:
+        """Start the trajectory again at loop time ``t0`` from ``position_m`` (a controller's reset)."""
+        self.origin_s = t0
+        self.offset_m = position_m
