@@ -249,7 +249,7 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     rtol = 0.0 if exact else (RT_RTOL if rtol is None else rtol)
 
     cols = ("t_ns", "t", "cycle", "cycles", "state", "fault", "loop_fault", "stepped", "command_v")
-    rows = {c: np.concatenate([r.column(c) if c == "t" else r.data[c] for r in chain]) for c in cols}
+    rows = {c: np.concatenate([r.column(c) for r in chain]) for c in cols}
     n = len(rows["t_ns"])
     if n == 0:
         raise ReplayError(f"{first.path}: the signal log is empty")
