@@ -88,3 +88,28 @@ def rt_run(tmp_path_factory):
     assert proc.returncode == 0, proc.stderr[-3000:]
     (path,) = [p for p in base.iterdir() if p.is_dir()]
     return path, json.loads(proc.stdout)
+
+
+def sigkill_writer_child(script: str, arg, after_s: float = 2.2) -> tuple[int, float]:
+    """Run ``python -c script arg`` (it prints ``ready``, then ``count wall_time`` lines as it
+    puts), SIGKILL it ``after_s`` later; ``(count put more than 1 s before the kill, kill time)``."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    child = subprocess.Popen([sys.executable, "-c", script, str(arg)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(after_s)
+        t_kill = time.time()
+        os.kill(child.pid, signal.SIGKILL)
+        progress, _ = child.communicate(timeout=10)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    must = max((int(n) for n, t in (line.split() for line in progress.splitlines()) if float(t) < t_kill - 1.0),
+               default=0)
+    return must, t_kill

@@ -1,10 +1,6 @@
 """CAN log recorder (drivers/canlog.py): formats, the CanLink tap, bounded ring, SIGKILL."""
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -15,6 +11,7 @@ import pytest
 
 from drivers.bus import BusConfig, open_link
 from drivers.canlog import FORMATS, CanRecorder, read_frames
+from conftest import sigkill_writer_child
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -257,21 +254,7 @@ while True:
 
 
 def test_sigkill_keeps_everything_older_than_one_second(tmp_path):
-    child = subprocess.Popen([sys.executable, "-c", _CHILD, str(tmp_path)], cwd=ROOT,
-                             stdout=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "ready"
-        time.sleep(2.2)
-        t_kill = time.time()
-        os.kill(child.pid, signal.SIGKILL)
-        progress, _ = child.communicate(timeout=10)
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
-    # frames the child had put one second before the kill
-    must = max((int(n) for n, t in (line.split() for line in progress.splitlines()) if float(t) < t_kill - 1.0),
-               default=0)
+    must, t_kill = sigkill_writer_child(_CHILD, tmp_path)  # frames put one second before the kill
     assert must >= 500, f"the child produced too little to test ({must} frames)"
     for ext in FORMATS:
         path = tmp_path / f"kill{ext}"

@@ -4,12 +4,8 @@ from __future__ import annotations
 import json
 import lzma
 import math
-import os
-import signal
 import subprocess
-import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +13,7 @@ import pytest
 
 from runtime.record.reader import read_records, read_signals
 from runtime.record.signals import SignalWriter, Summary, write_json_atomic
+from conftest import sigkill_writer_child
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -249,19 +246,7 @@ while True:
 
 def test_sigkill_keeps_everything_older_than_one_second(tmp_path):
     path = tmp_path / "signals.npy.xz"
-    child = subprocess.Popen([sys.executable, "-c", _CHILD, str(path)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "ready"
-        time.sleep(2.2)
-        t_kill = time.time()
-        os.kill(child.pid, signal.SIGKILL)
-        progress, _ = child.communicate(timeout=10)
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
-    must = max((int(n) for n, t in (line.split() for line in progress.splitlines()) if float(t) < t_kill - 1.0),
-               default=0)
+    must, t_kill = sigkill_writer_child(_CHILD, path)  # rows put one second before the kill
     assert must >= 500, f"the child produced too little to test ({must} rows)"
     log = read_records(path)
     k = log.records["k"]
