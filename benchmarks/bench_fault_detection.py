@@ -21,7 +21,8 @@ import sys
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 
 from faultinject import (CAN_ERR_BUSERROR, CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE,  # noqa: E402
-                         CAN_ERR_PROT, FAULT, VALVE_FAILSAFE, Fault, armed_rig, cycles_until, error_frame, latched)
+                         CAN_ERR_PROT, FAULT, VALVE_FAILSAFE, Fault, armed_rig, cycles_until, error_frame, latched,
+                         sensor_frames_held)
 from runtime.config.tree import load_config  # noqa: E402
 
 
@@ -69,27 +70,16 @@ def second_sender(cfg):
 def stale_burst(cfg, n_stall=100):
     """Sensor frames held back n_stall cycles (a stalled sender or gateway), then released at once."""
     with armed_rig(cfg, supervisor={"sensor_timeout_s": 0.5}) as rig:
-        link, node = rig.emu_link, rig.node
-        real_send = link.send
-        held = []
-        ids = {node.sensors.pos_id, node.sensors.prs_id}
-
-        def hold(can_id, data, timeout_s=None):
-            if can_id in ids:
-                held.append((can_id, data))
-                return True
-            return real_send(can_id, data, timeout_s)
-
-        link.send = hold
-        for _ in range(n_stall):
-            rig.step()
-        link.send = real_send
+        node = rig.node
+        with sensor_frames_held(rig) as held:
+            for _ in range(n_stall):
+                rig.step()
         stale = {tuple(node.sensors.pos_codec.decode(d)) for cid, d in held if cid == node.sensors.pos_id}
         used = []
         real_step = node.control.step
         node.control.step = lambda t, y, v, p1, p2: (used.append((y, v)), real_step(t, y, v, p1, p2))[1]
         for cid, d in held:
-            real_send(cid, d)
+            rig.emu_link.send(cid, d)
         b0 = node.backlog_cycles
         rig.step()
         recognised = 1 if node.backlog_cycles > b0 else None

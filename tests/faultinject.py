@@ -113,3 +113,26 @@ def cycles_until(rig, done, max_cycles: int, before_each=None) -> int | None:
 
 def latched(rig):
     return lambda: rig.supervisor.state == State.FAULT
+
+
+@contextlib.contextmanager
+def sensor_frames_held(rig):
+    """The emulator's sensor frames (position, pressure) kept back while inside, as a stalled
+    sender or gateway would; yields the list of ``(can_id, data)`` held, for the caller to
+    release (``rig.emu_link.send``) when it wants."""
+    link = rig.emu_link
+    real_send = link.send
+    held = []
+    ids = {rig.node.sensors.pos_id, rig.node.sensors.prs_id}
+
+    def hold(can_id, data, timeout_s=None):
+        if can_id in ids:
+            held.append((can_id, data))
+            return True
+        return real_send(can_id, data, timeout_s)
+
+    link.send = hold
+    try:
+        yield held
+    finally:
+        link.send = real_send

@@ -13,7 +13,7 @@ import pytest
 
 from drivers.e2e import E2EChecker, E2EConfig
 from runtime.frames import load_frames
-from faultinject import ARM_AFTER, Fault, State, armed_rig, cycles_until
+from faultinject import ARM_AFTER, Fault, State, armed_rig, cycles_until, sensor_frames_held
 
 MS = 1_000_000
 
@@ -115,27 +115,15 @@ def test_a_gateway_backlog_is_not_stepped_on(rig_cfg):
     released at once: none of the queued samples drives the controller; it sees one gap."""
     n_stall = 100
     with armed_rig(rig_cfg, supervisor={"sensor_timeout_s": 0.5}) as rig:
-        link = rig.emu_link
-        real_send = link.send
-        held = []
-        sensor_ids = {rig.node.sensors.pos_id, rig.node.sensors.prs_id}
         pos_codec = rig.node.sensors.pos_codec
-
-        def hold(can_id, data, timeout_s=None):
-            if can_id in sensor_ids:
-                held.append((can_id, data))
-                return True
-            return real_send(can_id, data, timeout_s)
-
-        link.send = hold
-        for _ in range(n_stall):
-            rig.step()
-        link.send = real_send
+        with sensor_frames_held(rig) as held:
+            for _ in range(n_stall):
+                rig.step()
         stale = {tuple(pos_codec.decode(d)) for cid, d in held if cid == pos_codec.can_id}
         assert len(stale) == n_stall
         steps, gaps = spy_steps(rig)
         for cid, d in held:
-            real_send(cid, d)
+            rig.emu_link.send(cid, d)
         for _ in range(30):
             rig.step()
         assert rig.supervisor.armed  # a held command, not a fault: the timeout is 0.5 s
