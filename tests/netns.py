@@ -35,6 +35,7 @@ import os
 import shutil
 import subprocess
 import sys
+import textwrap
 from collections.abc import Mapping, Sequence
 
 DEFAULT_SETUP: tuple[tuple[str, ...], ...] = (
@@ -178,3 +179,44 @@ def placement() -> tuple[list[str], list[str]]:
         ok = False
     return (["taskset", "-c", str(cpus[0])] + (["chrt", "-f", "70"] if ok else []),
             ["taskset", "-c", str(cpus[1])])
+
+
+#: The start of the process-kill orchestrators (tests/test_sigterm.py, tests/test_kill_matrix.py),
+#: scripts that run inside the namespace: imports, and the helpers both use.
+ORCHESTRATOR_HELPERS = textwrap.dedent("""
+    import json, os, signal, subprocess, sys, time
+
+    def wait_for(pred, timeout_s, step=0.005):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if pred():
+                return True
+            time.sleep(step)
+        return pred()
+
+    def frames_since(log_path, t0):
+        \"\"\"The frames a listener logged (one JSON line each) at or after t0.\"\"\"
+        out = []
+        with open(log_path) as fh:
+            for line in fh:
+                if not line.endswith("\\n"):
+                    break  # a line being written
+                f = json.loads(line)
+                if f["t"] >= t0:
+                    out.append(f)
+        return out
+
+    def stop(p, timeout=5.0):
+        \"\"\"SIGCONT (it may be stopped) and SIGTERM, SIGKILL after timeout; its return code.\"\"\"
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)
+            p.send_signal(signal.SIGTERM)
+            try:
+                return p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+                return "killed after SIGTERM timeout"
+        return p.returncode
+
+""")

@@ -40,7 +40,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from netns import placement, run_in_netns  # noqa: E402
+from netns import ORCHESTRATOR_HELPERS, placement, run_in_netns  # noqa: E402
 
 from runtime.config.tree import DEFAULT_CONFIG  # noqa: E402
 
@@ -84,48 +84,15 @@ LISTENER = textwrap.dedent("""
                 log.write(json.dumps({"t": t_rx, "f": "emu", "state": state}) + "\\n")
 """)
 
-ORCHESTRATOR = textwrap.dedent("""
-    import json, os, signal, subprocess, sys, time
-
+ORCHESTRATOR = ORCHESTRATOR_HELPERS + textwrap.dedent("""
     spec = json.loads(sys.argv[1])
     mono = time.monotonic_ns
     d = spec["dir"]
     log_path = os.path.join(d, "frames.jsonl")
     ready = os.path.join(d, "listener.ready")
 
-    def wait_for(pred, timeout_s, step=0.005):
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if pred():
-                return True
-            time.sleep(step)
-        return pred()
-
-    def frames_since(t0):
-        out = []
-        with open(log_path) as fh:
-            for line in fh:
-                if not line.endswith("\\n"):
-                    break
-                f = json.loads(line)
-                if f["t"] >= t0:
-                    out.append(f)
-        return out
-
-    def stop(p, timeout=5.0):
-        if p.poll() is None:
-            p.send_signal(signal.SIGCONT)
-            p.send_signal(signal.SIGTERM)
-            try:
-                return p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-                return "killed after SIGTERM timeout"
-        return p.returncode
-
     def first_safe(target, t_sig):
-        for f in frames_since(t_sig):
+        for f in frames_since(log_path, t_sig):
             if (f["f"] == "emu" and f["state"] != 0) if target == "control" else (f["f"] == "valve" and f["en"] == 0):
                 return (f["t"] - t_sig) / 1e9
         return None
@@ -155,7 +122,7 @@ ORCHESTRATOR = textwrap.dedent("""
             procs = {"plant": plant, "control": ctl}
             try:
                 def ready_to_fire():
-                    fs = frames_since(t_start)
+                    fs = frames_since(log_path, t_start)
                     return (sum(f["f"] == "valve" and f["en"] == 1 for f in fs) >= spec["armed_frames"]
                             and any(f["f"] == "emu" and f["state"] == 0 for f in fs))
                 if not wait_for(lambda: ctl.poll() is not None or plant.poll() is not None or ready_to_fire(), 20) \\

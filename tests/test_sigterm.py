@@ -28,7 +28,7 @@ import textwrap
 import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from netns import placement, run_in_netns  # noqa: E402
+from netns import ORCHESTRATOR_HELPERS, placement, run_in_netns  # noqa: E402
 
 from runtime.config.tree import DEFAULT_CONFIG  # noqa: E402
 
@@ -64,42 +64,12 @@ LISTENER = textwrap.dedent("""
             log.write(json.dumps({"t": t_rx, "cmd": cmd, "en": en}) + "\\n")
 """)
 
-ORCHESTRATOR = textwrap.dedent("""
-    import json, os, signal, subprocess, sys, time
-
+ORCHESTRATOR = ORCHESTRATOR_HELPERS + textwrap.dedent("""
     spec = json.loads(sys.argv[1])
     mono = time.monotonic_ns
     d = spec["dir"]
     frames_log = os.path.join(d, "valve_frames.jsonl")
     ready = os.path.join(d, "listener.ready")
-
-    def wait_for(pred, timeout_s, step=0.01):
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if pred():
-                return True
-            time.sleep(step)
-        return pred()
-
-    def frames_since(t0):
-        out = []
-        with open(frames_log) as fh:
-            for line in fh:
-                if not line.endswith("\\n"):
-                    break  # a line being written
-                f = json.loads(line)
-                if f["t"] >= t0:
-                    out.append(f)
-        return out
-
-    def stop(p, timeout=5.0):
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
 
     listener = subprocess.Popen([sys.executable, spec["listener"], spec["group"], frames_log, ready],
                                 stdin=subprocess.DEVNULL, stderr=open(os.path.join(d, "listener.err"), "w"))
@@ -127,7 +97,7 @@ ORCHESTRATOR = textwrap.dedent("""
                                    stderr=open(ctl_err, "w"))
             try:
                 armed = wait_for(lambda: ctl.poll() is not None
-                                 or sum(f["en"] == 1 for f in frames_since(t_start)) >= spec["armed_frames"], 20)
+                                 or sum(f["en"] == 1 for f in frames_since(frames_log, t_start)) >= spec["armed_frames"], 20)
                 if ctl.poll() is not None or not armed:
                     a["error"] = f"controller not armed (exit code {ctl.poll()})"
                     continue
@@ -139,7 +109,7 @@ ORCHESTRATOR = textwrap.dedent("""
                 a.update(t_sig=t_sig, t_exit=t_exit, returncode=rc, exit_s=(t_exit - t_sig) / 1e9)
                 # The listener has the last frame once it logged a frame received after the
                 # signal with enable 0; then nothing can follow (the controller is gone).
-                wait_for(lambda: any(f["t"] > t_sig and f["en"] == 0 for f in frames_since(t_start)), 2)
+                wait_for(lambda: any(f["t"] > t_sig and f["en"] == 0 for f in frames_since(frames_log, t_start)), 2)
                 time.sleep(0.05)
                 a["t_end"] = mono()
             finally:
