@@ -2,6 +2,7 @@
 """Per-step cost of the controllers (PID, ARC, ARCNN) on this machine.
 
     python3 benchmarks/bench_controllers.py [--steps 20000] [--repeats 5] [--no-wall] [--json]
+    python3 benchmarks/bench_controllers.py --parts
 
 For the rig configuration (configs/emulated-rig.yaml) and the paper's
 (configs/paper.yaml), each controller is built by
@@ -17,6 +18,14 @@ of each.  Numbers are in µs.
 Last, the wall time of the 12-run table (``arcnn-hil sim --direct``: three
 controllers × four cases on the rig configuration), run in-process and
 sequentially.
+
+``--parts``: where the rig ARCNN and ARC steps go.  The bytecode a step runs
+(an opcode trace over 100 steps after 500 of warm-up: instructions, and the
+float operations among them, ``BINARY_OP``), and the parts of the step timed
+on their own (``timeit``, best of 7, with the state of step 2000): the
+network kernel, the two least squares, the rest of the estimator update
+(filters, spool twin, g3), the reference, the observer's prediction, and
+what is left of the step's median (the law and its bookkeeping).
 """
 from __future__ import annotations
 
@@ -97,13 +106,92 @@ def wall_time_12(cfg) -> float:
     return time.perf_counter() - t0
 
 
+def bytecode_per_step(cfg, name: str, warm: int = 500, traced: int = 100) -> tuple[float, float]:
+    """``(instructions, BINARY_OP instructions)`` a step, from an opcode trace."""
+    import dis
+
+    binary_op = dis.opmap["BINARY_OP"]
+    samples = measurements(cfg, name, warm + traced)
+    c = make_controller(cfg, name)
+    c.reset(samples[0][0], samples[0][1])
+    for smp in samples[:warm]:
+        c.step(*smp)
+    counts = [0, 0]
+
+    def opcode(frame, event, arg):
+        if event == "opcode":
+            counts[0] += 1
+            if frame.f_code.co_code[frame.f_lasti] == binary_op:
+                counts[1] += 1
+        return opcode
+
+    def call(frame, event, arg):
+        frame.f_trace_opcodes = True
+        frame.f_trace_lines = False
+        return opcode
+
+    sys.settrace(call)
+    try:
+        for smp in samples[warm:]:
+            c.step(*smp)
+    finally:
+        sys.settrace(None)
+    return counts[0] / traced, counts[1] / traced
+
+
+def step_parts(cfg, name: str) -> dict[str, float]:
+    """µs of each part of the rig step, timed on its own (see the module doc)."""
+    import timeit
+
+    def best(fn, n=20000):
+        return min(timeit.repeat(fn, number=n, repeat=7)) / n * 1e6
+
+    samples = measurements(cfg, name, 3000)
+    c = make_controller(cfg, name)
+    c.reset(samples[0][0], samples[0][1])
+    for smp in samples[:2000]:
+        c.step(*smp)
+    t, x1, x2, p1, p2 = samples[2000]
+    est, w = c.estimator, c.w_hat
+    parts = {}
+    if c.net is not None:
+        parts["network kernel"] = best(lambda: est._network_update(x1, x2, 3.0, 0.01, w))
+    parts["force least squares (4)"] = best(lambda: est.force.update4(0.1, 0.2, 0.3, 1.0, 0.5))
+    parts["flow least squares (2)"] = best(lambda: est.flow.update2(0.1, 0.2, 0.5))
+    update = best(lambda: est.update(x1, x2, 1000.0, 0.3, 1.0, 2.0, p1, p2, 1e-3, 1e-3, w))
+    parts["estimator filters, spool twin, g3"] = update - sum(parts.values())
+    parts["reference"] = best(lambda: c.reference.eval(t))
+    parts["observer prediction"] = best(lambda: c._predict_pressures(40.0, 1e-12, 1.0, 0.0, 0.0))
+    median = bench(cfg, name, measurements(cfg, name, 10000), 5)["median_us"]
+    parts["law and bookkeeping (the rest)"] = median - sum(parts.values())
+    parts["step median"] = median
+    return parts
+
+
+def print_parts() -> None:
+    cfg = load_config(CONFIG_DIR / "emulated-rig.yaml")
+    for name in ("arcnn", "arc"):
+        parts = step_parts(cfg, name)  # timed before any tracing
+        ops, fops = bytecode_per_step(cfg, name)
+        print(f"{name} (emulated-rig): {ops:.0f} bytecode instructions a step, {fops:.0f} of them float "
+              f"operations (BINARY_OP)\n")
+        print("| part | µs |\n|---|---:|")
+        for k, v in parts.items():
+            print(f"| {k} | {v:.2f} |")
+        print()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-wall", action="store_true", help="skip the 12-run wall time")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--parts", action="store_true", help="only: where the rig ARCNN/ARC step goes")
     args = ap.parse_args(argv)
+    if args.parts:
+        print_parts()
+        return 0
 
     rows = []
     for cname in CONFIGS:
