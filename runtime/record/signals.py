@@ -39,22 +39,17 @@ Size
 The delta filter subtracts each byte from the same byte of the previous row,
 which turns the slowly moving sign/exponent/high-mantissa bytes into zeros;
 LZMA2 (preset 1 in normal mode, BT4 match finder, ``nice_len=16``, ``lc=0
-lp=4 pb=4``: preset 6's ratio at preset 1's cost) codes the rest.  Rows are
-padded to a multiple of :data:`ROW_ALIGN` (16) bytes with an unnamed void
-field, which numpy drops when it reads the header: every field then sits at
-the same position modulo 16 in every row, and ``lp = pb = 4`` (contexts of
-position modulo 16) tell the coder which byte of which field it codes.
-Measured on the 12 runs of ``sim --out`` of the emulated rig (20 000 rows;
-runtime.node.recorder's columns, float32 but for the position and the
-command): padding 4-byte-aligned rows with ``lp = pb = 2`` instead was 3 %
-larger, unpadded rows (row size not a multiple of 4) 12 %; ``nice_len=32``
-1 % smaller at 17 % more compression CPU.  What still costs is noise in
-the low mantissa bits: a float64 signal costs ~6 bytes a row even when
-smooth, a float32 one 2-3 -- which is why the recorder rounds columns
-whose low bits are noise (runtime.node.recorder.KEEP_BITS).  Measured
-alternatives: gzip members of the CSV text 0.29-0.37 of the CSV;
-byte-shuffled integer-delta blocks + zlib/xz 0.15-0.19, but only our own
-reader could read those.  The delta filter takes rows up to 256 bytes (xz's
+lp=4 pb=4``) codes the rest.  Rows are padded to a multiple of
+:data:`ROW_ALIGN` (16) bytes with an unnamed void field, which numpy drops
+when it reads the header: every field then sits at the same position modulo
+16 in every row, and ``lp = pb = 4`` (contexts of position modulo 16) tell
+the coder which byte of which field it codes.  Unpadded rows, whose length
+is not a multiple of 4, lose that, and compress worse.  What still costs is
+noise in the low mantissa bits, which no lossless coder removes -- which is
+why the recorder rounds the columns whose low bits are noise
+(runtime.node.recorder.KEEP_BITS).  The sizes against the CSV the records
+replaced: ``python3 benchmarks/bench_record_loop.py --sizes``
+(docs/records.md).  The delta filter takes rows up to 256 bytes (xz's
 limit); wider rows are written without it (larger files).
 
 Writing
