@@ -25,7 +25,12 @@ float operations among them, ``BINARY_OP``), and the parts of the step timed
 on their own (``timeit``, best of 7, with the state of step 2000): the
 network kernel, the two least squares, the rest of the estimator update
 (filters, spool twin, g3), the reference, the observer's prediction, and
-what is left of the step's median (the law and its bookkeeping).
+what is left of the step's median (the law and its bookkeeping).  Last, the
+floor: a generated straight-line function with as many ``BINARY_OP`` as the
+step runs and the same calls into ``math`` (counted by a profile hook), with
+one operand load per operation and nothing else, timed like a step.  No
+rewrite of the step that keeps its results to the bit does fewer of those
+operations, so no such rewrite runs faster than the floor on this machine.
 """
 from __future__ import annotations
 
@@ -139,6 +144,70 @@ def bytecode_per_step(cfg, name: str, warm: int = 500, traced: int = 100) -> tup
     return counts[0] / traced, counts[1] / traced
 
 
+def math_calls_per_step(cfg, name: str, warm: int = 500, traced: int = 100) -> dict[str, float]:
+    """Calls into the ``math`` module a step makes, by function name, from a profile hook."""
+    import math
+
+    samples = measurements(cfg, name, warm + traced)
+    c = make_controller(cfg, name)
+    c.reset(samples[0][0], samples[0][1])
+    for smp in samples[:warm]:
+        c.step(*smp)
+    counts: dict[str, int] = {}
+
+    def profile(frame, event, arg):
+        if event == "c_call" and getattr(math, getattr(arg, "__name__", ""), None) is arg:
+            counts[arg.__name__] = counts.get(arg.__name__, 0) + 1
+
+    sys.setprofile(profile)
+    try:
+        for smp in samples[warm:]:
+            c.step(*smp)
+    finally:
+        sys.setprofile(None)
+    return {k: v / traced for k, v in sorted(counts.items())}
+
+
+def floor_program(binary_ops: int, calls: dict[str, int]):
+    """``floor(v, a, b, _, _)``: ``binary_ops`` float operations in chains of eight
+    (``((v*a)+b)*a…``, one operand load each) and ``calls[name]`` calls of each
+    ``math`` function, straight-line on locals; the values stay near 1."""
+    import math
+
+    lines = ["def floor(v, a, b, _p1, _p2):"]  # a step's five arguments
+    left = binary_ops
+    while left > 0:
+        expr = "v"
+        for i in range(min(8, left)):
+            expr = f"({expr} * a)" if i % 2 == 0 else f"({expr} + b)"
+        lines.append(f"    v = {expr}")
+        left -= min(8, left)
+    ns: dict = {}
+    for fn, count in calls.items():
+        ns["_" + fn] = getattr(math, fn)
+        lines += [f"    w = _{fn}(a)"] * count
+    lines.append("    return v")
+    exec(compile("\n".join(lines) + "\n", "<floor>", "exec"), ns)
+    return ns["floor"]
+
+
+def floor_us(binary_ops: int, calls: dict[str, float], repeats: int = 5) -> float:
+    """Median µs of :func:`floor_program`, timed as :func:`bench` times a step."""
+    fn = floor_program(binary_ops, {k: int(round(v)) for k, v in calls.items()})
+    samples = [(0.5, 0.999, 0.001, 0.0, 0.0)] * 20000
+    medians = []
+    for _ in range(repeats):
+        gc.collect()
+        gc.disable()
+        try:
+            overhead = statistics.median(time_steps(_empty, samples))
+            ns = time_steps(fn, samples)
+        finally:
+            gc.enable()
+        medians.append((statistics.median(ns) - overhead) / 1000.0)
+    return statistics.median(medians)
+
+
 def step_parts(cfg, name: str) -> dict[str, float]:
     """µs of each part of the rig step, timed on its own (see the module doc)."""
     import timeit
@@ -173,11 +242,15 @@ def print_parts() -> None:
     for name in ("arcnn", "arc"):
         parts = step_parts(cfg, name)  # timed before any tracing
         ops, fops = bytecode_per_step(cfg, name)
+        calls = math_calls_per_step(cfg, name)
+        said = ", ".join(f"{v:g} {k}" for k, v in calls.items())
         print(f"{name} (emulated-rig): {ops:.0f} bytecode instructions a step, {fops:.0f} of them float "
-              f"operations (BINARY_OP)\n")
+              f"operations (BINARY_OP); math calls: {said}\n")
         print("| part | µs |\n|---|---:|")
         for k, v in parts.items():
             print(f"| {k} | {v:.2f} |")
+        print(f"| floor: {fops:.0f} BINARY_OP and the same math calls, straight-line, nothing else "
+              f"| {floor_us(int(round(fops)), calls):.2f} |")
         print()
 
 

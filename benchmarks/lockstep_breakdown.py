@@ -19,6 +19,13 @@ few hundred nanoseconds at a time are filed under the code that runs next;
 the parts are coarse enough for that not to matter much.  Code shared with
 the direct path runs slower here than there (more code and data per cycle):
 compare its rows with ``--direct``.
+
+``--step-time``: how much slower, and why.  The controller step
+(``ControlSide.step``) timed in place with ``time.perf_counter_ns``, in a
+direct run and in a bus run of the same controller and case (median µs a
+step, the timer's own cost included in both); then the inputs each run gave
+the step, replayed into a fresh controller in a loop of nothing else.  The
+same code on the same inputs: what differs is what runs between two steps.
 """
 from __future__ import annotations
 
@@ -71,13 +78,61 @@ def part(code) -> str | None:
     return None
 
 
+def step_time(controller: str, case: int) -> int:
+    """``--step-time`` (see the module doc)."""
+    import statistics
+
+    from runtime.node.control_side import ControlSide
+
+    cfg = load_config()
+    clock = time.perf_counter_ns
+    plain = ControlSide.step
+    inputs: list = []
+    ns: list = []
+
+    def timed(self, t, y, v, p1, p2):
+        inputs.append((t, y, v, p1, p2))
+        t0 = clock()
+        u = plain(self, t, y, v, p1, p2)
+        ns.append(clock() - t0)
+        return u
+
+    print(f"{controller}, case {case}: controller step, median µs (the timer included)\n")
+    print("| path | in place | its inputs replayed alone |")
+    print("|---|---:|---:|")
+    simulate(cfg, controller, case, "bus")  # imports and first-call costs out of the figures
+    for transport in ("direct", "bus"):
+        inputs.clear()
+        ns.clear()
+        ControlSide.step = timed
+        try:
+            simulate(cfg, controller, case, transport)
+        finally:
+            ControlSide.step = plain
+        in_place = statistics.median(ns) / 1000.0
+        side = ControlSide(cfg, controller)
+        side.reset(inputs[0][0], inputs[0][1])
+        alone = [0] * len(inputs)
+        step = side.step
+        for i, smp in enumerate(inputs):
+            t0 = clock()
+            step(*smp)
+            alone[i] = clock() - t0
+        print(f"| {transport} | {in_place:.2f} | {statistics.median(alone) / 1000.0:.2f} |")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--controller", default="pid")
     ap.add_argument("--case", type=int, default=4)
     ap.add_argument("--runs", type=int, default=15)
     ap.add_argument("--direct", action="store_true", help="profile the direct path instead")
+    ap.add_argument("--step-time", action="store_true",
+                    help="only: the controller step timed in place, direct against bus, and replayed alone")
     args = ap.parse_args()
+    if args.step_time:
+        return step_time(args.controller, args.case)
     cfg = load_config()
     transport = "direct" if args.direct else "bus"
     simulate(cfg, args.controller, args.case, transport)  # imports and first-call costs out of the figures
