@@ -43,7 +43,8 @@ What it does differently, and why (the lockstep simulation sends 4 and reads
   :meth:`~can.BusABC.set_filters` changes the filters stay queued (as in a
   socket buffer).  Match rule as ``BusABC._matches_filters``.
 * **Sends never block forever.**  ``timeout=None`` on a full bounded queue
-  waits at most ``max_send_timeout`` (default 1 s), then raises.  The timeout
+  waits at most ``max_send_timeout`` (default 1 s), then raises; so do NaN
+  and longer timeouts (``VirtualBus`` spins for ever on NaN).  The timeout
   is one deadline for the whole send, not one per receiver as in VirtualBus.
 * ``recv`` does not log each frame at python-can's level 9.
 
@@ -69,6 +70,7 @@ INPROC_INTERFACE = "arcnn_inproc"
 
 _new_message = Message.__new__
 _monotonic = time.monotonic
+_TIMEOUT_MAX = threading.TIMEOUT_MAX
 
 
 class _Channel:
@@ -232,8 +234,7 @@ class InProcessBus(BusABC):
                     rx._wake_reader()
             elif not rx._offer(copy):
                 if deadline is None:
-                    wait = self.max_send_timeout if timeout is None else min(max(timeout, 0.0), self.max_send_timeout)
-                    deadline = _monotonic() + wait
+                    deadline = _monotonic() + self._send_wait(timeout)
                 if not rx._put_before(copy, deadline):
                     missed += 1
         if missed:
@@ -293,13 +294,19 @@ class InProcessBus(BusABC):
                     rx._wake_reader()
             elif not rx._offer(copy):
                 if deadline is None:
-                    wait = self.max_send_timeout if timeout is None else min(max(timeout, 0.0), self.max_send_timeout)
-                    deadline = _monotonic() + wait
+                    deadline = _monotonic() + self._send_wait(timeout)
                 if not rx._put_before(copy, deadline):
                     missed += 1
         if missed:
             raise CanOperationError(f"Could not send message to {missed} recipient(s) on channel "
                                     f"{self.channel_id!r}: receive queue full")
+
+    def _send_wait(self, timeout: float | None) -> float:
+        """How long a send may wait for room: ``timeout`` within [0, ``max_send_timeout``];
+        None, NaN and anything beyond the cap (inf) wait ``max_send_timeout``."""
+        if timeout is None or not timeout <= self.max_send_timeout:  # NaN fails every comparison
+            return self.max_send_timeout
+        return max(timeout, 0.0)
 
     def _wake_reader(self) -> None:
         with self._lock:
@@ -344,7 +351,8 @@ class InProcessBus(BusABC):
 
         Overrides ``BusABC.recv``: filters were applied on delivery, so there is
         nothing to skip, and no clock is read unless the call has to wait.
-        Raises :class:`can.CanOperationError` on a closed bus.
+        Raises :class:`can.CanOperationError` on a closed bus, ValueError for a
+        NaN timeout; a timeout beyond ``threading.TIMEOUT_MAX`` (inf) waits for ever.
         """
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
@@ -367,6 +375,11 @@ class InProcessBus(BusABC):
             self._not_full.notify_all()
 
     def _wait_recv(self, timeout: float | None) -> Message | None:
+        if timeout is not None:
+            if timeout != timeout:  # NaN: Condition.wait(nan) returns at once, the loop would spin
+                raise ValueError(f"recv timeout must be a number of seconds or None, got {timeout}")
+            if timeout >= _TIMEOUT_MAX:  # inf, 1e10: more than a lock can wait, i.e. for ever
+                timeout = None
         q = self._queue
         with self._lock:
             self._rx_waiting = True  # before the last look at the queue: see send

@@ -412,3 +412,54 @@ def test_detect_available_configs_lists_open_channels(open_bus):
     open_bus(INPROC_INTERFACE, ch)
     configs = can.detect_available_configs(interfaces=[INPROC_INTERFACE])
     assert {"interface": INPROC_INTERFACE, "channel": ch} in configs
+
+
+def _outcome_in_thread(fn) -> tuple[bool, object]:
+    """Run ``fn`` in a daemon thread: (finished within SANITY_S, its result or exception)."""
+    out = []
+
+    def run():
+        try:
+            out.append(fn())
+        except Exception as exc:  # noqa: BLE001 - the outcome is what is looked at
+            out.append(exc)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    worker.join(SANITY_S)
+    return (not worker.is_alive()), (out[0] if out else None)
+
+
+@pytest.mark.parametrize("timeout", [float("nan"), float("inf"), 1e10])
+def test_a_send_timeout_that_is_not_a_plain_number_is_capped_like_none(timeout, open_bus):
+    """NaN once made the wait for room spin for ever (``Condition.wait(nan)`` returns at once
+    and ``nan <= 0`` never holds); inf and 1e10 are beyond what a lock can wait."""
+    ch = unique_channel()
+    tx = open_bus(INPROC_INTERFACE, ch, max_send_timeout=0.05)
+    open_bus(INPROC_INTERFACE, ch, rx_queue_size=1)
+    tx.send(msg(), timeout=0)
+    finished, outcome = _outcome_in_thread(lambda: tx.send(msg(), timeout=timeout))
+    assert finished, f"send(timeout={timeout}) on a full queue did not return"
+    assert isinstance(outcome, can.CanOperationError) and "queue full" in str(outcome), outcome
+
+
+@pytest.mark.parametrize("timeout", [float("inf"), 1e10])
+def test_recv_with_a_timeout_beyond_what_a_lock_can_wait_waits_for_the_frame(timeout, open_bus):
+    """``recv(math.inf)`` or ``recv(1e10)`` means "wait": it returns the frame sent later
+    (``Condition.wait`` raises OverflowError beyond ``threading.TIMEOUT_MAX``; virtual does)."""
+    ch = unique_channel()
+    tx, rx = open_bus(INPROC_INTERFACE, ch), open_bus(INPROC_INTERFACE, ch)
+    sender = threading.Timer(0.05, lambda: tx.send(msg(0x181, b"\x2a")))
+    sender.start()
+    finished, outcome = _outcome_in_thread(lambda: rx.recv(timeout))
+    sender.join(SANITY_S)
+    assert finished
+    assert isinstance(outcome, can.Message) and bytes(outcome.data) == b"\x2a", outcome
+
+
+def test_recv_with_a_nan_timeout_is_refused_instead_of_spinning(open_bus):
+    rx = open_bus(INPROC_INTERFACE, unique_channel())
+    finished, outcome = _outcome_in_thread(lambda: rx.recv(float("nan")))
+    assert finished, "recv(nan) spun instead of returning"
+    assert isinstance(outcome, ValueError) and "timeout" in str(outcome), outcome
+
