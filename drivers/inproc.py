@@ -29,13 +29,16 @@ What it does differently, and why (the lockstep simulation sends 4 and reads
 * **No clock on the fast path.**  ``recv`` is overridden: ``BusABC.recv``
   calls ``time.time()`` on every call, and again after a filtered-out frame.
   Here ``time.monotonic()`` is read only when a call has to wait (timeout > 0
-  and the queue empty, or a bounded queue full).  The receive timestamp is the
-  *sender's* ``Message.timestamp`` (``preserve_timestamps=True``, the default;
-  ``VirtualBus`` overwrites it with ``time.time()`` unless asked not to).
-  ``preserve_timestamps=False`` stamps each send with ``timestamp_clock()``
-  (default ``time.time``, i.e. virtual's behaviour) for users who want a
-  receipt time in the message; this project stamps receipt in
-  ``drivers.bus.CanLink`` with its own (possibly simulated) clock instead.
+  and the queue empty, or a bounded queue full).
+* **Timestamps.**  :meth:`~InProcessBus.send` (the python-can API) stamps each
+  frame with ``timestamp_clock()`` (default ``time.time``) as ``VirtualBus``
+  does, since python-can's ``Message.timestamp`` is the receipt time (a
+  ``can.Logger`` on the channel writes it; a fresh ``can.Message`` has 0.0);
+  ``preserve_timestamps=True`` keeps the sender's instead, which spares that
+  clock read.  :meth:`~InProcessBus.send_data`, CanLink's lockstep path, reads
+  no clock: its frames carry 0.0 unless ``preserve_timestamps=False`` was
+  given explicitly (``drivers.bus.CanLink`` stamps receipt with its own,
+  possibly simulated, clock and never reads ``Message.timestamp``).
 * **Filters act on delivery**, like kernel or adapter filters: a frame that
   matches none of a receiver's ``can_filters`` is never queued for it (the
   sender's thread tests it), so it takes no queue room and ``recv(0)`` returns
@@ -112,9 +115,10 @@ class InProcessBus(BusABC):
     :param channel: any hashable; buses with equal channels see each other's frames.
     :param receive_own_messages: also queue this bus's own frames (``is_rx=False``).
     :param rx_queue_size: 0 unbounded; N > 0: at most N frames wait, senders wait then raise.
-    :param preserve_timestamps: True (default): the receiver sees the sent
-        message's ``timestamp``; False: ``timestamp_clock()`` at send.
-    :param timestamp_clock: the clock for ``preserve_timestamps=False`` (seconds).
+    :param preserve_timestamps: None (default): :meth:`send` stamps ``timestamp_clock()``
+        at send (as ``virtual``), :meth:`send_data` leaves 0.0 and reads no clock; True:
+        :meth:`send` keeps the sent message's ``timestamp``; False: both stamp.
+    :param timestamp_clock: the clock that stamps frames (seconds, default ``time.time``).
     :param max_send_timeout: the longest any send waits for room (also for ``timeout=None``).
     :param protocol: reported by :attr:`protocol`; ``fd=True`` means ``CanProtocol.CAN_FD``.
         Like ``virtual``, the bus carries classic and FD frames either way.
@@ -128,7 +132,7 @@ class InProcessBus(BusABC):
         can_filters=None,
         receive_own_messages: bool = False,
         rx_queue_size: int = 0,
-        preserve_timestamps: bool = True,
+        preserve_timestamps: bool | None = None,
         timestamp_clock: Callable[[], float] = time.time,
         max_send_timeout: float = 1.0,
         protocol: CanProtocol = CanProtocol.CAN_20,
@@ -143,7 +147,10 @@ class InProcessBus(BusABC):
         self.channel_id = channel
         self.channel_info = f"In-process bus channel {channel!r}"
         self.receive_own_messages = bool(receive_own_messages)
+        # send() stamps unless asked to keep the sender's timestamp; send_data (the lockstep
+        # path) only when stamping was asked for explicitly, so that it reads no clock.
         self.preserve_timestamps = bool(preserve_timestamps)
+        self._data_frames_kept = preserve_timestamps is not False
         self._timestamp_clock = timestamp_clock
         self.max_send_timeout = float(max_send_timeout)
         self._can_protocol = CanProtocol.CAN_FD if fd and protocol is CanProtocol.CAN_20 else protocol
@@ -248,8 +255,9 @@ class InProcessBus(BusABC):
         is_extended_id=False, is_fd=is_fd))`` -- each receiver gets its own
         :class:`can.Message` with its own ``bytearray`` -- without filling in a
         sender's Message first and reading its twelve fields back (the
-        lockstep loop sends four frames a cycle).  Timestamp: 0.0 with
-        ``preserve_timestamps`` (a fresh Message's), else ``timestamp_clock()``.
+        lockstep loop sends four frames a cycle).  Timestamp: 0.0 (a fresh
+        Message's; no clock is read) unless the bus was opened with
+        ``preserve_timestamps=False``, then ``timestamp_clock()``.
         The receivers (every other bus of the channel, and this one with
         ``receive_own_messages``) are listed again only when the channel's
         members change; filters are looked at on every frame.
@@ -262,7 +270,7 @@ class InProcessBus(BusABC):
             own = self.receive_own_messages
             self._targets = tuple((rx, rx is not self) for rx in members if own or rx is not self)
             self._members_seen = members
-        timestamp = 0.0 if self.preserve_timestamps else self._timestamp_clock()
+        timestamp = 0.0 if self._data_frames_kept else self._timestamp_clock()
         dlc = len(data)
         missed = 0
         deadline = None

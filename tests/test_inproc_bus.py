@@ -161,6 +161,16 @@ class TestBackToBack:
         assert (got.is_fd, got.bitrate_switch, got.error_state_indicator, got.dlc, bytes(got.data)) == \
             (True, True, True, 64, payload)
 
+    def test_a_received_frame_is_stamped_with_the_time_it_was_sent(self, interface, open_bus):
+        """python-can: ``Message.timestamp`` is when the frame was received (epoch seconds); a
+        can.Logger writes it.  A fresh Message has 0.0, which must not reach the receiver."""
+        ch = unique_channel()
+        tx, rx = open_bus(interface, ch), open_bus(interface, ch)
+        t0 = time.time()
+        tx.send(msg(0x181, b"\x01"))  # timestamp 0.0, as can.Message() makes it
+        t1 = time.time()
+        assert t0 <= rx.recv(1.0).timestamp <= t1
+
     def test_empty_poll_returns_none_and_a_timeout_waits(self, interface, open_bus):
         rx = open_bus(interface, unique_channel())
         assert rx.recv(0) is None
@@ -318,7 +328,10 @@ def test_no_clock_and_no_deepcopy_on_the_fast_path(monkeypatch, open_bus):
     """Send, a poll that finds a frame, an empty poll and a recv with a timeout that finds a
     frame queued read no clock and deep-copy nothing; only a recv that must wait reads one."""
     ch = unique_channel()
-    tx, rx = open_bus(INPROC_INTERFACE, ch), open_bus(INPROC_INTERFACE, ch)
+    # preserve_timestamps=True: send() keeps the sender's stamp instead of reading time.time()
+    # (by default it stamps receipt, as virtual does; send_data, CanLink's path, never does).
+    tx = open_bus(INPROC_INTERFACE, ch, preserve_timestamps=True)
+    rx = open_bus(INPROC_INTERFACE, ch)
 
     def forbidden(*a, **k):
         raise AssertionError("called on the fast path")
@@ -337,15 +350,26 @@ def test_no_clock_and_no_deepcopy_on_the_fast_path(monkeypatch, open_bus):
     assert clock_reads  # waiting is where the clock is read
 
 
-def test_timestamps_are_the_senders_unless_asked(open_bus):
+def test_timestamps_kept_only_when_asked_and_send_data_reads_no_clock(open_bus):
+    """``preserve_timestamps=True`` keeps the sender's timestamp (as on ``virtual``);
+    ``send_data`` (CanLink's lockstep path) reads no clock unless ``preserve_timestamps=False``
+    was asked for, and its frames then carry the clock's time."""
     ch = unique_channel()
-    tx = open_bus(INPROC_INTERFACE, ch)
     rx = open_bus(INPROC_INTERFACE, ch)
-    tx.send(msg(timestamp=123.25))
+    kept = open_bus(INPROC_INTERFACE, ch, preserve_timestamps=True)
+    kept.send(msg(timestamp=123.25))
     assert rx.recv(1.0).timestamp == 123.25
+
+    def forbidden():
+        raise AssertionError("send_data read the clock")
+
+    default = open_bus(INPROC_INTERFACE, ch, timestamp_clock=forbidden)
+    default.send_data(0x181, b"\x01")
+    assert rx.recv(1.0).timestamp == 0.0
     stamped = open_bus(INPROC_INTERFACE, ch, preserve_timestamps=False, timestamp_clock=lambda: 7.5)
     stamped.send(msg(timestamp=123.25))
-    assert rx.recv(1.0).timestamp == 7.5
+    stamped.send_data(0x181, b"\x01")
+    assert [rx.recv(1.0).timestamp for _ in range(2)] == [7.5, 7.5]
 
 
 def test_filters_act_on_delivery(open_bus):
