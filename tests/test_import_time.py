@@ -34,11 +34,28 @@ def heavy_in(names: set[str]) -> set[str]:
     return {n for n in names if n.split(".")[0] in HEAVY}
 
 
+def subcommands() -> list[str]:
+    """Every subcommand the parser has (so a new one is checked without editing this file)."""
+    import argparse
+
+    from runtime.cli import build_parser
+
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return sorted(sub.choices)
+
+
 @pytest.mark.parametrize("args", [("--help",), ("check-config",), ("check-config", "--json"),
-                                  ("sim", "--help"), ("sweep", "--help")])
+                                  ("check-config", "--config", "configs/emulated-rig.yaml")]
+                         + [(name, "--help") for name in subcommands()], ids=" ".join)
 def test_start_up_imports_no_numpy_can_or_matplotlib(args):
     names = imported_modules(*args)
     assert not heavy_in(names), f"`arcnn-hil {' '.join(args)}` imports {sorted(heavy_in(names))}"
+
+
+def test_every_subcommand_is_checked():
+    """The list above comes from the parser; it must not come out empty or miss the known ones."""
+    assert {"sim", "sweep", "report", "replay", "check-config", "control", "plant", "run", "status",
+            "latency-test", "robustness"} <= set(subcommands())
 
 
 def test_the_check_sees_a_heavy_import():

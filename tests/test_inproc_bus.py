@@ -487,3 +487,30 @@ def test_recv_with_a_nan_timeout_is_refused_instead_of_spinning(open_bus):
     assert finished, "recv(nan) spun instead of returning"
     assert isinstance(outcome, ValueError) and "timeout" in str(outcome), outcome
 
+
+def test_a_plain_receivers_messages_never_change_when_canlink_reuses_its_own(open_bus):
+    """``spare`` reuse: only drivers.bus.CanLink hands Messages back, and only to its own bus.
+    A python-can user on the same channel keeps every Message it received unchanged while a
+    CanLink on another bus recycles the ones it took, and the two never share a Message."""
+    from drivers.bus import BusConfig, open_link
+
+    ch = unique_channel()
+    cfg = BusConfig(interface=INPROC_INTERFACE, channel=ch)
+    sender, reader = open_link(cfg), open_link(cfg)
+    plain = open_bus(INPROC_INTERFACE, ch)
+    held, seen_by_link = [], set()
+    try:
+        for k in range(200):
+            assert sender.send(0x181, k.to_bytes(2, "little"))
+            assert reader.recv(0.0) is not None
+            seen_by_link.update(id(m) for m in reader.bus.spare)
+            held.append(plain.recv(0))
+        assert len(reader.bus.spare) > 0, "the CanLink recycled nothing: the test would see nothing"
+        assert plain.spare == []
+        assert [(m.arbitration_id, bytes(m.data)) for m in held] == \
+            [(0x181, k.to_bytes(2, "little")) for k in range(200)]
+        assert len({id(m) for m in held}) == len(held)
+        assert not seen_by_link & {id(m) for m in held}
+    finally:
+        sender.close()
+        reader.close()
