@@ -430,7 +430,15 @@ class InProcessBus(BusABC):
 
     @staticmethod
     def _detect_available_configs() -> list[dict[str, Any]]:
-        """The channels open now (there is no hardware to find)."""
+        """The channels open now, and one that no bus uses (there is no hardware to find).
+
+        As ``VirtualBus`` (which adds a random unused one): a bus can be opened on any
+        name, so the list is never empty and its last entry opens a bus of its own.
+        """
         with _channels_lock:
             names = list(channels)
+        n = 0
+        while f"channel-{n}" in names:
+            n += 1
+        names.append(f"channel-{n}")
         return [{"interface": INPROC_INTERFACE, "channel": name} for name in names]

@@ -438,6 +438,20 @@ def test_detect_available_configs_lists_open_channels(open_bus):
     assert {"interface": INPROC_INTERFACE, "channel": ch} in configs
 
 
+@pytest.mark.parametrize("interface", INTERFACES)
+def test_detect_available_configs_offers_a_free_channel_too(interface, open_bus):
+    """As virtual does: besides the open channels, one that no bus uses, so the list is never
+    empty and ``can.Bus(**configs[-1])`` opens a bus of its own (a fresh process had [])."""
+    taken = open_bus(interface, unique_channel())
+    open_channels = set(registry(interface))
+    configs = can.detect_available_configs(interfaces=[interface])
+    free = [c for c in configs if c["channel"] not in open_channels]
+    assert len(free) == 1 and free[0]["interface"] == interface, configs
+    bus = open_bus(**{"channel": free[0]["channel"], "interface": interface})
+    taken.send(msg())
+    assert bus.recv(0.05) is None  # not shared with the open bus
+
+
 def _outcome_in_thread(fn) -> tuple[bool, object]:
     """Run ``fn`` in a daemon thread: (finished within SANITY_S, its result or exception)."""
     out = []
