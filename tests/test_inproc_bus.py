@@ -171,6 +171,41 @@ class TestBackToBack:
         t1 = time.time()
         assert t0 <= rx.recv(1.0).timestamp <= t1
 
+    def test_notifier_buffered_reader_and_log_writers(self, interface, open_bus, tmp_path):
+        """A python-can Notifier feeding a BufferedReader and BLF/ASC writers: every kind of
+        frame arrives once, in order, and the BLF file keeps each frame's receipt time."""
+        ch = "inproc-test-logged"  # no digits: the writers turn trailing digits into a channel number
+        tx, rx = open_bus(interface, ch), open_bus(interface, ch)
+        frames = [msg(0x181, b"\x01\x02"), msg(0x1ABCDEF0, bytes(8), is_extended_id=True),
+                  can.Message(arbitration_id=0x181, is_extended_id=False, is_fd=True, bitrate_switch=True,
+                              data=bytes(range(64))),
+                  can.Message(arbitration_id=0x7FF, is_extended_id=False, is_remote_frame=True, dlc=3),
+                  can.Message(arbitration_id=0x20000004, is_extended_id=True, is_error_frame=True, data=bytes(8))]
+        reader = can.BufferedReader()
+        writers = [can.Logger(tmp_path / "bus.blf"), can.Logger(tmp_path / "bus.asc")]
+        notifier = can.Notifier(rx, [reader, *writers], timeout=0.05)
+        t0 = time.time()
+        try:
+            for f in frames:
+                tx.send(f)
+            got = [reader.get_message(1.0) for _ in frames]
+            t1 = time.time()
+        finally:
+            notifier.stop()  # also stops (closes) the writers
+        assert reader.get_message(0) is None
+
+        def same(a, b):
+            return a is not None and a.equals(b, timestamp_delta=None, check_channel=False, check_direction=False)
+
+        assert all(same(g, f) for g, f in zip(got, frames)), got
+        for name in ("bus.blf", "bus.asc"):
+            back = list(can.LogReader(tmp_path / name))
+            assert len(back) == len(frames), (name, back)
+            # the formats keep an error frame's flag, not its SocketCAN-style ID
+            assert all(same(b, f) for b, f in zip(back[:-1], frames[:-1])) and back[-1].is_error_frame, (name, back)
+        blf_times = [m.timestamp for m in can.LogReader(tmp_path / "bus.blf")]
+        assert all(t0 - 0.01 <= t <= t1 + 0.01 for t in blf_times), (t0, blf_times, t1)  # BLF: 10 µs steps
+
     def test_empty_poll_returns_none_and_a_timeout_waits(self, interface, open_bus):
         rx = open_bus(interface, unique_channel())
         assert rx.recv(0) is None
