@@ -563,3 +563,44 @@ def test_a_plain_receivers_messages_never_change_when_canlink_reuses_its_own(ope
     finally:
         sender.close()
         reader.close()
+
+
+def test_two_sender_threads_into_a_bounded_and_an_unbounded_reader_lose_nothing(open_bus):
+    """The lock-free wake-up of send/recv under contention: two buses send from their own
+    threads, one reader has an unbounded queue and one a queue of 4 (senders wait for room
+    there), each reading in its own thread with a timeout.  Every frame of each sender
+    arrives at both readers exactly once and in that sender's order."""
+    ch = unique_channel()
+    n = 20_000
+    senders = [open_bus(INPROC_INTERFACE, ch, max_send_timeout=LONG_S) for _ in range(2)]
+    readers = [open_bus(INPROC_INTERFACE, ch), open_bus(INPROC_INTERFACE, ch, rx_queue_size=4)]
+    seen = [{0x100: [], 0x101: []} for _ in readers]
+    errors = []
+
+    def send_all(k):
+        bus = senders[k]
+        try:
+            for i in range(n):
+                bus.send(msg(0x100 + k, i.to_bytes(3, "little")), timeout=LONG_S)
+        except can.CanError as exc:  # pragma: no cover - the failure being tested for
+            errors.append(exc)
+
+    def read_all(j):
+        got = seen[j]
+        for _ in range(2 * n):
+            m = readers[j].recv(SANITY_S)
+            if m is None:
+                return
+            got[m.arbitration_id].append(int.from_bytes(m.data, "little"))
+
+    threads = [threading.Thread(target=send_all, args=(k,)) for k in range(2)]
+    threads += [threading.Thread(target=read_all, args=(j,)) for j in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(2 * LONG_S)
+    assert not any(t.is_alive() for t in threads)
+    assert errors == []
+    for got in seen:
+        assert got[0x100] == list(range(n)) and got[0x101] == list(range(n))
+    assert all(r.recv(0) is None for r in readers)
