@@ -161,6 +161,51 @@ class TestBackToBack:
         assert (got.is_fd, got.bitrate_switch, got.error_state_indicator, got.dlc, bytes(got.data)) == \
             (True, True, True, 64, payload)
 
+    def test_a_received_frame_is_stamped_with_the_time_it_was_sent(self, interface, open_bus):
+        """python-can: ``Message.timestamp`` is when the frame was received (epoch seconds); a
+        can.Logger writes it.  A fresh Message has 0.0, which must not reach the receiver."""
+        ch = unique_channel()
+        tx, rx = open_bus(interface, ch), open_bus(interface, ch)
+        t0 = time.time()
+        tx.send(msg(0x181, b"\x01"))  # timestamp 0.0, as can.Message() makes it
+        t1 = time.time()
+        assert t0 <= rx.recv(1.0).timestamp <= t1
+
+    def test_notifier_buffered_reader_and_log_writers(self, interface, open_bus, tmp_path):
+        """A python-can Notifier feeding a BufferedReader and BLF/ASC writers: every kind of
+        frame arrives once, in order, and the BLF file keeps each frame's receipt time."""
+        ch = "inproc-test-logged"  # no digits: the writers turn trailing digits into a channel number
+        tx, rx = open_bus(interface, ch), open_bus(interface, ch)
+        frames = [msg(0x181, b"\x01\x02"), msg(0x1ABCDEF0, bytes(8), is_extended_id=True),
+                  can.Message(arbitration_id=0x181, is_extended_id=False, is_fd=True, bitrate_switch=True,
+                              data=bytes(range(64))),
+                  can.Message(arbitration_id=0x7FF, is_extended_id=False, is_remote_frame=True, dlc=3),
+                  can.Message(arbitration_id=0x20000004, is_extended_id=True, is_error_frame=True, data=bytes(8))]
+        reader = can.BufferedReader()
+        writers = [can.Logger(tmp_path / "bus.blf"), can.Logger(tmp_path / "bus.asc")]
+        notifier = can.Notifier(rx, [reader, *writers], timeout=0.05)
+        t0 = time.time()
+        try:
+            for f in frames:
+                tx.send(f)
+            got = [reader.get_message(1.0) for _ in frames]
+            t1 = time.time()
+        finally:
+            notifier.stop()  # also stops (closes) the writers
+        assert reader.get_message(0) is None
+
+        def same(a, b):
+            return a is not None and a.equals(b, timestamp_delta=None, check_channel=False, check_direction=False)
+
+        assert all(same(g, f) for g, f in zip(got, frames)), got
+        for name in ("bus.blf", "bus.asc"):
+            back = list(can.LogReader(tmp_path / name))
+            assert len(back) == len(frames), (name, back)
+            # the formats keep an error frame's flag, not its SocketCAN-style ID
+            assert all(same(b, f) for b, f in zip(back[:-1], frames[:-1])) and back[-1].is_error_frame, (name, back)
+        blf_times = [m.timestamp for m in can.LogReader(tmp_path / "bus.blf")]
+        assert all(t0 - 0.01 <= t <= t1 + 0.01 for t in blf_times), (t0, blf_times, t1)  # BLF: 10 µs steps
+
     def test_empty_poll_returns_none_and_a_timeout_waits(self, interface, open_bus):
         rx = open_bus(interface, unique_channel())
         assert rx.recv(0) is None
@@ -318,7 +363,10 @@ def test_no_clock_and_no_deepcopy_on_the_fast_path(monkeypatch, open_bus):
     """Send, a poll that finds a frame, an empty poll and a recv with a timeout that finds a
     frame queued read no clock and deep-copy nothing; only a recv that must wait reads one."""
     ch = unique_channel()
-    tx, rx = open_bus(INPROC_INTERFACE, ch), open_bus(INPROC_INTERFACE, ch)
+    # preserve_timestamps=True: send() keeps the sender's stamp instead of reading time.time()
+    # (by default it stamps receipt, as virtual does; send_data, CanLink's path, never does).
+    tx = open_bus(INPROC_INTERFACE, ch, preserve_timestamps=True)
+    rx = open_bus(INPROC_INTERFACE, ch)
 
     def forbidden(*a, **k):
         raise AssertionError("called on the fast path")
@@ -337,15 +385,26 @@ def test_no_clock_and_no_deepcopy_on_the_fast_path(monkeypatch, open_bus):
     assert clock_reads  # waiting is where the clock is read
 
 
-def test_timestamps_are_the_senders_unless_asked(open_bus):
+def test_timestamps_kept_only_when_asked_and_send_data_reads_no_clock(open_bus):
+    """``preserve_timestamps=True`` keeps the sender's timestamp (as on ``virtual``);
+    ``send_data`` (CanLink's lockstep path) reads no clock unless ``preserve_timestamps=False``
+    was asked for, and its frames then carry the clock's time."""
     ch = unique_channel()
-    tx = open_bus(INPROC_INTERFACE, ch)
     rx = open_bus(INPROC_INTERFACE, ch)
-    tx.send(msg(timestamp=123.25))
+    kept = open_bus(INPROC_INTERFACE, ch, preserve_timestamps=True)
+    kept.send(msg(timestamp=123.25))
     assert rx.recv(1.0).timestamp == 123.25
+
+    def forbidden():
+        raise AssertionError("send_data read the clock")
+
+    default = open_bus(INPROC_INTERFACE, ch, timestamp_clock=forbidden)
+    default.send_data(0x181, b"\x01")
+    assert rx.recv(1.0).timestamp == 0.0
     stamped = open_bus(INPROC_INTERFACE, ch, preserve_timestamps=False, timestamp_clock=lambda: 7.5)
     stamped.send(msg(timestamp=123.25))
-    assert rx.recv(1.0).timestamp == 7.5
+    stamped.send_data(0x181, b"\x01")
+    assert [rx.recv(1.0).timestamp for _ in range(2)] == [7.5, 7.5]
 
 
 def test_filters_act_on_delivery(open_bus):
@@ -412,3 +471,136 @@ def test_detect_available_configs_lists_open_channels(open_bus):
     open_bus(INPROC_INTERFACE, ch)
     configs = can.detect_available_configs(interfaces=[INPROC_INTERFACE])
     assert {"interface": INPROC_INTERFACE, "channel": ch} in configs
+
+
+@pytest.mark.parametrize("interface", INTERFACES)
+def test_detect_available_configs_offers_a_free_channel_too(interface, open_bus):
+    """As virtual does: besides the open channels, one that no bus uses, so the list is never
+    empty and ``can.Bus(**configs[-1])`` opens a bus of its own (a fresh process had [])."""
+    taken = open_bus(interface, unique_channel())
+    open_channels = set(registry(interface))
+    configs = can.detect_available_configs(interfaces=[interface])
+    free = [c for c in configs if c["channel"] not in open_channels]
+    assert len(free) == 1 and free[0]["interface"] == interface, configs
+    bus = open_bus(**{"channel": free[0]["channel"], "interface": interface})
+    taken.send(msg())
+    assert bus.recv(0.05) is None  # not shared with the open bus
+
+
+def _outcome_in_thread(fn) -> tuple[bool, object]:
+    """Run ``fn`` in a daemon thread: (finished within SANITY_S, its result or exception)."""
+    out = []
+
+    def run():
+        try:
+            out.append(fn())
+        except Exception as exc:  # noqa: BLE001 - the outcome is what is looked at
+            out.append(exc)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    worker.join(SANITY_S)
+    return (not worker.is_alive()), (out[0] if out else None)
+
+
+@pytest.mark.parametrize("timeout", [float("nan"), float("inf"), 1e10])
+def test_a_send_timeout_that_is_not_a_plain_number_is_capped_like_none(timeout, open_bus):
+    """NaN once made the wait for room spin for ever (``Condition.wait(nan)`` returns at once
+    and ``nan <= 0`` never holds); inf and 1e10 are beyond what a lock can wait."""
+    ch = unique_channel()
+    tx = open_bus(INPROC_INTERFACE, ch, max_send_timeout=0.05)
+    open_bus(INPROC_INTERFACE, ch, rx_queue_size=1)
+    tx.send(msg(), timeout=0)
+    finished, outcome = _outcome_in_thread(lambda: tx.send(msg(), timeout=timeout))
+    assert finished, f"send(timeout={timeout}) on a full queue did not return"
+    assert isinstance(outcome, can.CanOperationError) and "queue full" in str(outcome), outcome
+
+
+@pytest.mark.parametrize("timeout", [float("inf"), 1e10])
+def test_recv_with_a_timeout_beyond_what_a_lock_can_wait_waits_for_the_frame(timeout, open_bus):
+    """``recv(math.inf)`` or ``recv(1e10)`` means "wait": it returns the frame sent later
+    (``Condition.wait`` raises OverflowError beyond ``threading.TIMEOUT_MAX``; virtual does)."""
+    ch = unique_channel()
+    tx, rx = open_bus(INPROC_INTERFACE, ch), open_bus(INPROC_INTERFACE, ch)
+    sender = threading.Timer(0.05, lambda: tx.send(msg(0x181, b"\x2a")))
+    sender.start()
+    finished, outcome = _outcome_in_thread(lambda: rx.recv(timeout))
+    sender.join(SANITY_S)
+    assert finished
+    assert isinstance(outcome, can.Message) and bytes(outcome.data) == b"\x2a", outcome
+
+
+def test_recv_with_a_nan_timeout_is_refused_instead_of_spinning(open_bus):
+    rx = open_bus(INPROC_INTERFACE, unique_channel())
+    finished, outcome = _outcome_in_thread(lambda: rx.recv(float("nan")))
+    assert finished, "recv(nan) spun instead of returning"
+    assert isinstance(outcome, ValueError) and "timeout" in str(outcome), outcome
+
+
+def test_a_plain_receivers_messages_never_change_when_canlink_reuses_its_own(open_bus):
+    """``spare`` reuse: only drivers.bus.CanLink hands Messages back, and only to its own bus.
+    A python-can user on the same channel keeps every Message it received unchanged while a
+    CanLink on another bus recycles the ones it took, and the two never share a Message."""
+    from drivers.bus import BusConfig, open_link
+
+    ch = unique_channel()
+    cfg = BusConfig(interface=INPROC_INTERFACE, channel=ch)
+    sender, reader = open_link(cfg), open_link(cfg)
+    plain = open_bus(INPROC_INTERFACE, ch)
+    held, seen_by_link = [], set()
+    try:
+        for k in range(200):
+            assert sender.send(0x181, k.to_bytes(2, "little"))
+            assert reader.recv(0.0) is not None
+            seen_by_link.update(id(m) for m in reader.bus.spare)
+            held.append(plain.recv(0))
+        assert len(reader.bus.spare) > 0, "the CanLink recycled nothing: the test would see nothing"
+        assert plain.spare == []
+        assert [(m.arbitration_id, bytes(m.data)) for m in held] == \
+            [(0x181, k.to_bytes(2, "little")) for k in range(200)]
+        assert len({id(m) for m in held}) == len(held)
+        assert not seen_by_link & {id(m) for m in held}
+    finally:
+        sender.close()
+        reader.close()
+
+
+def test_two_sender_threads_into_a_bounded_and_an_unbounded_reader_lose_nothing(open_bus):
+    """The lock-free wake-up of send/recv under contention: two buses send from their own
+    threads, one reader has an unbounded queue and one a queue of 4 (senders wait for room
+    there), each reading in its own thread with a timeout.  Every frame of each sender
+    arrives at both readers exactly once and in that sender's order."""
+    ch = unique_channel()
+    n = 20_000
+    senders = [open_bus(INPROC_INTERFACE, ch, max_send_timeout=LONG_S) for _ in range(2)]
+    readers = [open_bus(INPROC_INTERFACE, ch), open_bus(INPROC_INTERFACE, ch, rx_queue_size=4)]
+    seen = [{0x100: [], 0x101: []} for _ in readers]
+    errors = []
+
+    def send_all(k):
+        bus = senders[k]
+        try:
+            for i in range(n):
+                bus.send(msg(0x100 + k, i.to_bytes(3, "little")), timeout=LONG_S)
+        except can.CanError as exc:  # pragma: no cover - the failure being tested for
+            errors.append(exc)
+
+    def read_all(j):
+        got = seen[j]
+        for _ in range(2 * n):
+            m = readers[j].recv(SANITY_S)
+            if m is None:
+                return
+            got[m.arbitration_id].append(int.from_bytes(m.data, "little"))
+
+    threads = [threading.Thread(target=send_all, args=(k,)) for k in range(2)]
+    threads += [threading.Thread(target=read_all, args=(j,)) for j in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(2 * LONG_S)
+    assert not any(t.is_alive() for t in threads)
+    assert errors == []
+    for got in seen:
+        assert got[0x100] == list(range(n)) and got[0x101] == list(range(n))
+    assert all(r.recv(0) is None for r in readers)
