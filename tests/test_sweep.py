@@ -222,3 +222,207 @@ def test_set_path_makes_new_sections_and_refuses_to_set_inside_a_value():
     with pytest.raises(ConfigError) as err:
         set_path(data, "plant.mass_kg.x", 1.0)
     assert err.value.key_path == "plant.mass_kg.x" and "'mass_kg': it is a value" in err.value.message
+
+
+# --- found from outside: hostile specs, failed runs, the engines' edges ------------------
+
+
+@pytest.mark.parametrize("mutate, key, words", [
+    # A list or a mapping as the distribution's name: not a name, and not hashable (was a traceback).
+    (lambda d: d["monte_carlo"]["parameters"]["plant.mass_kg"].update(distribution=["uniform"]),
+     "monte_carlo.parameters.plant.mass_kg.distribution", "['uniform'] is not one of"),
+    (lambda d: d["monte_carlo"]["parameters"]["plant.mass_kg"].update(distribution={"a": 1}),
+     "monte_carlo.parameters.plant.mass_kg.distribution", "is not one of"),
+    # Too many runs: refused before a single draw (samples: 1e11 used to hang in the drawing).
+    (lambda d: d["monte_carlo"].update(samples=10 ** 11), "monte_carlo.samples", "allowed at most 100000"),
+    (lambda d: d.update(monte_carlo=None, grid={f"plant.{k}": [1.0] * 10 for k in (
+        "mass_kg", "coulomb_friction_n", "viscous_damping_n_s_m", "area1_m2", "area2_m2", "flow_gain")}),
+     "grid", "2000000 runs"),
+])
+def test_more_bad_specs_name_their_key(mutate, key, words):
+    d = json.loads(json.dumps(SMALL))
+    mutate(d)
+    with pytest.raises(ConfigFileError) as e:
+        spec_of({k: v for k, v in d.items() if v is not None})
+    assert e.value.key_path == key and words in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("grid, key, words", [
+    # A path that goes on inside a value: said so (was "plant.mass_kg: expected a number, got {'x': None}").
+    ({"plant.mass_kg.x": [1.0]}, "plant.mass_kg.x", "cannot set inside 'mass_kg': it is a value"),
+    # Inside ARC's optional section, absent while ARC is ARCNN minus its network: the schema's own
+    # reason (was "controllers.arc.k1: expected a number, got None").
+    ({"controllers.arc.k1": [100.0]}, "controllers.arc", "is ignored while arc_from_arcnn is true"),
+    # A grid value is given, not drawn: an integer field refuses 2.6 (was silently rounded to 3).
+    ({"plant.substeps": [1, 2.6]}, "plant.substeps", "expected an integer, got 2.6"),
+])
+def test_swept_keys_are_refused_with_the_reason(grid, key, words):
+    spec = spec_of({"controllers": ["arc"], "cases": [1], "grid": grid})
+    with pytest.raises(ConfigError) as e:
+        sw.plan(spec)
+    assert e.value.key_path == key and words in str(e.value), str(e.value)
+    assert str(e.value).startswith("spec.yaml: ")
+
+
+def test_samples_hold_the_values_the_runs_use(tmp_path):
+    # YAML 1.1 reads 1.0e8 (no sign in the exponent) as a string; the schema takes it as the number.
+    # The records (and so the sensitivity and the figure) must hold the number, not the string.
+    path = tmp_path / "spec.yaml"
+    path.write_text("controllers: [arc]\ncases: [1]\ngrid:\n  plant.bulk_modulus_pa: [1.0e8, 2.0e8, 4.0e8]\n"
+                    "  plant.mass_kg: [40]\n")
+    samples, jobs = sw.plan(sw.read_spec(path))
+    assert [s["plant.bulk_modulus_pa"] for s in samples] == [1e8, 2e8, 4e8]
+    assert all(type(s["plant.bulk_modulus_pa"]) is float and type(s["plant.mass_kg"]) is float for s in samples)
+    assert [j.cfg.plant.bulk_modulus_pa for j in jobs] == [1e8, 2e8, 4e8]
+
+
+def test_summary_median_and_failed_runs_by_hand():
+    spec = spec_of({"controllers": ["pid"], "cases": [1], "bound": 2.5,
+                    "grid": {"plant.mass_kg": [10.0, 20.0, 30.0, 40.0, 50.0]}})
+    metric = [1.0, 2.0, 3.0, 4.0, math.nan]  # the last run a NaN: the worst, not a wild card
+    recs = [{"run": i, "sample": i, "controller": "pid", "case": 1, "plant.mass_kg": 10.0 * (i + 1),
+             "steady_max_error_m": m, "diverged": False, "passed": m <= 2.5} for i, m in enumerate(metric)]
+    g = sw.summarize(spec, recs[:4])["groups"][0]
+    assert g["median"] == 2.5  # the mean of the middle two (was 3.0, the upper one)
+    assert g["worst"]["run"] == 3 and g["passed"] == 2
+    g = sw.summarize(spec, recs)["groups"][0]
+    assert g["worst"]["run"] == 4 and g["worst"]["steady_max_error_m"] == math.inf and g["median"] == 3.0
+    assert g["sensitivity"]["plant.mass_kg"]["spearman"] == pytest.approx(1.0)
+    head = sw.format_table(spec_of({"metric": "rms_error_m"}), []).split("\n")[0].split()
+    assert len(head) == len(set(head))  # the metric's column once
+
+
+FAILING = {  # 1 g of load on a stiff oil column, one RK4 step a cycle: the plant goes to NaN at once
+    "controllers": ["pid"], "cases": [1], "transport": "direct",
+    "fixed": {"sim.duration_s": 0.3, "sim.steady_start_s": 0.1, "plant.substeps": 1},
+    "bound": 1.0e-3, "grid": {"plant.mass_kg": [0.001, 40.0]},
+}
+
+
+def test_a_run_that_raises_is_a_failed_run_not_a_failed_sweep(tmp_path, capsys):
+    path = write_spec(tmp_path, FAILING)
+    out_dir = tmp_path / "out"
+    assert main(["sweep", str(path), "--json", "--jobs", "1", "--quiet", "--out", str(out_dir)]) == EXIT_OK
+    cap = capsys.readouterr()
+
+    def strict(text):  # JSON has no NaN or Infinity: jq and browsers refuse them
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+
+    doc = strict(cap.out)
+    failed, ok = doc["runs"]
+    assert failed["error"] and failed["diverged"] is True and failed["passed"] is False
+    assert failed["steady_max_error_m"] is None and set(failed) == set(ok)  # the same columns
+    assert ok["error"] is None and ok["passed"] is True and ok["steady_max_error_m"] > 0.0
+    assert doc["summary"]["groups"][0]["worst"]["run"] == 0 and doc["summary"]["passed"] == 1
+    assert cap.err.count("\n") == 1 and "1 run(s) failed with an error" in cap.err
+    strict((out_dir / "runs.json").read_text())
+    strict((out_dir / "summary.json").read_text())
+    lines = (out_dir / "runs.csv").read_text().splitlines()
+    assert len(lines) == 3 and lines[0].endswith(",error,passed")
+
+
+def test_cli_checks_jobs_and_out_before_any_run(tmp_path, capsys):
+    path = write_spec(tmp_path, SMALL)
+    assert main(["sweep", str(path), "--jobs", "0", "--quiet"]) == EXIT_CONFIG
+    assert "--jobs: 0; allowed at least 1" in capsys.readouterr().err
+    (tmp_path / "a_file").write_text("")
+    assert main(["sweep", str(path), "--jobs", "1", "--out", str(tmp_path / "a_file"), "--quiet"]) == EXIT_CONFIG
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and "--out: cannot write the results there" in cap.err
+
+
+def test_cli_output_says_the_base_configuration(tmp_path, capsys):
+    d = json.loads(json.dumps(SMALL))
+    d.pop("monte_carlo")
+    d["controllers"] = ["pid"]
+    path = write_spec(tmp_path, d)
+    assert main(["sweep", str(path), "--json", "--jobs", "1", "--quiet", "--set", "controllers.pid.kp=1.0"]) == EXIT_OK
+    base = json.loads(capsys.readouterr().out)["base_config"]
+    assert base["sets"] == ["controllers.pid.kp=1.0"] and base["path"].endswith("emulated-rig.yaml")
+
+
+def _free_loopback_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("address, words", [
+    ("foo", "not a scheduler address (missing port number"),
+    ("tcp://127.0.0.1:notaport", "not a scheduler address"),
+    ("ucx://127.0.0.1:5", "not a scheduler address (protocol 'ucx')"),
+    (None, "connection refused"),  # a loopback port where nothing listens: at once, not after 10 s of retries
+])
+def test_cli_dask_address_errors_are_one_line(tmp_path, capsys, address, words, environment_restored):
+    pytest.importorskip("distributed", reason="the 'dask' extra is not installed")
+    address = address or f"tcp://127.0.0.1:{_free_loopback_port()}"
+    assert main(["sweep", str(write_spec(tmp_path, SMALL)), "--dask", address, "--quiet"]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
+
+
+def test_dask_scheduler_without_workers_is_an_error_not_a_hang(monkeypatch, environment_restored):
+    distributed = pytest.importorskip("distributed", reason="the 'dask' extra is not installed")
+    monkeypatch.setattr(sw, "DASK_TIMEOUT_S", 1.0)
+    with distributed.LocalCluster(n_workers=0, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        with pytest.raises(sw.EngineError, match="has no workers"):
+            sw.sweep(spec_of(SMALL), dask=cluster.scheduler_address)
+
+
+def test_ctrl_c_ends_the_workers_at_once(tmp_path):
+    """SIGINT to the command alone (as `kill -INT`): exit 130, the pool's workers gone, the runs not awaited."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    d = json.loads(json.dumps(SMALL))
+    d["fixed"] = {"sim.duration_s": 1500.0, "sim.steady_start_s": 1.0}  # a minute or more a run: never awaited
+    path = write_spec(tmp_path, d)
+    p = subprocess.Popen([sys.executable, "-m", "runtime.cli", "sweep", str(path), "--jobs", "2", "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+    def children():
+        try:
+            with open(f"/proc/{p.pid}/task/{p.pid}/children") as fh:
+                return [int(x) for x in fh.read().split()]
+        except OSError:
+            return []
+
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(children()) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        workers = children()
+        assert len(workers) >= 2, "the pool did not start"
+        time.sleep(0.5)  # the workers are inside their runs
+        os.kill(p.pid, signal.SIGINT)
+        try:
+            rc = p.wait(timeout=30.0)  # a hang guard: the runs take minutes
+        except subprocess.TimeoutExpired:
+            pytest.fail("the sweep waited for its running runs after SIGINT")
+        assert rc == 130
+        assert p.stderr.read().decode().strip() == "arcnn-hil: interrupted"
+
+        def alive(pid):
+            try:
+                with open(f"/proc/{pid}/stat") as fh:
+                    return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+            except OSError:
+                return False
+
+        deadline = time.monotonic() + 10.0
+        while any(alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not any(alive(w) for w in workers)
+    finally:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        p.wait()

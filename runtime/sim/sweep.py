@@ -29,7 +29,9 @@ The spec (YAML, read by the hardened reader like a configuration)::
         plant.coulomb_friction_n: {distribution: normal, mean: 10.0, std: 2.0, min: 0.0}
         plant.spool_order: {distribution: choice, values: [none, first]}
 
-A parameter whose configuration field is an integer gets its draw rounded.
+A parameter whose configuration field is an integer gets its (uniform, normal,
+log-uniform) draw rounded; grid and choice values go to the schema as given.
+``seed`` is 0 when left out.  At most :data:`MAX_RUNS` runs in one sweep.
 Every run's configuration is built like a file's (onto the configuration
 file's mapping: the spec's ``fixed``, then ``--set``, then the sample) and
 validated before anything runs: a bad key path or value exits 2 naming it.
@@ -57,10 +59,10 @@ from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
-from runtime.app import EXIT_CONFIG, EXIT_OK
+from runtime.app import EXIT_CONFIG, EXIT_FAULT, EXIT_OK
 from runtime.config.schema import build
 from runtime.config.tree import DEFAULT_CONFIG, Config
-from runtime.config.yamlsafe import ConfigFileError, NotASection, apply_sets, read_config_mapping, set_in
+from runtime.config.yamlsafe import ConfigFileError, NotASection, apply_sets, excerpt, read_config_mapping, set_in
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
 
@@ -71,6 +73,9 @@ _DISTRIBUTION_ALIASES = {"log_uniform": "log-uniform", "loguniform": "log-unifor
 METRICS = ("steady_max_error_m", "rms_error_m", "max_abs_command_v", "ratio_to_paper",
            "valve_saturated_fraction")
 SPEC_KEYS = ("config", "controllers", "cases", "transport", "fixed", "metric", "bound", "grid", "monte_carlo")
+# At most this many runs in one sweep (samples x controllers x cases), refused before anything is
+# drawn: a typo of a few zeros in `samples:` or a grid of many axes must not hang the planning.
+MAX_RUNS = 100_000
 
 
 # --------------------------------------------------------------------------------------
@@ -180,9 +185,10 @@ def _parse_distribution(source: str, key: str, name: str, d) -> Distribution:
     if not isinstance(d, dict):
         _err(source, path, "expected a mapping with 'distribution' and its arguments")
     kind = d.get("distribution")
-    kind = _DISTRIBUTION_ALIASES.get(kind, kind)
+    if isinstance(kind, str):  # a list or a mapping here is not a name (and not hashable)
+        kind = _DISTRIBUTION_ALIASES.get(kind, kind)
     if kind not in DISTRIBUTIONS:
-        _err(source, f"{path}.distribution", f"{d.get('distribution')!r} is not one of {list(DISTRIBUTIONS)}")
+        _err(source, f"{path}.distribution", f"{excerpt(d.get('distribution'))} is not one of {list(DISTRIBUTIONS)}")
     expected = {"uniform": ("low", "high"), "log-uniform": ("low", "high"),
                 "normal": ("mean", "std", "min", "max"), "choice": ("values",)}[kind]
     for k in d:
@@ -268,6 +274,10 @@ def parse_spec(data: Any, source: str) -> SweepSpec:
         for name, d in params.items():
             _dotted(source, "monte_carlo.parameters", name)
             dists.append(_parse_distribution(source, "monte_carlo.parameters", name, d))
+    runs = math.prod(len(v) for _, v in grid) * samples * len(controllers) * len(cases)
+    if runs > MAX_RUNS:
+        _err(source, "monte_carlo.samples" if mc is not None else "grid",
+             f"{runs} runs (grid points x samples x controllers x cases); allowed at most {MAX_RUNS}")
     keys = [k for k, _ in grid] + [d.key for d in dists]
     for k in keys:
         if keys.count(k) > 1:
@@ -331,16 +341,60 @@ def set_path(data: dict, key: str, value) -> dict:
 
 
 _MISSING = object()
+_OPTIONAL = object()  # inside an optional section that the base configuration leaves out (controllers.arc)
 
 
 def _current(cfg, key: str):
-    """The value at dotted ``key`` of a built configuration, or ``_MISSING`` when there is no such field."""
+    """The value at dotted ``key`` of a built configuration.
+
+    ``_MISSING`` when a section has no such field, ``_OPTIONAL`` when the path
+    goes through an optional section that is absent (each sample's build then
+    decides); :class:`ConfigError` when the path goes on inside a value.
+    """
     obj = cfg
-    for part in key.split("."):
-        if not is_dataclass(obj) or part not in {f.name for f in fields(obj)}:
+    parts = key.split(".")
+    for i, part in enumerate(parts):
+        if obj is None and i > 0:
+            return _OPTIONAL
+        if not is_dataclass(obj):
+            raise ConfigError(key, f"cannot set inside {parts[i - 1]!r}: it is a value, not a section")
+        if part not in {f.name for f in fields(obj)}:
             return _MISSING
         obj = getattr(obj, part)
     return obj
+
+
+def _field_type(key: str):
+    """The declared type of the field at dotted ``key`` (optional sections and ``X | None`` unwrapped)."""
+    import types
+    import typing
+
+    tp = Config
+    for part in key.split("."):
+        if not is_dataclass(tp):
+            return None
+        try:
+            tp = typing.get_type_hints(tp)[part]
+        except (KeyError, NameError, TypeError):
+            return None
+        if typing.get_origin(tp) in (typing.Union, types.UnionType):
+            args = [a for a in typing.get_args(tp) if a is not type(None)]
+            tp = args[0] if len(args) == 1 else None
+    return tp
+
+
+def _as_recorded(value):
+    """A configuration value as a record holds it (tuples as lists, like JSON)."""
+    if isinstance(value, tuple):
+        return [_as_recorded(v) for v in value]
+    return value
+
+
+def config_path_of(spec: SweepSpec, config_path: str | Path | None = None) -> Path:
+    """The configuration file the runs start from: ``--config``, else the spec's ``config:``, else the default."""
+    if config_path is None and spec.config is not None:
+        config_path = Path(spec.source).resolve().parent / spec.config
+    return Path(config_path) if config_path is not None else DEFAULT_CONFIG
 
 
 @dataclass(frozen=True)
@@ -357,33 +411,38 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
     """The samples and every run's validated configuration, in run order (sample, case, controller).
 
     Raises :class:`ConfigError` naming the key path (and the sample) when a
-    run's configuration is invalid: nothing has run yet.
+    run's configuration is invalid: nothing has run yet.  Each sample holds
+    the values as the runs use them (validated and converted: ``1.0e10``,
+    which YAML reads as a string, is the number; a drawn integer is rounded).
     """
-    if config_path is None and spec.config is not None:
-        config_path = Path(spec.source).resolve().parent / spec.config
-    path = Path(config_path) if config_path is not None else DEFAULT_CONFIG
+    path = config_path_of(spec, config_path)
     base = read_config_mapping(path)
     for key, value in spec.fixed:
         base = set_path(base, key, value)
     base = apply_sets(base, sets)  # the command line has the last word, but for the swept keys
     base["source_path"] = str(path)
     base_cfg = build(Config, base)
-    current = {}
+    section = {k: "grid" for k, _ in spec.grid} | {d.key: "monte_carlo.parameters" for d in spec.distributions}
     for key in spec.parameters:
-        current[key] = _current(base_cfg, key)
-        if current[key] is _MISSING:
-            build(Config, set_path(base, key, None))  # the schema names the unknown key, with a hint
-            raise ConfigError(key, "is not a configuration value")
-        if is_dataclass(current[key]):
-            raise ConfigError(key, "is a section; sweep one of its values (e.g. plant.mass_kg)")
+        try:
+            current = _current(base_cfg, key)
+            if current is _MISSING:
+                build(Config, set_path(base, key, None))  # the schema names the unknown key, with a hint
+                raise ConfigError(key, "is not a configuration value")
+        except ConfigError as exc:
+            raise ConfigFileError(f"{spec.source}: {section[key]}", exc.key_path, exc.message) from None
+        if is_dataclass(current):
+            raise ConfigFileError(f"{spec.source}: {section[key]}", key,
+                                  "is a section; sweep one of its values (e.g. plant.mass_kg)")
+    # A draw of a number for an integer field is rounded (a uniform draw of substeps, say); grid
+    # and choice values are given, not drawn, and go to the schema as they are.
+    rounded = {d.key for d in spec.distributions if d.kind != "choice" and _field_type(d.key) is int}
     samples = samples_of(spec)
     jobs = []
     for i, sample in enumerate(samples):
         data = base
         for key, value in sample.items():
-            was = current[key]
-            # An integer field takes the draw rounded (a uniform draw of substeps, say).
-            if isinstance(was, int) and not isinstance(was, bool) and isinstance(value, float):
+            if key in rounded:
                 value = sample[key] = int(round(value))
             data = set_path(data, key, value)
         try:
@@ -391,6 +450,8 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
         except ConfigError as exc:
             where = f"{spec.source}: sample {i} " + json.dumps(sample, default=str)
             raise ConfigFileError(where, exc.key_path, exc.message) from None
+        for key in sample:
+            sample[key] = _as_recorded(_current(cfg, key))
         transport = spec.transport or cfg.sim.transport
         if transport == "bus" and cfg.loop.command_delay_cycles < 1:
             raise ConfigError("loop.command_delay_cycles", "is 0: no bus can close a loop without delay; "
@@ -405,13 +466,31 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
 # Running
 
 
+class EngineError(Exception):
+    """The engine cannot run the sweep (no Dask scheduler there, a worker process died): one line."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_CONFIG):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
 def run_job(job: Job) -> tuple[int, dict, float]:
-    """One run (in a worker): ``(index, metrics without wall time, wall time s)``."""
+    """One run (in a worker): ``(index, metrics without wall time, wall time s)``.
+
+    A run that raises (a plant driven to NaN can fail inside the emulator's
+    sensors) is one failed run, not a failed sweep: its metrics are
+    ``diverged``/``runaway`` true and ``error``, the exception in one line.
+    """
     from runtime.sim.runs import simulate
 
     t0 = time.perf_counter()
-    metrics = dict(simulate(job.cfg, job.controller, job.case, transport=job.transport).metrics)
-    metrics.pop("wall_time_s", None)
+    try:
+        metrics = dict(simulate(job.cfg, job.controller, job.case, transport=job.transport).metrics)
+        metrics.pop("wall_time_s", None)
+        metrics["error"] = None
+    except Exception as exc:  # noqa: BLE001 - recorded with the run, the other runs go on
+        metrics = {"transport": job.transport, "diverged": True, "runaway": True,
+                   "error": " ".join(f"{type(exc).__name__}: {exc}".split())[:240]}
     return job.index, metrics, time.perf_counter() - t0
 
 
@@ -447,8 +526,20 @@ class Progress:
             self.stream.flush()
 
 
+def _worker_ignores_sigint() -> None:
+    # Ctrl-C reaches the whole foreground process group: the parent alone decides what it
+    # means (stop every worker at once), and no worker prints a traceback of its own.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple[list, int]:
-    """Every job on a process pool of ``workers`` (in this process for 1); results in job order."""
+    """Every job on a process pool of ``workers`` (in this process for 1); results in job order.
+
+    On Ctrl-C the worker processes are killed, not awaited: the executor's own
+    shutdown would wait for the runs in progress (minutes for long runs).
+    """
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     results: list = [None] * len(jobs)
     if workers == 1:
@@ -457,26 +548,78 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
             progress.update(n)
         return results, workers
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
-    with ProcessPoolExecutor(workers) as pool:
-        futures = [pool.submit(run_job, job) for job in jobs]
-        try:
-            for n, fut in enumerate(as_completed(futures), 1):
-                r = fut.result()
-                results[r[0]] = r
-                progress.update(n)
-        except BaseException:  # Ctrl-C or a failed run: do not wait for the runs not started
-            for fut in futures:
-                fut.cancel()
-            raise
+    pool = ProcessPoolExecutor(workers, initializer=_worker_ignores_sigint)
+    futures = [pool.submit(run_job, job) for job in jobs]
+    try:
+        for n, fut in enumerate(as_completed(futures), 1):
+            r = fut.result()
+            results[r[0]] = r
+            progress.update(n)
+    except BaseException as exc:
+        for fut in futures:
+            fut.cancel()
+        # No public API ends the running workers (Python 3.14's terminate_workers); the
+        # executor's process table has been there since 3.2.
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        if isinstance(exc, BrokenProcessPool):
+            raise EngineError("a worker process died (killed, or out of memory): the sweep is incomplete",
+                              EXIT_FAULT) from None
+        raise
+    pool.shutdown(wait=True)
     return results, workers
+
+
+#: How long to wait for a Dask scheduler to answer and to have a worker.
+DASK_TIMEOUT_S = 10.0
+
+
+def _dask_client(address: str):
+    """A ``distributed.Client`` for ``address``, or :class:`EngineError` in one line, at once if we can."""
+    import socket
+
+    from distributed import Client
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, location = parse_address(address)
+        if scheme not in ("tcp", "tls"):
+            raise ValueError(f"protocol {scheme!r}")
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise EngineError(f"--dask {excerpt(address)}: not a scheduler address ({exc}); "
+                          "expected tcp://HOST:PORT (or tls://)") from None
+    if scheme == "tcp":
+        # distributed retries a refused connection until its timeout (a scheduler may be starting);
+        # nothing listening is known at once.
+        try:
+            socket.create_connection((host, port), timeout=DASK_TIMEOUT_S).close()
+        except ConnectionRefusedError:
+            raise EngineError(f"cannot reach the Dask scheduler {address!r}: connection refused "
+                              "(is a scheduler running there?)") from None
+        except OSError:
+            pass  # slower failures: the client says what they are
+    try:
+        client = Client(address, timeout=f"{DASK_TIMEOUT_S}s")
+    except Exception as exc:  # noqa: BLE001 - an OSError, a TimeoutError or a handshake error
+        raise EngineError(f"cannot reach the Dask scheduler {address!r}: {exc}") from None
+    try:
+        client.wait_for_workers(1, timeout=DASK_TIMEOUT_S)
+    except Exception:  # noqa: BLE001 - distributed raises TimeoutError (of its own version)
+        client.close()
+        raise EngineError(f"the Dask scheduler {address!r} has no workers (waited {DASK_TIMEOUT_S:g} s); "
+                          "start some with: dask worker ADDRESS --nthreads 1") from None
+    return client
 
 
 def run_dask(jobs: list[Job], address, progress: Progress) -> tuple[list, int]:
     """Every job on the Dask cluster at ``address`` (a scheduler address or a ``distributed.Client``)."""
     from distributed import Client, as_completed
 
-    client = address if isinstance(address, Client) else Client(address, timeout="10s")
+    client = address if isinstance(address, Client) else _dask_client(address)
     try:
         workers = sum(client.nthreads().values()) or 1
         futures = client.map(run_job, jobs, pure=False)
@@ -486,8 +629,11 @@ def run_dask(jobs: list[Job], address, progress: Progress) -> tuple[list, int]:
                 r = fut.result()
                 results[r[0]] = r
                 progress.update(n)
-        except BaseException:
+        except BaseException as exc:
             client.cancel(futures)
+            if isinstance(exc, Exception):  # KilledWorker, a lost scheduler: not a traceback
+                raise EngineError(f"the sweep failed on the Dask cluster: {type(exc).__name__}: {exc}",
+                                  EXIT_FAULT) from None
             raise
         return results, workers
     finally:
@@ -501,21 +647,56 @@ def run_dask(jobs: list[Job], address, progress: Progress) -> tuple[list, int]:
 
 def records(spec: SweepSpec, samples: list[dict], jobs: list[Job], results: list) -> list[dict]:
     """One flat record per run, in run order: index, sample, controller, case, parameters, metrics, passed."""
+    # Every record has the same keys, in the order of a run that worked (a failed run has
+    # fewer metrics, and a CSV has one header): those of the first complete run, then any other.
+    names: dict = {}
+    for _index, metrics, _wall in sorted(results, key=lambda r: r[1].get("error") is not None):
+        names.update(dict.fromkeys(k for k in metrics if k not in ("controller", "case", "error")))
+    # Every run failed: the judged metrics are still columns (empty), not missing keys.
+    names.update(dict.fromkeys(k for k in ("transport", *METRICS, "diverged", "runaway") if k not in names))
+    names["error"] = None
     out = []
     for job, (index, metrics, _wall) in zip(jobs, results):
         rec = {"run": index, "sample": job.sample, "controller": job.controller, "case": job.case}
         for key in spec.parameters:
             rec[key] = samples[job.sample][key]
-        for k, v in metrics.items():
-            if k not in ("controller", "case"):
-                rec[k] = v
+        for k in names:
+            rec[k] = metrics.get(k)
         value = metrics.get(spec.metric)
-        ok = not metrics.get("diverged") and value is not None and math.isfinite(value)
+        ok = not metrics.get("diverged") and _finite(value)
         if spec.bound is not None:
             ok = ok and value <= spec.bound
         rec["passed"] = bool(ok)
         out.append(rec)
     return out
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _judged(x) -> float:
+    """A metric as the summary ranks it: a missing or NaN value (a failed run) is the worst, +inf."""
+    return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) and not math.isnan(x) else math.inf
+
+
+def median(values) -> float:
+    """The median (the mean of the middle two for an even count)."""
+    v = sorted(values)
+    n = len(v)
+    mid = v[n // 2]
+    return mid if n % 2 else (v[n // 2 - 1] + mid) / 2.0
+
+
+def json_safe(x):
+    """``x`` with every non-finite float as None: JSON has no NaN or Infinity (jq and browsers refuse them)."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    return x
 
 
 def _ranks(x):
@@ -553,7 +734,7 @@ def summarize(spec: SweepSpec, recs: list[dict]) -> dict:
         groups.setdefault((r["controller"], r["case"]), []).append(r)
     per_group = []
     for (name, case), rs in groups.items():
-        values = [r[metric] if r[metric] is not None else math.inf for r in rs]
+        values = [_judged(r[metric]) for r in rs]
         worst = max(range(len(rs)), key=lambda i: values[i])
         sens = {}
         for key in spec.parameters:
@@ -565,11 +746,11 @@ def summarize(spec: SweepSpec, recs: list[dict]) -> dict:
                 by: dict = {}
                 for x, v in zip(xs, values):
                     by.setdefault(str(x), []).append(v)
-                sens[key] = {"median_by_value": {k: sorted(v)[len(v) // 2] for k, v in by.items()}}
+                sens[key] = {"median_by_value": {k: median(v) for k, v in by.items()}}
         per_group.append({
             "controller": name, "case": case, "runs": len(rs),
             "passed": sum(r["passed"] for r in rs), "pass_rate": sum(r["passed"] for r in rs) / len(rs),
-            "median": sorted(values)[len(values) // 2],
+            "median": median(values),
             "worst": {"run": rs[worst]["run"], metric: values[worst],
                       "parameters": {k: rs[worst][k] for k in spec.parameters}},
             "sensitivity": sens,
@@ -581,9 +762,10 @@ def summarize(spec: SweepSpec, recs: list[dict]) -> dict:
 
 def format_table(spec: SweepSpec, recs: list[dict]) -> str:
     keys = spec.parameters
-    head = ["run", "controller", "case", *keys, spec.metric, "rms_error_m", "diverged", "passed"]
+    other = "steady_max_error_m" if spec.metric == "rms_error_m" else "rms_error_m"  # not the metric twice
+    head = ["run", "controller", "case", *keys, spec.metric, other, "diverged", "passed"]
     rows = [[str(r["run"]), r["controller"], str(r["case"]), *[_cell(r[k]) for k in keys],
-             _cell(r[spec.metric]), _cell(r.get("rms_error_m")), str(r.get("diverged")), str(r["passed"])]
+             _cell(r[spec.metric]), _cell(r.get(other)), str(r.get("diverged")), str(r["passed"])]
             for r in recs]
     widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths)), "  ".join("-" * w for w in widths)]
@@ -641,26 +823,44 @@ def write_figure(spec: SweepSpec, recs: list[dict], path: Path) -> Path:
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
     markers = dict(zip(spec.cases, "osD^"))
+    finite = [r[spec.metric] for r in recs if _finite(r[spec.metric])]
+    # A log axis hides zeros (valve_saturated_fraction is 0 in a sweep that never saturates).
+    log = bool(finite) and min(finite) > 0.0
+    # Failed runs (no metric, or NaN/inf) are drawn as crosses in a row above the others, not dropped.
+    if not finite:
+        y_lost = 1.0
+    elif log:
+        y_lost = max(finite) * 3.0
+    else:
+        y_lost = max(finite) + 0.1 * ((max(finite) - min(finite)) or abs(max(finite)) or 1.0)
     for ax, key in zip(axes.flat, keys):
+        lost_label = "failed: no finite metric"
         for ci, name in enumerate(spec.controllers):
             for case in spec.cases:
                 rs = [r for r in recs if r["controller"] == name and r["case"] == case]
-                ys = [r[spec.metric] for r in rs]
-                xs = [r[key] for r in rs] if key else [r["sample"] for r in rs]
+                xs = [r[key] if key else r["sample"] for r in rs if _finite(r[spec.metric])]
+                ys = [r[spec.metric] for r in rs if _finite(r[spec.metric])]
                 ax.scatter(xs, ys, s=12, color=f"C{ci}", marker=markers[case], alpha=0.7,
                            label=f"{name}, case {case}")
+                lost = [r[key] if key else r["sample"] for r in rs if not _finite(r[spec.metric])]
+                if lost:
+                    ax.scatter(lost, [y_lost] * len(lost), s=24, color=f"C{ci}", marker="x", label=lost_label)
+                    lost_label = "_nolegend_"
         if spec.bound is not None:
             ax.axhline(spec.bound, color="k", lw=0.8, ls="--", label="bound")
-        ax.set_yscale("log")
+        if log:
+            ax.set_yscale("log")
         ax.set_xlabel(key or "sample")
         ax.set_ylabel(spec.metric)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=7, frameon=False)
+    per_row = 2 * cols  # as many legend entries a row as the figure is wide for
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), per_row), fontsize=7, frameon=False)
     fig.suptitle(f"{Path(spec.source).name}: {len(recs)} runs", fontsize=10)
-    fig.tight_layout(rect=(0, 0.04 + 0.03 * ((len(labels) - 1) // 6), 1, 1))
+    legend_rows = (len(labels) - 1) // per_row + 1
+    fig.tight_layout(rect=(0, min(0.4, (0.05 + 0.035 * legend_rows) / rows), 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -688,7 +888,9 @@ def sweep(spec: SweepSpec, *, config_path=None, sets=(), dask=None, jobs: int | 
               "wall_per_run_s": wall / len(work),
               # Worker time beyond the runs themselves, per run: dispatch, pickling, start-up.
               "overhead_per_run_s": (wall * workers - run_sum) / len(work)}
-    return {"spec": spec.as_dict(), "runs": recs, "summary": summarize(spec, recs), "timing": timing}
+    return {"spec": spec.as_dict(), "runs": recs, "summary": summarize(spec, recs), "timing": timing,
+            # What the spec alone does not say: the file the runs start from and the --set items.
+            "base_config": {"path": str(config_path_of(spec, config_path)), "sets": list(sets)}}
 
 
 # --------------------------------------------------------------------------------------
@@ -696,7 +898,10 @@ def sweep(spec: SweepSpec, *, config_path=None, sets=(), dask=None, jobs: int | 
 
 
 def cmd_sweep(args) -> int:
+    from runtime.app import check_arguments
+
     spec = read_spec(args.spec)
+    check_arguments(args)  # --jobs >= 1
     if args.dask is not None:
         try:
             import distributed  # noqa: F401
@@ -704,16 +909,25 @@ def cmd_sweep(args) -> int:
             print("arcnn-hil sweep: --dask needs the optional extra: pip install 'arcnn-hil[dask]'",
                   file=sys.stderr)
             return EXIT_CONFIG
+    out_dir = None
+    if args.out:  # before the runs: a sweep of an hour must not end in "cannot write there"
+        out_dir = Path(args.out)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            if not os.access(out_dir, os.W_OK | os.X_OK):
+                raise PermissionError(f"{out_dir}: not writable")
+        except OSError as exc:
+            raise ConfigError("--out", f"cannot write the results there: {exc.strerror or exc}") from None
     show = not args.quiet and sys.stderr.isatty()
     try:
         out = sweep(spec, config_path=args.config, sets=args.sets or (), dask=args.dask, jobs=args.jobs,
                     progress=show)
-    except OSError as exc:  # the Dask scheduler is not there
-        print(f"arcnn-hil sweep: cannot reach the Dask scheduler {args.dask!r}: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+    except EngineError as exc:
+        print(f"arcnn-hil sweep: {exc}", file=sys.stderr)
+        return exc.exit_code
     recs, summary, timing = out["runs"], out["summary"], out["timing"]
     if args.json:
-        json.dump(out, sys.stdout, indent=1, default=str)
+        json.dump(json_safe(out), sys.stdout, indent=1, default=str, allow_nan=False)
         sys.stdout.write("\n")
     elif args.csv:
         write_csv(recs, sys.stdout)
@@ -721,20 +935,23 @@ def cmd_sweep(args) -> int:
         print(format_table(spec, recs))
         print()
         print(format_summary(summary, spec))
+    failed = [r for r in recs if r["error"] is not None]
+    if failed:  # said even with --quiet: these runs have no metrics
+        print(f"arcnn-hil sweep: {len(failed)} run(s) failed with an error (recorded as diverged); first: "
+              f"run {failed[0]['run']}: {failed[0]['error']}", file=sys.stderr)
     if not args.quiet:
         print(f"  {len(recs)} run(s) on {timing['engine']} ({timing['workers']} worker(s)) in "
               f"{timing['wall_s']:.2f} s wall, {1e3 * timing['wall_per_run_s']:.1f} ms a run, "
               f"overhead {1e3 * timing['overhead_per_run_s']:.1f} ms a run", file=sys.stderr)
-    if args.out:
-        d = Path(args.out)
-        d.mkdir(parents=True, exist_ok=True)
+    if out_dir is not None:
         buf = io.StringIO()
         write_csv(recs, buf)
-        (d / "runs.csv").write_text(buf.getvalue())
-        (d / "runs.json").write_text(json.dumps(recs, indent=1, default=str) + "\n")
-        (d / "summary.json").write_text(json.dumps({k: out[k] for k in ("spec", "summary", "timing")},
-                                                   indent=1, default=str) + "\n")
-        write_figure(spec, recs, d / "sweep.png")
+        (out_dir / "runs.csv").write_text(buf.getvalue())
+        (out_dir / "runs.json").write_text(json.dumps(json_safe(recs), indent=1, default=str, allow_nan=False) + "\n")
+        (out_dir / "summary.json").write_text(json.dumps(
+            json_safe({k: out[k] for k in ("spec", "summary", "timing", "base_config")}),
+            indent=1, default=str, allow_nan=False) + "\n")
+        write_figure(spec, recs, out_dir / "sweep.png")
         if not args.quiet:
-            print(f"wrote runs.csv, runs.json, summary.json, sweep.png to {d}", file=sys.stderr)
+            print(f"wrote runs.csv, runs.json, summary.json, sweep.png to {out_dir}", file=sys.stderr)
     return EXIT_OK
