@@ -372,8 +372,12 @@ def test_dask_scheduler_without_workers_is_an_error_not_a_hang(monkeypatch, envi
             sw.sweep(spec_of(SMALL), dask=cluster.scheduler_address)
 
 
-def test_ctrl_c_ends_the_workers_at_once(tmp_path):
-    """SIGINT to the command alone (as `kill -INT`): exit 130, the pool's workers gone, the runs not awaited."""
+@pytest.mark.parametrize("signame, code, err", [
+    ("SIGINT", 130, "arcnn-hil: interrupted"),  # Ctrl-C, or kill -INT: the runs are not awaited
+    ("SIGTERM", -15, ""),  # the parent dies at once; its workers must not run on as orphans
+])
+def test_a_signal_ends_the_workers_at_once(tmp_path, signame, code, err):
+    """A signal to the command alone: its exit, and the pool's workers gone, not left in their runs."""
     import os
     import signal
     import subprocess
@@ -383,8 +387,9 @@ def test_ctrl_c_ends_the_workers_at_once(tmp_path):
     d = json.loads(json.dumps(SMALL))
     d["fixed"] = {"sim.duration_s": 1500.0, "sim.steady_start_s": 1.0}  # a minute or more a run: never awaited
     path = write_spec(tmp_path, d)
+    err_path = tmp_path / "stderr"  # a file, not a pipe: orphaned workers would hold a pipe open
     p = subprocess.Popen([sys.executable, "-m", "runtime.cli", "sweep", str(path), "--jobs", "2", "--quiet"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                         stdout=subprocess.DEVNULL, stderr=err_path.open("w"), start_new_session=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
     def children():
@@ -394,6 +399,14 @@ def test_ctrl_c_ends_the_workers_at_once(tmp_path):
         except OSError:
             return []
 
+    def alive(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    workers = []
     try:
         deadline = time.monotonic() + 30.0
         while len(children()) < 2 and time.monotonic() < deadline:
@@ -401,26 +414,18 @@ def test_ctrl_c_ends_the_workers_at_once(tmp_path):
         workers = children()
         assert len(workers) >= 2, "the pool did not start"
         time.sleep(0.5)  # the workers are inside their runs
-        os.kill(p.pid, signal.SIGINT)
+        os.kill(p.pid, getattr(signal, signame))
         try:
             rc = p.wait(timeout=30.0)  # a hang guard: the runs take minutes
         except subprocess.TimeoutExpired:
-            pytest.fail("the sweep waited for its running runs after SIGINT")
-        assert rc == 130
-        assert p.stderr.read().decode().strip() == "arcnn-hil: interrupted"
-
-        def alive(pid):
-            try:
-                with open(f"/proc/{pid}/stat") as fh:
-                    return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-            except OSError:
-                return False
-
+            pytest.fail(f"the sweep waited for its running runs after {signame}")
+        assert rc == code
         deadline = time.monotonic() + 10.0
         while any(alive(w) for w in workers) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not any(alive(w) for w in workers)
-    finally:
+        assert not any(alive(w) for w in workers), f"workers left running after {signame}"
+        assert err_path.read_text().strip() == err
+    finally:  # the session the test made: the command and whatever of its workers is left
         try:
             os.killpg(p.pid, signal.SIGKILL)
         except ProcessLookupError:

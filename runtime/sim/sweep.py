@@ -526,12 +526,23 @@ class Progress:
             self.stream.flush()
 
 
-def _worker_ignores_sigint() -> None:
+def _worker_init(parent_pid: int) -> None:
     # Ctrl-C reaches the whole foreground process group: the parent alone decides what it
     # means (stop every worker at once), and no worker prints a traceback of its own.
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A parent ended by SIGTERM, SIGHUP or SIGKILL cannot kill its workers: Linux does it
+    # (PR_SET_PDEATHSIG), or they would run their current run to its end as orphans.
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+            if os.getppid() != parent_pid:  # the parent died before the call
+                os._exit(1)
+        except (OSError, AttributeError):
+            pass
 
 
 def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple[list, int]:
@@ -550,7 +561,7 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    pool = ProcessPoolExecutor(workers, initializer=_worker_ignores_sigint)
+    pool = ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(os.getpid(),))
     futures = [pool.submit(run_job, job) for job in jobs]
     try:
         for n, fut in enumerate(as_completed(futures), 1):
