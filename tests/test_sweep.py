@@ -235,6 +235,8 @@ def test_set_path_makes_new_sections_and_refuses_to_set_inside_a_value():
      "monte_carlo.parameters.plant.mass_kg.distribution", "is not one of"),
     # Too many runs: refused before a single draw (samples: 1e11 used to hang in the drawing).
     (lambda d: d["monte_carlo"].update(samples=10 ** 11), "monte_carlo.samples", "allowed at most 100000"),
+    # The paper has no PID figure for case 4: every run would fail (and rank worst) however it did.
+    (lambda d: d.update(metric="ratio_to_paper"), "metric", "the paper gives no figure for pid case 4"),
     (lambda d: d.update(monte_carlo=None, grid={f"plant.{k}": [1.0] * 10 for k in (
         "mass_kg", "coulomb_friction_n", "viscous_damping_n_s_m", "area1_m2", "area2_m2", "flow_gain")}),
      "grid", "2000000 runs"),

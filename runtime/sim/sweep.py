@@ -246,6 +246,15 @@ def parse_spec(data: Any, source: str) -> SweepSpec:
     metric = data.get("metric", "steady_max_error_m")
     if metric not in METRICS:
         _err(source, "metric", f"{metric!r} is not one of {list(METRICS)}")
+    if metric == "ratio_to_paper":
+        from runtime.sim.metrics import PAPER_STEADY_MAX_ERROR_M
+
+        # Without the paper's figure a run has no ratio: it would be judged failed (and the
+        # worst) however well it did.
+        missing = [f"{c} case {k}" for k in cases for c in controllers if not PAPER_STEADY_MAX_ERROR_M.get((c, k))]
+        if missing:
+            _err(source, "metric", f"the paper gives no figure for {', '.join(missing)}: leave those out of "
+                                   "controllers/cases, or judge by steady_max_error_m")
     bound = data.get("bound")
     if bound is not None:
         bound = _number(source, "bound", bound)
