@@ -433,3 +433,21 @@ def test_a_signal_ends_the_workers_at_once(tmp_path, signame, code, err):
         except ProcessLookupError:
             pass
         p.wait()
+
+
+def test_the_configuration_without_the_swept_values_need_not_be_valid():
+    # 1 s runs with the file's steady_start_s of 10 s are invalid, but every sample sets its own
+    # steady_start_s: the sweep is valid (it was refused: the base was built on its own first).
+    spec = spec_of({"controllers": ["pid"], "cases": [1], "fixed": {"sim.duration_s": 1.0},
+                    "grid": {"sim.steady_start_s": [0.2, 0.5]}})
+    samples, jobs = sw.plan(spec)
+    assert [j.cfg.sim.steady_start_s for j in jobs] == [0.2, 0.5]
+    # A sample that is wrong says which; a fixed value that is wrong whatever the sample says so.
+    with pytest.raises(ConfigError) as e:
+        sw.plan(spec_of({"controllers": ["pid"], "cases": [1], "fixed": {"sim.duration_s": 1.0},
+                         "grid": {"sim.steady_start_s": [0.2, 5.0]}}))
+    assert "sample 1" in str(e.value) and e.value.key_path == "sim.steady_start_s"
+    with pytest.raises(ConfigError) as e:
+        sw.plan(spec_of({"controllers": ["pid"], "cases": [1], "fixed": {"sim.duration_s": -1.0},
+                         "grid": {"plant.mass_kg": [40.0]}}))
+    assert "sample" not in str(e.value) and e.value.key_path == "sim.duration_s"

@@ -349,47 +349,50 @@ def set_path(data: dict, key: str, value) -> dict:
         raise ConfigError(key, f"cannot set inside {parts[exc.depth]!r}: it is a value, not a section") from None
 
 
-_MISSING = object()
-_OPTIONAL = object()  # inside an optional section that the base configuration leaves out (controllers.arc)
-
-
-def _current(cfg, key: str):
-    """The value at dotted ``key`` of a built configuration.
-
-    ``_MISSING`` when a section has no such field, ``_OPTIONAL`` when the path
-    goes through an optional section that is absent (each sample's build then
-    decides); :class:`ConfigError` when the path goes on inside a value.
-    """
-    obj = cfg
-    parts = key.split(".")
-    for i, part in enumerate(parts):
-        if obj is None and i > 0:
-            return _OPTIONAL
-        if not is_dataclass(obj):
-            raise ConfigError(key, f"cannot set inside {parts[i - 1]!r}: it is a value, not a section")
-        if part not in {f.name for f in fields(obj)}:
-            return _MISSING
-        obj = getattr(obj, part)
-    return obj
-
-
-def _field_type(key: str):
-    """The declared type of the field at dotted ``key`` (optional sections and ``X | None`` unwrapped)."""
+def _unwrap(tp):
+    """``X`` of ``X | None`` (an optional section or value); other types as they are."""
     import types
     import typing
 
-    tp = Config
-    for part in key.split("."):
-        if not is_dataclass(tp):
-            return None
-        try:
-            tp = typing.get_type_hints(tp)[part]
-        except (KeyError, NameError, TypeError):
-            return None
-        if typing.get_origin(tp) in (typing.Union, types.UnionType):
-            args = [a for a in typing.get_args(tp) if a is not type(None)]
-            tp = args[0] if len(args) == 1 else None
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return args[0] if len(args) == 1 else tp
     return tp
+
+
+def field_type(key: str):
+    """The declared type of the configuration value at dotted ``key``, from the schema's types alone.
+
+    Not from a built configuration: the configuration without the swept values
+    may be invalid (``fixed: {sim.duration_s: 1}`` with the file's
+    ``steady_start_s: 10`` while every sample sweeps ``sim.steady_start_s``), and
+    an optional section (``controllers.arc``) may be absent.  Raises
+    :class:`ConfigError` for an unknown key (the schema's did-you-mean), a path
+    that goes on inside a value, and a section.
+    """
+    import typing
+
+    tp = Config
+    parts = key.split(".")
+    for i, part in enumerate(parts):
+        if not is_dataclass(tp):
+            raise ConfigError(key, f"cannot set inside {parts[i - 1]!r}: it is a value, not a section")
+        if part not in {f.name for f in fields(tp) if f.init}:
+            # The defaults elsewhere are valid: the schema stops at this key, with its hint.
+            build(Config, set_path({}, ".".join(parts[: i + 1]), None))
+            raise ConfigError(key, "is not a configuration value")
+        tp = _unwrap(typing.get_type_hints(tp)[part])
+    if is_dataclass(tp):
+        raise ConfigError(key, "is a section; sweep one of its values (e.g. plant.mass_kg)")
+    return tp
+
+
+def _current(cfg, key: str):
+    """The value at dotted ``key`` of a built configuration."""
+    obj = cfg
+    for part in key.split("."):
+        obj = getattr(obj, part)
+    return obj
 
 
 def _as_recorded(value):
@@ -430,22 +433,16 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
         base = set_path(base, key, value)
     base = apply_sets(base, sets)  # the command line has the last word, but for the swept keys
     base["source_path"] = str(path)
-    base_cfg = build(Config, base)
     section = {k: "grid" for k, _ in spec.grid} | {d.key: "monte_carlo.parameters" for d in spec.distributions}
+    declared = {}
     for key in spec.parameters:
         try:
-            current = _current(base_cfg, key)
-            if current is _MISSING:
-                build(Config, set_path(base, key, None))  # the schema names the unknown key, with a hint
-                raise ConfigError(key, "is not a configuration value")
+            declared[key] = field_type(key)
         except ConfigError as exc:
             raise ConfigFileError(f"{spec.source}: {section[key]}", exc.key_path, exc.message) from None
-        if is_dataclass(current):
-            raise ConfigFileError(f"{spec.source}: {section[key]}", key,
-                                  "is a section; sweep one of its values (e.g. plant.mass_kg)")
     # A draw of a number for an integer field is rounded (a uniform draw of substeps, say); grid
     # and choice values are given, not drawn, and go to the schema as they are.
-    rounded = {d.key for d in spec.distributions if d.kind != "choice" and _field_type(d.key) is int}
+    rounded = {d.key for d in spec.distributions if d.kind != "choice" and declared[d.key] is int}
     samples = samples_of(spec)
     jobs = []
     for i, sample in enumerate(samples):
@@ -455,8 +452,10 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
                 value = sample[key] = int(round(value))
             data = set_path(data, key, value)
         try:
-            cfg = build(Config, data) if sample else base_cfg
+            cfg = build(Config, data)
         except ConfigError as exc:
+            if not sample or exc.key_path not in sample:
+                build(Config, base)  # the file, fixed or --set alone is wrong: said without a sample
             where = f"{spec.source}: sample {i} " + json.dumps(sample, default=str)
             raise ConfigFileError(where, exc.key_path, exc.message) from None
         for key in sample:
