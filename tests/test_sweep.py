@@ -451,3 +451,15 @@ def test_the_configuration_without_the_swept_values_need_not_be_valid():
         sw.plan(spec_of({"controllers": ["pid"], "cases": [1], "fixed": {"sim.duration_s": -1.0},
                          "grid": {"plant.mass_kg": [40.0]}}))
     assert "sample" not in str(e.value) and e.value.key_path == "sim.duration_s"
+
+
+def test_cli_set_of_a_swept_key_is_said_to_change_nothing(tmp_path, capsys):
+    d = json.loads(json.dumps(SMALL))
+    d["controllers"] = ["pid"]
+    d["monte_carlo"]["samples"] = 1
+    path = write_spec(tmp_path, d)
+    assert main(["sweep", str(path), "--json", "--jobs", "1", "--quiet", "--set", "plant.mass_kg=45"]) == EXIT_OK
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["runs"][0]["plant.mass_kg"] != 45.0  # the documented order: the sample wins
+    assert cap.err == ("arcnn-hil sweep: --set 'plant.mass_kg=45': the sweep sets plant.mass_kg in every run "
+                       "(the sample wins)\n")

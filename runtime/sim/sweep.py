@@ -62,7 +62,8 @@ from typing import Any
 from runtime.app import EXIT_CONFIG, EXIT_FAULT, EXIT_OK
 from runtime.config.schema import build
 from runtime.config.tree import DEFAULT_CONFIG, Config
-from runtime.config.yamlsafe import ConfigFileError, NotASection, apply_sets, excerpt, read_config_mapping, set_in
+from runtime.config.yamlsafe import (ConfigFileError, NotASection, apply_sets, excerpt, parse_set, read_config_mapping,
+                                     set_in)
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
 
@@ -937,6 +938,14 @@ def cmd_sweep(args) -> int:
                 raise PermissionError(f"{out_dir}: not writable")
         except OSError as exc:
             raise ConfigError("--out", f"cannot write the results there: {exc.strerror or exc}") from None
+    for item in args.sets or ():
+        # The documented order puts the sample last: a --set of a swept key changes nothing, say so.
+        key = ".".join(parse_set(item)[0])
+        hit = next((k for k in spec.parameters if key == k or key.startswith(k + ".") or k.startswith(key + ".")),
+                   None)
+        if hit is not None:
+            print(f"arcnn-hil sweep: --set {excerpt(item)}: the sweep sets {hit} in every run (the sample wins)",
+                  file=sys.stderr)
     show = not args.quiet and sys.stderr.isatty()
     try:
         out = sweep(spec, config_path=args.config, sets=args.sets or (), dask=args.dask, jobs=args.jobs,
