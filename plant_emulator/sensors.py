@@ -6,6 +6,7 @@ channel by whole samples, as a sensor with a fixed conversion pipeline does.
 """
 from __future__ import annotations
 
+import math
 import random
 from collections import deque
 
@@ -14,6 +15,11 @@ from plant_emulator.config import SensorConfig
 
 def quantise(x: float, q: float) -> float:
     return round(x / q) * q if q > 0.0 else x
+
+
+def quantise_finite(x: float, q: float) -> float:
+    """:func:`quantise`, with a non-finite ``x`` (or ``x / q``) returned as it is."""
+    return round(x / q) * q if q > 0.0 and math.isfinite(x / q) else x
 
 
 class SensorModel:
@@ -47,9 +53,16 @@ class SensorModel:
         # quantise(), inlined; ``x.__round__()`` is what ``round(x)`` calls, so the same bits
         # (without the builtin's argument parsing and special-method look-up).
         q, qv, qpr = self.qp, self.qv, self.qpr
-        out = ((y / q).__round__() * q if q > 0.0 else y, (v / qv).__round__() * qv if qv > 0.0 else v,
-               (p1 / qpr).__round__() * qpr if qpr > 0.0 else p1,
-               (p2 / qpr).__round__() * qpr if qpr > 0.0 else p2)
+        try:
+            out = ((y / q).__round__() * q if q > 0.0 else y, (v / qv).__round__() * qv if qv > 0.0 else v,
+                   (p1 / qpr).__round__() * qpr if qpr > 0.0 else p1,
+                   (p2 / qpr).__round__() * qpr if qpr > 0.0 else p2)
+        except (OverflowError, ValueError):
+            # A non-finite state (a plant integrated past any use) is reported as it is:
+            # the controller's output goes non-finite and the run ends as diverged (or the
+            # codec sends its safe value), instead of the emulator raising.
+            out = (quantise_finite(y, q), quantise_finite(v, qv), quantise_finite(p1, qpr),
+                   quantise_finite(p2, qpr))
         n = cfg.latency_samples
         if n == 0:
             return out

@@ -327,6 +327,75 @@ def test_unrolled_least_squares_equals_the_general_form(n):
     assert fast.theta[n - 1] == pytest.approx(0.7 * n, rel=0.02)
 
 
+@pytest.mark.parametrize("n, unrolled", [(2, True), (3, False), (4, True), (4, False)])
+def test_least_squares_refuses_a_sample_that_loses_a_pivot(n, unrolled):
+    """A regressor so large that φφᵀ swamps R in double precision (a plant far outside the model)
+    makes a pivot of R + φφᵀ exactly zero: the sample is dropped whole, without an exception, and
+    the estimator goes on as if it had never come (the same bits as one that never saw it)."""
+    import random
+
+    def make():
+        return RegularisedLeastSquares([100.0] * n, [0.5] * n, [-5.0] * n, [5.0] * n, 0.999)
+
+    def feed(ls, phi, y):
+        (ls.update if unrolled else RegularisedLeastSquares.update.__get__(ls))(phi, y)
+
+    rng = random.Random(7)
+    good = [([rng.gauss(0.0, 1.0) for _ in range(n)], rng.gauss(0.0, 1.0)) for _ in range(400)]
+    swamping = [1e10] * n  # every pair of rows of φφᵀ equal: R + φφᵀ singular once R is lost in it
+    with_it, without = make(), make()
+    for i, (phi, y) in enumerate(good):
+        feed(with_it, phi, y)
+        feed(without, phi, y)
+        if i == 200:
+            before = (list(with_it.R), list(with_it.r), list(with_it.theta))
+            feed(with_it, swamping, 3.0)  # raised ZeroDivisionError before
+            assert with_it.refused_samples == 1
+            assert (with_it.R, with_it.r, with_it.theta) == before
+    assert with_it.theta == without.theta and with_it.R == without.R
+    assert without.refused_samples == 0
+
+
+def test_an_arithmetic_error_in_a_step_is_a_latched_fault_not_a_crash(rig_cfg):
+    """A step that raises (a division the controller did not foresee) gives a NaN command: the
+    supervisor latches NONFINITE_COMMAND and the valve goes to the safe command; the loop goes on."""
+    from runtime.control.supervisor import Fault
+    from runtime.sim.lockstep import LockstepRig
+
+    with LockstepRig(rig_cfg, "arc", 1) as rig:
+        for _ in range(50):
+            rig.step()
+        assert rig.supervisor.fault == Fault.NONE
+        ctrl = rig.control.controller
+        plain = ctrl.step
+
+        def raising(*args):
+            if rig.k == 60:
+                return 1.0 / 0.0
+            return plain(*args)
+
+        ctrl.step = raising
+        sent = [rig.step() for _ in range(30)]
+        assert rig.control.errors == 1 and isinstance(rig.control.last_error, ZeroDivisionError)
+        assert rig.supervisor.fault == Fault.NONFINITE_COMMAND
+        safe = rig_cfg.supervisor.safe_command_v
+        assert sent[10:] == [safe] * 20 and any(u != safe for u in sent[:10])
+
+
+@pytest.mark.parametrize("transport", ["direct", "bus"])
+def test_a_plant_integrated_past_any_use_ends_the_run_as_diverged(rig_cfg, transport):
+    """A 1 g load with one RK4 substep goes non-finite within a few samples: the controllers' least
+    squares raised ZeroDivisionError and the sensor model OverflowError before; now the run ends
+    as diverged."""
+    from runtime.sim.runs import simulate
+
+    cfg = replace_path(replace_path(rig_cfg, "plant.mass_kg", 0.001), "plant.substeps", 1)
+    cfg = replace_path(replace_path(cfg, "sim.steady_start_s", 0.25), "sim.duration_s", 0.5)
+    for name in ("arcnn", "arc", "pid"):
+        r = simulate(cfg, name, 1, transport)
+        assert r.metrics["diverged"], name
+
+
 def test_rig_g3_follows_the_sign_of_the_command_sent(rig_cfg):
     """Spec §4: g3 (R1, R2 of eq. 6) for the direction of the command about to be sent, also when the
     network's valve-input estimate Ŵᵀh makes that sign differ from the numerator's."""

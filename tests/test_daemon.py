@@ -56,6 +56,7 @@ def test_run_speaks_sd_notify_and_exits_cleanly(notify_socket):
     else:
         assert summary["armed_cycles"] > 1000
     assert summary["frames_lost"] == 0
+    assert summary["controller_errors"] == 0 and summary["controller_error"] is None
     assert "realtime:" in err  # each real-time item reported as granted or refused
 
 

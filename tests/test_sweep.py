@@ -294,14 +294,24 @@ def test_summary_median_and_failed_runs_by_hand():
     assert len(head) == len(set(head))  # the metric's column once
 
 
-FAILING = {  # 1 g of load on a stiff oil column, one RK4 step a cycle: the plant goes to NaN at once
+FAILING = {  # the first run raises (see the monkeypatch below), the second is an ordinary one
     "controllers": ["pid"], "cases": [1], "transport": "direct",
-    "fixed": {"sim.duration_s": 0.3, "sim.steady_start_s": 0.1, "plant.substeps": 1},
+    "fixed": {"sim.duration_s": 0.3, "sim.steady_start_s": 0.1},
     "bound": 1.0e-3, "grid": {"plant.mass_kg": [0.001, 40.0]},
 }
 
 
-def test_a_run_that_raises_is_a_failed_run_not_a_failed_sweep(tmp_path, capsys):
+def test_a_run_that_raises_is_a_failed_run_not_a_failed_sweep(tmp_path, capsys, monkeypatch):
+    import runtime.sim.runs as runs
+
+    plain = runs.simulate
+
+    def simulate(cfg, *args, **kwargs):  # a defect that only some configurations reach
+        if cfg.plant.mass_kg < 1.0:
+            raise ValueError("cannot convert float NaN to integer")
+        return plain(cfg, *args, **kwargs)
+
+    monkeypatch.setattr(runs, "simulate", simulate)
     path = write_spec(tmp_path, FAILING)
     out_dir = tmp_path / "out"
     assert main(["sweep", str(path), "--json", "--jobs", "1", "--quiet", "--out", str(out_dir)]) == EXIT_OK

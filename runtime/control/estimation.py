@@ -51,6 +51,13 @@ class RegularisedLeastSquares:
         self._prior_rt = tuple((1.0 - forget) * self.r0[i] * self.theta0[i] for i in range(n))
         self.R = [0.0] * (n * n)
         self.r = [0.0] * n
+        self._R_new = [0.0] * (n * n)  # the generic update's scratch: committed when well posed
+        self._r_new = [0.0] * n
+        # Samples refused because R + φφᵀ lost a pivot to rounding: a regressor so large
+        # (a plant far outside the model, a diverging run) that φφᵀ swamps R in double
+        # precision.  Such a sample is dropped whole (R, r and θ̂ stay), so the update
+        # never divides by a zero pivot and θ̂ keeps its last well-posed value.
+        self.refused_samples = 0
         self.theta = [0.0] * n
         self._L = [0.0] * (n * n)
         self._d = [0.0] * n
@@ -86,13 +93,16 @@ class RegularisedLeastSquares:
         r00 = mu * R[0] + f0 * f0 + pr0
         r01 = mu * R[1] + f0 * f1
         r11 = mu * R[3] + f1 * f1 + pr1
+        d0 = r00
+        l10 = r01 / d0
+        d1 = r11 - l10 * l10 * d0
+        if not d1 > 0.0:  # see refused_samples
+            self.refused_samples += 1
+            return
         R[:] = (r00, r01, r01, r11)
         b0 = mu * r[0] + f0 * y + prt0
         b1 = mu * r[1] + f1 * y + prt1
         r[:] = (b0, b1)
-        d0 = r00
-        l10 = r01 / d0
-        d1 = r11 - l10 * l10 * d0
         self._pivots = (d0, d1)  # excitation, when asked
         z1 = b1 - l10 * b0
         t1 = z1 / d1
@@ -120,6 +130,24 @@ class RegularisedLeastSquares:
         r22 = mu * R[10] + f2 * f2 + pr2
         r23 = mu * R[11] + f2 * f3
         r33 = mu * R[15] + f3 * f3 + pr3
+        # LDLᵀ, each pivot checked before it divides (see refused_samples).
+        d0 = r00
+        l10, l20, l30 = r01 / d0, r02 / d0, r03 / d0
+        d1 = r11 - l10 * l10 * d0
+        if not d1 > 0.0:
+            self.refused_samples += 1
+            return
+        l21 = (r12 - l20 * l10 * d0) / d1
+        l31 = (r13 - l30 * l10 * d0) / d1
+        d2 = r22 - l20 * l20 * d0 - l21 * l21 * d1
+        if not d2 > 0.0:
+            self.refused_samples += 1
+            return
+        l32 = (r23 - l30 * l20 * d0 - l31 * l21 * d1) / d2
+        d3 = r33 - l30 * l30 * d0 - l31 * l31 * d1 - l32 * l32 * d2
+        if not d3 > 0.0:
+            self.refused_samples += 1
+            return
         R[:] = (r00, r01, r02, r03, r01, r11, r12, r13, r02, r12, r22, r23, r03, r13, r23, r33)
         prt0, prt1, prt2, prt3 = self._prior_rt
         b0 = mu * r[0] + f0 * y + prt0
@@ -127,15 +155,6 @@ class RegularisedLeastSquares:
         b2 = mu * r[2] + f2 * y + prt2
         b3 = mu * r[3] + f3 * y + prt3
         r[:] = (b0, b1, b2, b3)
-        # LDLᵀ.
-        d0 = r00
-        l10, l20, l30 = r01 / d0, r02 / d0, r03 / d0
-        d1 = r11 - l10 * l10 * d0
-        l21 = (r12 - l20 * l10 * d0) / d1
-        l31 = (r13 - l30 * l10 * d0) / d1
-        d2 = r22 - l20 * l20 * d0 - l21 * l21 * d1
-        l32 = (r23 - l30 * l20 * d0 - l31 * l21 * d1) / d2
-        d3 = r33 - l30 * l30 * d0 - l31 * l31 * d1 - l32 * l32 * d2
         self._pivots = (d0, d1, d2, d3)  # excitation, when asked
         z1 = b1 - l10 * b0
         z2 = b2 - l20 * b0 - l21 * z1
@@ -170,7 +189,10 @@ class RegularisedLeastSquares:
 
     def update(self, phi, y: float) -> None:
         """One sample ``y ≈ φᵀθ``; ``theta`` holds the new projected estimate. Real-time safe."""
-        n, mu, R, r, idx = self.n, self.mu, self.R, self.r, self._idx
+        n, mu, idx = self.n, self.mu, self._idx
+        R, r = self._R_new, self._r_new
+        R[:] = self.R
+        r[:] = self.r
         pr, prt = self._prior_r, self._prior_rt
         for i in idx:
             pi = phi[i]
@@ -187,6 +209,9 @@ class RegularisedLeastSquares:
             for k in range(j):
                 ljk = L[j * n + k]
                 s -= ljk * ljk * d[k]
+            if not s > 0.0:  # see refused_samples: R and r stay as they were
+                self.refused_samples += 1
+                return
             d[j] = s
             e = s * self.p0[j]
             if e < ex:
@@ -197,6 +222,8 @@ class RegularisedLeastSquares:
                 for k in range(j):
                     s2 -= L[i * n + k] * L[j * n + k] * d[k]
                 L[i * n + j] = s2 * inv
+        self.R, self._R_new = R, self.R
+        self.r, self._r_new = r, self.r
         self._pivots = None
         self._excitation = ex
         for i in idx:  # L z = r

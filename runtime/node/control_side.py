@@ -6,8 +6,12 @@ all drive this one object.
 """
 from __future__ import annotations
 
+import math
+
 from runtime.control.registry import make_controller
 from runtime.control.velocity import VelocityObserver
+
+_NAN = math.nan
 
 
 class ControlSide:
@@ -15,6 +19,8 @@ class ControlSide:
 
     def __init__(self, cfg, controller_name: str):
         self.controller = make_controller(cfg, controller_name)
+        self.errors = 0  # steps whose arithmetic raised (see step)
+        self.last_error: BaseException | None = None
         vcfg = cfg.controllers.velocity
         self.observer = None
         if vcfg.source == "position":
@@ -33,6 +39,19 @@ class ControlSide:
             self.observer.notice_gap(periods)
 
     def step(self, t: float, y: float, v: float, p1: float, p2: float) -> float:
-        if self.observer is not None:
-            v = self.observer.update(y, p1, p2)
-        return self.controller.step(t, y, v, p1, p2)
+        """The valve command for this sample; NaN if the controller's arithmetic failed.
+
+        A controller that raises an arithmetic error (a division by a zero it did
+        not foresee, an overflow) on some sample must not take the loop down: its
+        command is NaN, which the supervisor latches as NONFINITE_COMMAND (valve to
+        the safe command) and a simulation ends as diverged.  The error is kept in
+        :attr:`last_error` and counted in :attr:`errors` for the summary.
+        """
+        try:
+            if self.observer is not None:
+                v = self.observer.update(y, p1, p2)
+            return self.controller.step(t, y, v, p1, p2)
+        except (ArithmeticError, ValueError) as exc:
+            self.errors += 1
+            self.last_error = exc
+            return _NAN

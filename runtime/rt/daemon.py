@@ -111,6 +111,10 @@ class ControlLoop:
             "frames_rejected": s.rejected,
             "cycles_missing_sensor_frames": node.missing_frames,
             "tx_failures": node.tx.failures,
+            # Steps whose arithmetic raised (the command went NaN: NONFINITE_COMMAND), and the last error.
+            "controller_errors": self.control.errors,
+            "controller_error": None if self.control.last_error is None else
+            f"{type(self.control.last_error).__name__}: {self.control.last_error}",
             "latency_in_out_us": snap,
             "loop": loop,
             # What the node sent (attempts, by frame) and what its link counted.
@@ -132,6 +136,9 @@ class ControlLoop:
             if fault:
                 log.error("FAULT latched: %s (code %d); valve at safe command; send SIGUSR1 to reset",
                           Fault(fault).name, int(fault))
+                if fault == Fault.NONFINITE_COMMAND and self.control.last_error is not None:
+                    log.error("the controller's step raised %s: %s (%d step(s) so far)",
+                              type(self.control.last_error).__name__, self.control.last_error, self.control.errors)
             self.last_logged_fault = fault
         # The full summary holds the GIL for about half a millisecond, during
         # which the loop thread can wait up to a switch interval for it: once a

@@ -486,8 +486,9 @@ class EngineError(Exception):
 def run_job(job: Job) -> tuple[int, dict, float]:
     """One run (in a worker): ``(index, metrics without wall time, wall time s)``.
 
-    A run that raises (a plant driven to NaN can fail inside the emulator's
-    sensors) is one failed run, not a failed sweep: its metrics are
+    A run that raises (a defect that only some configurations reach; a plant
+    driven to NaN ends as diverged, without raising) is one failed run, not a
+    failed sweep: its metrics are
     ``diverged``/``runaway`` true and ``error``, the exception in one line.
     """
     from runtime.sim.runs import simulate
@@ -535,25 +536,6 @@ class Progress:
             self.stream.flush()
 
 
-def _worker_init(parent_pid: int) -> None:
-    # Ctrl-C reaches the whole foreground process group: the parent alone decides what it
-    # means (stop every worker at once), and no worker prints a traceback of its own.
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # A parent ended by SIGTERM, SIGHUP or SIGKILL cannot kill its workers: Linux does it
-    # (PR_SET_PDEATHSIG), or they would run their current run to its end as orphans.
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
-            if os.getppid() != parent_pid:  # the parent died before the call
-                os._exit(1)
-        except (OSError, AttributeError):
-            pass
-
-
 def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple[list, int]:
     """Every job on a process pool of ``workers`` (in this process for 1); results in job order.
 
@@ -568,9 +550,11 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
             progress.update(n)
         return results, workers
     from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from runtime.sim.workers import worker_init
     from concurrent.futures.process import BrokenProcessPool
 
-    pool = ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(os.getpid(),))
+    pool = ProcessPoolExecutor(workers, initializer=worker_init, initargs=(os.getpid(),))
     futures = [pool.submit(run_job, job) for job in jobs]
     try:
         for n, fut in enumerate(as_completed(futures), 1):
