@@ -77,6 +77,32 @@ def test_sigint_stops_a_pooled_sim_at_once_with_one_line_and_130(tmp_path, to_gr
     assert not _processes_with("marker-sigint.yaml"), "worker processes outlived the interrupted sim"
 
 
+
+def test_sigterm_to_a_pooled_sim_takes_its_workers_with_it(tmp_path):
+    """SIGTERM (systemd stopping a unit, kill) ends the parent at once; its pool workers must not run
+    on as orphans (they did, each to the end of its run, printing BrokenPipeError into a closed pipe)."""
+    cmd = _sim_cmd(tmp_path, "--jobs", "2", "--case", "1,2", "--set", "sim.duration_s=600")
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
+                         start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(_processes_with("marker-sigint.yaml")) < 3 and time.monotonic() < deadline:
+            time.sleep(0.05)  # the parent and two workers
+        assert len(_processes_with("marker-sigint.yaml")) >= 3, "the pool did not start"
+        time.sleep(0.5)
+        os.kill(p.pid, signal.SIGTERM)
+        assert p.wait(timeout=30) == -signal.SIGTERM
+        deadline = time.monotonic() + 10.0
+        while _processes_with("marker-sigint.yaml") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _processes_with("marker-sigint.yaml"), "worker processes outlived the terminated sim"
+    finally:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        p.wait()
+
 @pytest.mark.slow
 def test_sigint_stops_a_sequential_sim_with_one_line_and_130(tmp_path):
     rc, took, err = _interrupt(_sim_cmd(tmp_path, "--jobs", "1"), to_group=True, after_s=1.5)

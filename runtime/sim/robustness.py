@@ -135,17 +135,15 @@ def run_many_configs(work, jobs: int | None):
     """``(cfg, controller, case, transport)`` runs, in worker processes when there is more than one core."""
     import os
     import time
-    from concurrent.futures import ProcessPoolExecutor
 
-    from runtime.sim.runs import _run_one
+    from runtime.sim.runs import _run_in_pool, _run_one
 
     jobs = jobs or min(len(work), os.cpu_count() or 1)
     wall0 = time.perf_counter()
     if jobs <= 1 or len(work) == 1:
         results = [_run_one(w) for w in work]
-    else:
-        with ProcessPoolExecutor(jobs) as pool:
-            results = list(pool.map(_run_one, work))
+    else:  # sim --jobs's pool: Ctrl-C kills the workers at once, and they die with this process
+        results = _run_in_pool(work, jobs)
     print(f"  {len(work)} run(s) in {time.perf_counter() - wall0:.1f} s wall ({jobs} process(es))", file=sys.stderr)
     return results
 

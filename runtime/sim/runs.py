@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import time
 
@@ -47,13 +46,6 @@ def run_many(cfg, runs, transport: str, jobs: int | None, progress=None):
     return results
 
 
-def _worker_ignores_sigint() -> None:
-    # Ctrl-C reaches the whole foreground process group: the parent alone
-    # decides what it means (stop every worker at once), and no worker
-    # prints a KeyboardInterrupt traceback of its own.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def _run_in_pool(work, jobs: int, tick=lambda done, total: None):
     """The runs in ``jobs`` worker processes; on SIGINT (or any error) the workers are killed, not awaited.
 
@@ -63,7 +55,9 @@ def _run_in_pool(work, jobs: int, tick=lambda done, total: None):
     """
     import multiprocessing
 
-    pool = multiprocessing.get_context().Pool(jobs, initializer=_worker_ignores_sigint)
+    from runtime.sim.workers import worker_init
+
+    pool = multiprocessing.get_context().Pool(jobs, initializer=worker_init, initargs=(os.getpid(),))
     try:
         outcomes = []
         for outcome in pool.imap(_run_one_in_worker, work, chunksize=1):  # an interruptible wait, in order
