@@ -550,9 +550,9 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
             progress.update(n)
         return results, workers
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     from runtime.sim.workers import worker_init
-    from concurrent.futures.process import BrokenProcessPool
 
     pool = ProcessPoolExecutor(workers, initializer=worker_init, initargs=(os.getpid(),))
     futures = [pool.submit(run_job, job) for job in jobs]
