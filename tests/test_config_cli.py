@@ -34,6 +34,9 @@ def rig_data():
     (lambda d: d.update(layout={"can_ids": {"valve": 0x900}}), "layout.can_ids.valve", "11-bit"),
     (lambda d: d["controllers"]["arcnn"].update(theta_init=[900.0, 0.0, 0.0, 4e-12]), "controllers.arcnn.theta_init", "outside"),
     (lambda d: d["loop"].update(command_delay_cycles=0), "loop.command_delay_cycles", "use --direct" ),
+    # λ Ts = 50: 1 - exp(-λ Ts) rounds to 1 and the estimator divided by 0 when built (ZeroDivisionError).
+    (lambda d: d["controllers"]["arcnn"]["indirect"].update(filter_rad_s=5e4), "controllers.arcnn.indirect.filter_rad_s",
+     "allowed (0, 3141.59) rad/s, below the Nyquist rate"),
 ])
 def test_bad_values_name_their_key_path_and_range(tmp_path, mutate, key_path, words):
     d = rig_data()

@@ -194,6 +194,16 @@ def valve_limits(cfg: Config) -> dict[str, float]:
     return out
 
 
+def _indirect_sections(cfg: Config):
+    """``(key path, ArcnnConfig)`` of every controller section that runs the indirect estimator."""
+    for name in REGISTRY:
+        if name == "arc" and cfg.controllers.arc_from_arcnn:
+            continue  # ARC = ARCNN minus its network: ARCNN's estimator
+        section = getattr(cfg.controllers, name)
+        if getattr(section, "adaptation", None) == "indirect":
+            yield f"controllers.{name}", section
+
+
 def _safe_bound(limit_v: float) -> tuple[float, str]:
     if limit_v > 0.0:
         return SAFE_COMMAND_FRACTION * limit_v, f"{SAFE_COMMAND_FRACTION:.0%} of the valve limit {limit_v:g} V"
@@ -239,6 +249,14 @@ def check_whole(cfg: Config) -> None:
     if v_max >= sup.velocity_limit_m_s:
         fail("trajectory", f"reaches up to {v_max:.4g} m/s; allowed: below supervisor.velocity_limit_m_s "
              f"= {sup.velocity_limit_m_s!r} m/s")
+    # The estimator's regression filter a = 1 - exp(-λ Ts) is a discrete
+    # pole: above the Nyquist rate it means nothing, and from λ Ts ≈ 37 on
+    # 1 - a rounds to 0 and its backward difference a / ((1 - a) Ts) divides by it.
+    for key, section in _indirect_sections(cfg):
+        nyquist = math.pi / period
+        if not section.indirect.filter_rad_s < nyquist:
+            fail(f"{key}.indirect.filter_rad_s", f"{section.indirect.filter_rad_s!r} rad/s; allowed (0, {nyquist:.6g}) "
+                 f"rad/s, below the Nyquist rate π/loop.period_s at loop.period_s = {period:g} s")
     # Resources: what `sim` would allocate.
     samples = cfg.sim.duration_s / period
     if samples > MAX_SIM_SAMPLES:
