@@ -37,6 +37,8 @@ def rig_data():
     # λ Ts = 50: 1 - exp(-λ Ts) rounds to 1 and the estimator divided by 0 when built (ZeroDivisionError).
     (lambda d: d["controllers"]["arcnn"]["indirect"].update(filter_rad_s=5e4), "controllers.arcnn.indirect.filter_rad_s",
      "allowed (0, 3141.59) rad/s, below the Nyquist rate"),
+    # Within its own range but above the told supply: math domain error (√ of Ps - Pr < 0) building the estimator.
+    (lambda d: d["model"].update(return_pressure_pa=1e7), "model.return_pressure_pa", "must be below supply_pressure_pa"),
 ])
 def test_bad_values_name_their_key_path_and_range(tmp_path, mutate, key_path, words):
     d = rig_data()

@@ -51,6 +51,10 @@ class NominalModel:
     command_delay_s: float | None = field(default=None, metadata={"range": (0.0, 1.0)})
 
     def __post_init__(self) -> None:
+        # As plant.return_pressure_pa: the rig estimator's g3 takes the root of (Ps - Pr) / 2.
+        if self.return_pressure_pa >= self.supply_pressure_pa:
+            fail("return_pressure_pa", f"{self.return_pressure_pa!r}; allowed [0, supply_pressure_pa = "
+                 f"{self.supply_pressure_pa!r}) Pa: must be below supply_pressure_pa")
         if self.sensor_latency_s is not None and self.sensor_latency_cycles:
             fail("sensor_latency_s", "give sensor_latency_cycles or sensor_latency_s, not both")
         if self.command_delay_s is not None and self.command_delay_cycles is not None:
