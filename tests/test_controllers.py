@@ -201,7 +201,9 @@ def test_least_squares_leaves_a_bound_when_the_data_do():
 
 # --- valve twin and loop shaping -----------------------------------------------------------------
 
-@pytest.mark.parametrize("order, bw, zeta", [("first", 30.0, 0.7), ("second", 40.0, 0.7), ("second", 80.0, 0.4)])
+@pytest.mark.parametrize("order, bw, zeta", [("first", 30.0, 0.7), ("second", 40.0, 0.7), ("second", 80.0, 0.4),
+                                             # ω² underflows to 0: Γ = A⁻¹(Φ − I)B divided by det = 0
+                                             ("second", 1e-300, 0.7)])
 def test_spool_twin_matches_the_emulators_spool(order, bw, zeta):
     """The controller's discrete spool equals the emulator's (RK4 in 50 substeps) under the same held commands."""
     ts = 1e-3
@@ -213,6 +215,14 @@ def test_spool_twin_matches_the_emulators_spool(order, bw, zeta):
         axis.step(u, ts)
         worst = max(worst, abs(twin.advance(u) - axis.spool))
     assert worst < 1e-6
+
+
+def test_spool_twin_input_matrix_is_identity_minus_phi_first_column():
+    """Γ = (I − Φ)·e1 (as B = −A·e1), the form used where ω² underflows, equals the general A⁻¹(Φ − I)B."""
+    for bw, zeta in ((40.0, 0.7), (200.0, 0.3), (5.0, 2.0)):
+        spool = SpoolModel("second", bw, zeta, 1e-3)
+        p00, _, p10, _, g0, g1 = spool.coefficients
+        assert g0 == pytest.approx(1.0 - p00, rel=1e-9) and g1 == pytest.approx(-p10, rel=1e-9)
 
 
 def test_loop_shaping_keeps_phase_and_gain_margin():

@@ -80,7 +80,12 @@ class SpoolModel:
             m00, m01, m10, m11 = p00 - 1.0, p01, p10, p11 - 1.0
             c0, c1 = m01 * w * w, m11 * w * w  # (Φ − I)·B
             self._phi = (p00, p01, p10, p11)
-            self._gam = ((a11 * c0 - a01 * c1) / det, (-a10 * c0 + a00 * c1) / det)
+            if det != 0.0:
+                self._gam = ((a11 * c0 - a01 * c1) / det, (-a10 * c0 + a00 * c1) / det)
+            else:
+                # ω² underflowed (a spool below ~1e-154 rad/s, which the schema takes):
+                # B = −A·e1, so Γ = ∫e^(Aτ)dτ·B = (I − Φ)·e1, the same integral without A⁻¹.
+                self._gam = (-m00, -m10)
         else:
             self._phi = (0.0, 0.0, 0.0, 0.0)
             self._gam = (1.0, 0.0)
