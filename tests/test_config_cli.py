@@ -39,6 +39,9 @@ def rig_data():
      "allowed (0, 3141.59) rad/s, below the Nyquist rate"),
     # Within its own range but above the told supply: math domain error (√ of Ps - Pr < 0) building the estimator.
     (lambda d: d["model"].update(return_pressure_pa=1e7), "model.return_pressure_pa", "must be below supply_pressure_pa"),
+    # Positive, but b² underflows: ZeroDivisionError building the network.
+    (lambda d: d["controllers"]["arcnn"]["network"].update(width=1e-200), "controllers.arcnn.network.width",
+     "allowed [1e-06, 1000000.0]"),
 ])
 def test_bad_values_name_their_key_path_and_range(tmp_path, mutate, key_path, words):
     d = rig_data()

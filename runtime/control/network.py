@@ -36,7 +36,9 @@ class NetworkConfig:
     input_scale: tuple[float, float] = (1.0, 1.0)
     centres: tuple[tuple[float, float], ...] = ()
     grid: tuple[tuple[float, ...], ...] = ()
-    width: float = field(default=5.0, metadata={"range_open": (0.0, 1e6)})
+    # In units of ξ.  Below 1e-6 no node sees anything but its own centre, and
+    # below ~1e-154 the node's 1/(2b²) is 1/0 (b² underflows).
+    width: float = field(default=5.0, metadata={"range": (1e-6, 1e6)})
     initial_weight: float = 10.0
     weight_min: float = -100.0
     weight_max: float = 100.0
