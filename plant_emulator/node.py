@@ -36,6 +36,7 @@ is that loop for a process of its own.
 """
 from __future__ import annotations
 
+import math
 import time
 
 from drivers import DriverConfigError
@@ -46,6 +47,7 @@ from runtime.control.supervisor import WindowCount
 from runtime.frames import CommandInput, Transmitter
 
 RUNNING, VALVE_FAILSAFE, FAULT = 0, 1, 2
+_isfinite = math.isfinite
 SYNC_PERIOD_MODULO = 256  # SYNC_Counter is 8 bits
 
 
@@ -97,6 +99,7 @@ class EmulatorNode:
         self.sync_faults = 0       # SYNCs dropped for a counter jump (the valve held safe)
         self.sync_rejected = 0     # SYNCs failing E2E (corrupt, repeated, jumped)
         self.syncs_unanswered = 0  # burst SYNCs integrated without publishing
+        self.nonfinite_samples = 0  # samples of a non-finite plant state, not published
         self.fault_syncs_left = 0  # good SYNCs still needed before the valve follows commands again
         window = max(1, int(round(cfg.foreign_sender_window_s / (self.sample_period_ns * 1e-9))))
         self.foreign_window = WindowCount(window)
@@ -237,6 +240,13 @@ class EmulatorNode:
         self.sample_state = (a.y, a.v, a.p1, a.p2)
         y, v, p1, p2 = plant.sample()
         n = self.samples
+        if not (_isfinite(y) and _isfinite(v) and _isfinite(p1) and _isfinite(p2)):
+            # A plant integrated past any use has nothing to measure; the codec
+            # would send NaN as a plausible 0 and ±inf as a range end.  Its
+            # sensors fall silent instead, as a dead sensor's do: the
+            # controller's SENSOR_TIMEOUT latches and makes the valve safe.
+            self.nonfinite_samples += 1
+            publish = False
         if publish and (self.stop_sensors_after < 0 or n < self.stop_sensors_after):
             y += self.position_offset_m
             dp = self.pressure_offset_pa

@@ -93,6 +93,15 @@ def test_sensor_timeout(rig):
     reset_and_rearm(rig, clear)
 
 
+def test_nonfinite_plant_silences_its_sensors(rig):
+    """A plant integrated past any use (a NaN state, as a 1e-300 kg load gives) publishes no sensor
+    frames, so SENSOR_TIMEOUT latches; the codec would have sent NaN as a plausible 0 m, 0 Pa."""
+    run(rig, 300)
+    rig.plant.axis.v = math.nan
+    assert_safe_within(rig, rig.supervisor.timeout_cycles + 2, Fault.SENSOR_TIMEOUT)
+    assert rig.emulator.nonfinite_samples >= rig.supervisor.timeout_cycles
+
+
 def test_crc_error_streak(rig):
     run(rig, 300)
     rig.emulator.corrupt_every = 1
