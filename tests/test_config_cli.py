@@ -37,6 +37,9 @@ def rig_data():
     # λ Ts = 50: 1 - exp(-λ Ts) rounds to 1 and the estimator divided by 0 when built (ZeroDivisionError).
     (lambda d: d["controllers"]["arcnn"]["indirect"].update(filter_rad_s=5e4), "controllers.arcnn.indirect.filter_rad_s",
      "allowed (0, 3141.59) rad/s, below the Nyquist rate"),
+    # Shorter than a period: forgetting factor 1 - 1e-3/1e-300 < 0, a zero pivot (ZeroDivisionError) in the step.
+    (lambda d: d["controllers"]["arcnn"]["indirect"].update(memory_s=1e-300), "controllers.arcnn.indirect.memory_s",
+     "allowed (0.001, 1e+06) s, longer than one loop period"),
     # Within its own range but above the told supply: math domain error (√ of Ps - Pr < 0) building the estimator.
     (lambda d: d["model"].update(return_pressure_pa=1e7), "model.return_pressure_pa", "must be below supply_pressure_pa"),
     # Positive, but b² underflows: ZeroDivisionError building the network.

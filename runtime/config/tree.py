@@ -252,11 +252,18 @@ def check_whole(cfg: Config) -> None:
     # The estimator's regression filter a = 1 - exp(-λ Ts) is a discrete
     # pole: above the Nyquist rate it means nothing, and from λ Ts ≈ 37 on
     # 1 - a rounds to 0 and its backward difference a / ((1 - a) Ts) divides by it.
+    # Its least squares forget by μ = 1 - Ts/memory_s per sample: μ ≤ 0 (a memory of
+    # at most one period) loses R ≥ R0, and a pivot of zero divides (ZeroDivisionError).
     for key, section in _indirect_sections(cfg):
+        ind = section.indirect
         nyquist = math.pi / period
-        if not section.indirect.filter_rad_s < nyquist:
-            fail(f"{key}.indirect.filter_rad_s", f"{section.indirect.filter_rad_s!r} rad/s; allowed (0, {nyquist:.6g}) "
+        if not ind.filter_rad_s < nyquist:
+            fail(f"{key}.indirect.filter_rad_s", f"{ind.filter_rad_s!r} rad/s; allowed (0, {nyquist:.6g}) "
                  f"rad/s, below the Nyquist rate π/loop.period_s at loop.period_s = {period:g} s")
+        if not ind.memory_s > period:
+            fail(f"{key}.indirect.memory_s", f"{ind.memory_s!r} s; allowed ({period:g}, 1e+06) s, longer than "
+                 f"one loop period (loop.period_s = {period:g} s): the forgetting factor 1 - period/memory "
+                 "must be positive")
     # Resources: what `sim` would allocate.
     samples = cfg.sim.duration_s / period
     if samples > MAX_SIM_SAMPLES:
