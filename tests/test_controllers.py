@@ -392,6 +392,17 @@ def test_an_arithmetic_error_in_a_step_is_a_latched_fault_not_a_crash(rig_cfg):
         assert sent[10:] == [safe] * 20 and any(u != safe for u in sent[:10])
 
 
+def test_rig_estimator_takes_a_told_model_whose_g3_underflows(rig_cfg):
+    """βe = 5e-324 Pa (in range) makes g·βe, and so the balanced g3n, exactly 0: building the
+    estimator divided by it (ZeroDivisionError); now g3n is floored as g3_of floors g3."""
+    cfg = replace_path(rig_cfg, "model.bulk_modulus_pa", 5e-324)
+    for name in ("arcnn", "arc"):
+        c = make_controller(cfg, name)
+        assert c.estimator.g3n > 0.0
+        out = [c.step(k * 1e-3, 0.0, 0.0, 3.5e6, 3.5e6) for k in range(20)]
+        assert all(math.isfinite(u) for u in out), name
+
+
 @pytest.mark.parametrize("transport", ["direct", "bus"])
 def test_a_plant_integrated_past_any_use_ends_the_run_as_diverged(rig_cfg, transport):
     """A 1 g load with one RK4 substep goes non-finite within a few samples: the controllers' least

@@ -285,8 +285,11 @@ class IndirectEstimator:
         half = 0.5 * (model.supply_pressure_pa - model.return_pressure_pa)
         root = math.sqrt(half)
         # g3 at the balanced state: scales the pressure equation to volts.
-        self.g3n = (model.area1_m2 * root / model.chamber1_dead_volume_m3
-                    + model.area2_m2 * root / model.chamber2_dead_volume_m3) * self.g_be
+        g3n = (model.area1_m2 * root / model.chamber1_dead_volume_m3
+               + model.area2_m2 * root / model.chamber2_dead_volume_m3) * self.g_be
+        # Floored as g3_of floors g3 (runtime/control/valve.py): a told g·βe that
+        # underflows to 0 (βe = 5e-324 Pa is in range) must not divide by zero.
+        self.g3n = g3n if g3n > 1e-9 else 1e-9
         self._inv_g3n = 1.0 / self.g3n
         forget = 1.0 - period_s / ind.memory_s
         self.estimate_mass = ind.estimate_mass
