@@ -92,6 +92,10 @@ class SensorConfig:
         return self.pressure_full_scale_pa / ((1 << self.pressure_bits) - 1) if self.pressure_bits else 0.0
 
 
+#: Shortest own sample period in free mode (s): loop.period_s's lower bound.
+MIN_FREE_PERIOD_S = 1e-5
+
+
 @dataclass(frozen=True)
 class EmulatorConfig:
     mode: str = field(default="sync", metadata={"choices": ("sync", "free")})
@@ -122,3 +126,10 @@ class EmulatorConfig:
     corrupt_every: int = field(default=0, metadata={"range": (0, 1_000_000)})
     # CPUs for the `arcnn-hil plant` process (empty: the machine's choice).
     cpu_affinity: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        # A sample clock in whole nanoseconds: below loop.period_s's own lower
+        # bound the period rounds to 0 ns and every rate derived from it divides by 0.
+        if 0.0 < self.free_period_s < MIN_FREE_PERIOD_S:
+            fail("free_period_s", f"{self.free_period_s!r} s; allowed 0 (the loop's period) or "
+                 f"[{MIN_FREE_PERIOD_S:g}, 1.0] s, as loop.period_s")

@@ -40,6 +40,10 @@ def rig_data():
     # Shorter than a period: forgetting factor 1 - 1e-3/1e-300 < 0, a zero pivot (ZeroDivisionError) in the step.
     (lambda d: d["controllers"]["arcnn"]["indirect"].update(memory_s=1e-300), "controllers.arcnn.indirect.memory_s",
      "allowed (0.001, 1e+06) s, longer than one loop period"),
+    # 1000 periods of told latency, predicted over on every sample (30x the step's cost); the cycles key stops at 20.
+    (lambda d: d["model"].update(sensor_latency_s=1.0), "model.sensor_latency_s", "allowed [0, 0.02] s, at most 20 periods"),
+    # Rounds to a 0 ns sample clock: ZeroDivisionError building the emulator (a traceback from `run`).
+    (lambda d: d.update(emulator={"free_period_s": 1e-300}), "emulator.free_period_s", "allowed 0 (the loop's period) or [1e-05, 1.0] s"),
     # Within its own range but above the told supply: math domain error (√ of Ps - Pr < 0) building the estimator.
     (lambda d: d["model"].update(return_pressure_pa=1e7), "model.return_pressure_pa", "must be below supply_pressure_pa"),
     # Positive, but b² underflows: ZeroDivisionError building the network.

@@ -194,6 +194,14 @@ def valve_limits(cfg: Config) -> dict[str, float]:
     return out
 
 
+def _max_cycles(name: str) -> int:
+    return next(f for f in dataclasses.fields(NominalModel) if f.name == name).metadata["range"][1]
+
+
+#: The most whole periods of told latency and delay (the ranges of model.*_cycles).
+_MODEL_MAX_CYCLES = {"latency": _max_cycles("sensor_latency_cycles"), "delay": _max_cycles("command_delay_cycles")}
+
+
 def _indirect_sections(cfg: Config):
     """``(key path, ArcnnConfig)`` of every controller section that runs the indirect estimator."""
     for name in REGISTRY:
@@ -264,6 +272,15 @@ def check_whole(cfg: Config) -> None:
             fail(f"{key}.indirect.memory_s", f"{ind.memory_s!r} s; allowed ({period:g}, 1e+06) s, longer than "
                  f"one loop period (loop.period_s = {period:g} s): the forgetting factor 1 - period/memory "
                  "must be positive")
+    # Told latency and delay in seconds are whole periods in the controller, which
+    # predicts over them every sample: no more than the *_cycles keys allow.
+    model = cfg.model
+    for key, seconds, cycles, limit in (
+            ("sensor_latency_s", model.sensor_latency_s, model.latency_cycles(period), _MODEL_MAX_CYCLES["latency"]),
+            ("command_delay_s", model.command_delay_s, model.delay_cycles(period, 0), _MODEL_MAX_CYCLES["delay"])):
+        if seconds is not None and cycles > limit:
+            fail(f"model.{key}", f"{seconds!r} s is {cycles} loop periods; allowed [0, {limit * period:g}] s, at most "
+                 f"{limit} periods (as the *_cycles key) at loop.period_s = {period:g} s")
     # Resources: what `sim` would allocate.
     samples = cfg.sim.duration_s / period
     if samples > MAX_SIM_SAMPLES:
