@@ -34,6 +34,21 @@ def rig_data():
     (lambda d: d.update(layout={"can_ids": {"valve": 0x900}}), "layout.can_ids.valve", "11-bit"),
     (lambda d: d["controllers"]["arcnn"].update(theta_init=[900.0, 0.0, 0.0, 4e-12]), "controllers.arcnn.theta_init", "outside"),
     (lambda d: d["loop"].update(command_delay_cycles=0), "loop.command_delay_cycles", "use --direct" ),
+    # λ Ts = 50: 1 - exp(-λ Ts) rounds to 1 and the estimator divided by 0 when built (ZeroDivisionError).
+    (lambda d: d["controllers"]["arcnn"]["indirect"].update(filter_rad_s=5e4), "controllers.arcnn.indirect.filter_rad_s",
+     "allowed (0, 3141.59) rad/s, below the Nyquist rate"),
+    # Shorter than a period: forgetting factor 1 - 1e-3/1e-300 < 0, a zero pivot (ZeroDivisionError) in the step.
+    (lambda d: d["controllers"]["arcnn"]["indirect"].update(memory_s=1e-300), "controllers.arcnn.indirect.memory_s",
+     "allowed (0.001, 1e+06) s, longer than one loop period"),
+    # 1000 periods of told latency, predicted over on every sample (30x the step's cost); the cycles key stops at 20.
+    (lambda d: d["model"].update(sensor_latency_s=1.0), "model.sensor_latency_s", "allowed [0, 0.02] s, at most 20 periods"),
+    # Rounds to a 0 ns sample clock: ZeroDivisionError building the emulator (a traceback from `run`).
+    (lambda d: d.update(emulator={"free_period_s": 1e-300}), "emulator.free_period_s", "allowed 0 (the loop's period) or [1e-05, 1.0] s"),
+    # Within its own range but above the told supply: math domain error (√ of Ps - Pr < 0) building the estimator.
+    (lambda d: d["model"].update(return_pressure_pa=1e7), "model.return_pressure_pa", "must be below supply_pressure_pa"),
+    # Positive, but b² underflows: ZeroDivisionError building the network.
+    (lambda d: d["controllers"]["arcnn"]["network"].update(width=1e-200), "controllers.arcnn.network.width",
+     "allowed [1e-06, 1000000.0]"),
 ])
 def test_bad_values_name_their_key_path_and_range(tmp_path, mutate, key_path, words):
     d = rig_data()

@@ -194,6 +194,24 @@ def valve_limits(cfg: Config) -> dict[str, float]:
     return out
 
 
+def _max_cycles(name: str) -> int:
+    return next(f for f in dataclasses.fields(NominalModel) if f.name == name).metadata["range"][1]
+
+
+#: The most whole periods of told latency and delay (the ranges of model.*_cycles).
+_MODEL_MAX_CYCLES = {"latency": _max_cycles("sensor_latency_cycles"), "delay": _max_cycles("command_delay_cycles")}
+
+
+def _indirect_sections(cfg: Config):
+    """``(key path, ArcnnConfig)`` of every controller section that runs the indirect estimator."""
+    for name in REGISTRY:
+        if name == "arc" and cfg.controllers.arc_from_arcnn:
+            continue  # ARC = ARCNN minus its network: ARCNN's estimator
+        section = getattr(cfg.controllers, name)
+        if getattr(section, "adaptation", None) == "indirect":
+            yield f"controllers.{name}", section
+
+
 def _safe_bound(limit_v: float) -> tuple[float, str]:
     if limit_v > 0.0:
         return SAFE_COMMAND_FRACTION * limit_v, f"{SAFE_COMMAND_FRACTION:.0%} of the valve limit {limit_v:g} V"
@@ -239,6 +257,30 @@ def check_whole(cfg: Config) -> None:
     if v_max >= sup.velocity_limit_m_s:
         fail("trajectory", f"reaches up to {v_max:.4g} m/s; allowed: below supervisor.velocity_limit_m_s "
              f"= {sup.velocity_limit_m_s!r} m/s")
+    # The estimator's regression filter a = 1 - exp(-λ Ts) is a discrete
+    # pole: above the Nyquist rate it means nothing, and from λ Ts ≈ 37 on
+    # 1 - a rounds to 0 and its backward difference a / ((1 - a) Ts) divides by it.
+    # Its least squares forget by μ = 1 - Ts/memory_s per sample: μ ≤ 0 (a memory of
+    # at most one period) loses R ≥ R0, and a pivot of zero divides (ZeroDivisionError).
+    for key, section in _indirect_sections(cfg):
+        ind = section.indirect
+        nyquist = math.pi / period
+        if not ind.filter_rad_s < nyquist:
+            fail(f"{key}.indirect.filter_rad_s", f"{ind.filter_rad_s!r} rad/s; allowed (0, {nyquist:.6g}) "
+                 f"rad/s, below the Nyquist rate π/loop.period_s at loop.period_s = {period:g} s")
+        if not ind.memory_s > period:
+            fail(f"{key}.indirect.memory_s", f"{ind.memory_s!r} s; allowed ({period:g}, 1e+06) s, longer than "
+                 f"one loop period (loop.period_s = {period:g} s): the forgetting factor 1 - period/memory "
+                 "must be positive")
+    # Told latency and delay in seconds are whole periods in the controller, which
+    # predicts over them every sample: no more than the *_cycles keys allow.
+    model = cfg.model
+    for key, seconds, cycles, limit in (
+            ("sensor_latency_s", model.sensor_latency_s, model.latency_cycles(period), _MODEL_MAX_CYCLES["latency"]),
+            ("command_delay_s", model.command_delay_s, model.delay_cycles(period, 0), _MODEL_MAX_CYCLES["delay"])):
+        if seconds is not None and cycles > limit:
+            fail(f"model.{key}", f"{seconds!r} s is {cycles} loop periods; allowed [0, {limit * period:g}] s, at most "
+                 f"{limit} periods (as the *_cycles key) at loop.period_s = {period:g} s")
     # Resources: what `sim` would allocate.
     samples = cfg.sim.duration_s / period
     if samples > MAX_SIM_SAMPLES:
