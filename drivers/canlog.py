@@ -473,6 +473,10 @@ def read_frames(path: str | os.PathLike) -> CanLog:
     path = Path(path)
     fmt = path.suffix.lower()
     raw = path.read_bytes()
+    if not raw:
+        # What a writer killed before its first flush leaves (python-can's BLF reader would raise
+        # on the missing header): no frame, nothing torn.
+        return CanLog([], False, None)
     torn = False
     kwargs: dict[str, Any] = {}
     if fmt == ".blf":

@@ -110,7 +110,7 @@ def _count_quotes(s: str) -> int:
     return n
 
 
-def _statements(text: str):
+def _statements(text: str, where: str = ""):
     """Yield ``(line_number, statement)``; joins lines while a quote is open, skips ``NS_``."""
     lines = text.splitlines()
     i, n = 0, len(lines)
@@ -131,7 +131,7 @@ def _statements(text: str):
             stmt += "\n" + lines[i]
             i += 1
         if _count_quotes(stmt) % 2:
-            raise LayoutError(f"line {lineno}: unterminated string")
+            raise LayoutError(f"{where}line {lineno}: unterminated string")
         yield lineno, stmt
 
 
@@ -153,7 +153,7 @@ def parse_dbc(text: str, path: str | None = None) -> Database:
     msg_comments: dict[int, str] = {}
     sig_comments: dict[tuple[int, str], str] = {}
 
-    for lineno, stmt in _statements(text):
+    for lineno, stmt in _statements(text, where):
         keyword = stmt.split(None, 1)[0].rstrip(":")
         try:
             if keyword == "BO_":

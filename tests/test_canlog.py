@@ -267,3 +267,12 @@ def test_sigkill_keeps_everything_older_than_one_second(tmp_path):
         # python-can's own reader reads the killed file as well (no torn tail here in practice)
         if not log.torn:
             assert len(log_reader(path)) == len(seq)
+
+
+def test_an_empty_file_is_an_empty_log_not_a_torn_one(tmp_path):
+    """What a writer killed before its first flush leaves: 0 bytes (BLF's reader raised on it)."""
+    for ext in FORMATS:
+        path = tmp_path / f"killed{ext}"
+        path.write_bytes(b"")
+        log = read_frames(path)
+        assert log.frames == [] and not log.torn and log.error is None, (ext, log)

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -181,3 +183,96 @@ def test_each_re_arming_segment_replays_on_its_own(tmp_path):
         last_state = int(rows["state"][-1])
         res = replay(s)
         assert res["segments"] == [s.name] and res["match"], res
+
+
+# --------------------------------------------------------------------------------------
+# Damaged records: one line naming the file, exit 2; a cut CAN log replays its prefix and says so
+
+
+def _copy(sim_records, tmp_path, name="arcnn_case3") -> Path:
+    dst = tmp_path / name
+    shutil.copytree(sim_records[0] / name, dst)
+    return dst
+
+
+def _one_line_error(capsys, *names) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for n in names:
+        assert n in err, err
+    return err
+
+
+@pytest.mark.parametrize("damage", ["dbc-cut", "frames-not-utf8", "dbc-missing", "frames-fifo"])
+def test_a_damaged_layout_copy_is_one_line_and_exit_2(sim_records, tmp_path, capsys, damage):
+    """The record's frame layout is its own copies: a damaged one is refused (it was a LayoutError
+    traceback, a FIFO hung the replay, a missing copy silently fell back to the project's DBC)."""
+    rec = _copy(sim_records, tmp_path)
+    dbc, frames = rec / "arcnn-hil.dbc", rec / "frames.yaml"
+    if damage == "dbc-cut":
+        dbc.write_bytes(dbc.read_bytes()[: dbc.stat().st_size // 2])
+        name = "arcnn-hil.dbc"
+    elif damage == "frames-not-utf8":
+        raw = bytearray(frames.read_bytes())
+        raw[len(raw) // 2] = 0xE3
+        frames.write_bytes(bytes(raw))
+        name = "frames.yaml"
+    elif damage == "dbc-missing":
+        dbc.unlink()
+        name = "arcnn-hil.dbc"
+    else:
+        frames.unlink()
+        os.mkfifo(frames)
+        name = "frames.yaml"
+    assert main(["replay", str(rec)]) == EXIT_CONFIG
+    _one_line_error(capsys, name)
+
+
+def test_a_damaged_summary_is_refused_or_said(sim_records, tmp_path, capsys):
+    rec = _copy(sim_records, tmp_path)
+    summary = rec / "summary.json"
+    good = json.loads(summary.read_text())
+    summary.write_text(summary.read_text()[:200])
+    assert main(["replay", str(rec)]) == EXIT_CONFIG
+    _one_line_error(capsys, "summary.json", "not valid JSON")
+    summary.write_text(json.dumps(dict(good, controller="nosuch")))
+    assert main(["replay", str(rec)]) == EXIT_CONFIG
+    _one_line_error(capsys, "summary.json", "nosuch")
+    # A value of the wrong type is ignored and said (it was int('x'): a traceback).
+    summary.write_text(json.dumps(dict(good, recording={"frames_dropped": "x"})))
+    assert main(["replay", str(rec)]) == EXIT_OK
+    assert "recording.frames_dropped is str" in capsys.readouterr().out
+
+
+def test_a_cut_can_log_replays_its_prefix_and_says_so(sim_records, tmp_path, capsys):
+    rec = _copy(sim_records, tmp_path)
+    blf = rec / "can.blf"
+    blf.write_bytes(blf.read_bytes()[: blf.stat().st_size // 2])
+    assert main(["replay", str(rec)]) == EXIT_OK
+    out = capsys.readouterr().out
+    m = re.search(r"replayed the first (\d+) of the 1000 recorded cycles", out)
+    assert m and 0 < int(m.group(1)) < 1000, out
+    assert re.search(r"can\.blf: \d+ of the \d+ frames the run wrote are there", out), out
+
+
+def test_a_signal_log_without_a_complete_row_names_the_file(sim_records, tmp_path, capsys):
+    rec = _copy(sim_records, tmp_path)
+    sig = rec / "signals.npy.xz"
+    raw = sig.read_bytes()
+    sig.write_bytes(raw[:-1])  # the last stream loses its footer: every stream of this record is short
+    log = read_records(sig)
+    assert log.torn_bytes > 0
+    if len(log.records) == 0:
+        assert main(["replay", str(rec)]) == EXIT_CONFIG
+        _one_line_error(capsys, "signals.npy.xz", "torn or corrupt")
+    else:  # several streams: the prefix replays, and the torn rest is said
+        assert main(["replay", str(rec)]) == EXIT_OK
+        assert "signals.npy.xz" in capsys.readouterr().out
+    sig.write_bytes(b"")
+    assert main(["replay", str(rec)]) == EXIT_CONFIG
+    _one_line_error(capsys, "signals.npy.xz")
+
+
+def test_replay_of_a_sim_out_folder_names_a_record_in_it(sim_records, capsys):
+    assert main(["replay", str(sim_records[0])]) == EXIT_CONFIG
+    _one_line_error(capsys, "a directory of 2 run records")

@@ -101,3 +101,54 @@ def test_matplotlib_is_loaded_only_to_draw(sim_dir):
 def test_report_on_nothing_says_so(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "no run record" in capsys.readouterr().err
+
+
+def test_a_damaged_record_is_drawn_as_far_as_it_reads_and_said(sim_dir, tmp_path, capsys):
+    """A cut signal log, a broken summary and an unreadable record in one folder: report still
+    writes the others, names each damaged file on stderr and on the page (it said nothing: figures
+    of a cut log beside the whole run's metrics, a sim record taken for a real-time one)."""
+    import shutil
+
+    d = tmp_path / "sim"
+    shutil.copytree(sim_dir, d)
+    sig = d / "arcnn_case4" / "signals.npy.xz"
+    sig.write_bytes(sig.read_bytes()[:-1])
+    (d / "arc_case4" / "summary.json").write_text('{"controller": "arc", ')
+    (d / "pid_case4" / "signals.npy.xz").write_bytes(b"")
+    assert main(["report", str(d), "--out", str(tmp_path / "fig")]) == 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    warnings = [line for line in err.splitlines() if "warning:" in line]
+    assert any("arcnn_case4/signals.npy.xz" in w and "torn or corrupt" in w for w in warnings), err
+    assert any("arc_case4/summary.json: not valid JSON" in w for w in warnings), err
+    assert any("pid_case4/signals.npy.xz" in w and "record left out" in w for w in warnings), err
+    page = (tmp_path / "fig" / "report.html").read_text()
+    assert "Damaged record(s)" in page and "arc_case4/summary.json: not valid JSON" in page
+    assert Record(d / "arc_case4").role == "sim"  # from its rows (no loop timing), not "real-time"
+
+
+def test_a_hand_edited_summary_gives_warnings_not_tracebacks(sim_dir, tmp_path, capsys):
+    import shutil
+
+    rec = tmp_path / "arcnn_case4"
+    shutil.copytree(sim_dir / "arcnn_case4", rec)
+    s = json.loads((rec / "summary.json").read_text())
+    s.update(case=99, max_abs_command_v="big", schema="arcnn-hil.summary/9", record=dict(s["record"], role=5))
+    del s["record"]["closed_unix"]
+    (rec / "summary.json").write_text(json.dumps(s))
+    assert main(["report", str(rec), "--out", str(tmp_path / "fig")]) == 0  # case 99 was a KeyError
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    for said in ("record.role is int 5", "schema 'arcnn-hil.summary/9'", "was not closed", "wrong type"):
+        assert said in err, (said, err)
+
+
+def test_sim_out_into_a_record_is_refused(sim_dir, capsys):
+    """`sim --out` writes DIR/summary.json: into a record it replaced the record's own summary."""
+    rec = sim_dir / "arcnn_case4"
+    before = (rec / "summary.json").read_bytes()
+    for out in (rec, rec / "sub"):
+        assert main(["sim", "--controller", "pid", "--case", "1", "--duration-s", "0.1", "--out", str(out),
+                     "--quiet"]) == 2
+        assert "is a run record" in capsys.readouterr().err
+    assert (rec / "summary.json").read_bytes() == before and not (rec / "sub").exists()

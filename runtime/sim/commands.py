@@ -35,6 +35,13 @@ def check_out_dir(out: Path) -> None:
     import os
     import tempfile
 
+    from runtime.sim.record import is_record
+
+    if is_record(out) or (out.parent != out and is_record(out.parent)):
+        # DIR/summary.json (the listing) would replace the record's own summary, and the
+        # report's figures its figures: a record is not a results folder.
+        raise ConfigError("--out", f"{str(out)[:200]!r} is a run record (or inside one); allowed: a "
+                          "directory that is not a record (sim writes DIR/summary.json and the report)")
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".arcnn-hil-probe-", dir=out)
@@ -103,12 +110,17 @@ def cmd_report(args) -> int:
     path = Path(args.dir)
     try:
         rep = write_report(path, args.out, figures=not args.no_figures)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"arcnn-hil report: {exc}", file=sys.stderr)
+    except (OSError, ValueError) as exc:  # runtime.sim.record.RecordError is a ValueError
+        msg = f"{exc.filename}: {exc.strerror}" if isinstance(exc, OSError) and exc.filename else exc
+        print(f"arcnn-hil report: {msg}", file=sys.stderr)
         return EXIT_CONFIG
+    for problem in rep["problems"]:
+        print(f"arcnn-hil report: warning: {problem}", file=sys.stderr)
     recs = rep["records"]
     order = {name: i for i, name in enumerate(CONTROLLERS)}
-    sims = sorted((r for r in recs if not r.real_time),
+    # A sim record whose summary lost its metrics (damaged, hand-edited) is listed from its rows.
+    sims = sorted((r for r in recs if not r.real_time and isinstance(r.summary.get("case"), int)
+                   and r.controller and "steady_max_error_m" in r.summary),
                   key=lambda r: (r.case or 0, order.get(r.controller, len(order)), r.path.name))
     if args.json:
         if sims and len(sims) == len(recs):
@@ -125,9 +137,15 @@ def cmd_report(args) -> int:
         sys.stdout.write("\n")
     else:
         if sims:
-            print(format_table([r.summary for r in sims]))
+            try:
+                print(format_table([r.summary for r in sims]))
+            except (TypeError, ValueError) as exc:  # a hand-edited summary.json: a value of the wrong type
+                print(f"arcnn-hil report: warning: a summary.json of {path} holds a value of the wrong type "
+                      f"({exc}): its run is listed from its rows", file=sys.stderr)
+                sims = []
+        listed = {r.path.name for r in sims}
         for m in rep["metrics"]:
-            if m["kind"] != "sim":
+            if m["record"] not in listed:
                 print(f"{m['record']}: {m['kind']}, {m['rows']} cycles, max |e| {m.get('max_error_m')}, "
                       f"jitter p99 {m.get('jitter_p99_us')} µs, not recorded {m.get('record_dropped')}")
     if rep["files"]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -90,6 +91,19 @@ def is_record(path: str | Path) -> bool:
                                                             or (p / "config.yaml").is_file())
 
 
+def why_not_record(path: str | Path) -> str:
+    """What keeps ``path`` from being a record, one phrase naming the file (for the error line)."""
+    p = Path(path)
+    if not p.exists():
+        return f"{p}: no such file or directory"
+    if not p.is_dir():
+        return f"{p}: not a directory (a run record is a folder: give the folder)"
+    sig = p / SIGNALS_NAME
+    if (p / "summary.json").exists() or (p / "config.yaml").exists():
+        return f"{sig}: " + ("missing" if not sig.exists() else "not a regular file") + " (the signal log)"
+    return f"{p}: no run record here (a record holds {SIGNALS_NAME} and summary.json)"
+
+
 def find_records(path: str | Path) -> list[Path]:
     """``path`` itself when it is a record, else the records directly inside it (sorted)."""
     p = Path(path)
@@ -100,6 +114,10 @@ def find_records(path: str | Path) -> list[Path]:
     return sorted(c for c in p.iterdir() if is_record(c))
 
 
+class RecordError(ValueError):
+    """The record cannot be read (the message names the file and what is wrong with it)."""
+
+
 class Record:
     """One record read back: signals, summary, configuration, CAN log."""
 
@@ -107,15 +125,109 @@ class Record:
         from runtime.record.reader import read_records
 
         self.path = Path(path)
+        #: What is wrong with the record, one line each naming the file (shown by report and replay).
+        self.problems: list[str] = []
+        self.summary = self._read_summary()
+        signals = self.path / SIGNALS_NAME
+        if not signals.is_file():  # a FIFO would block the reader, a directory raise
+            raise RecordError(f"{signals}: " + ("missing" if not signals.exists() else "not a regular file"))
         try:
-            self.summary = json.loads((self.path / "summary.json").read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            self.summary = {}
-        log = read_records(self.path / SIGNALS_NAME)
+            log = read_records(signals)
+        except (OSError, ValueError) as exc:
+            raise RecordError(str(exc) if str(signals) in str(exc) else f"{signals}: {exc}") from exc
         self.data = log.records
         self.header_rows = log.header_rows
         self.torn_bytes = log.torn_bytes
         self.columns = tuple(self.data.dtype.names or ())
+        if log.torn_bytes:
+            self.problems.append(f"{signals}: {log.torn_bytes} byte(s) after row {len(self.data)} are torn or "
+                                 "corrupt (killed writer, cut copy, damage): read the first "
+                                 f"{len(self.data)} row(s) only")
+        elif len(self.data) < log.header_rows:
+            self.problems.append(f"{signals}: its header counts {log.header_rows} rows but only {len(self.data)} "
+                                 "are there")
+        rows = self.summary.get("record_files", {}).get("signals", {}).get("rows_written")
+        if isinstance(rows, int) and rows > len(self.data):
+            self.problems.append(f"{signals}: {len(self.data)} of the {rows} rows the run wrote are readable; "
+                                 "the summary's figures are of the whole run")
+        self._cache: dict[str, np.ndarray] = {}
+        self._config = None
+        self._config_error = None
+        self._check_types()
+        if self.summary and "closed_unix" not in self.meta:
+            self.problems.append(f"{self.path / 'summary.json'}: the record was not closed (the process was killed, "
+                                 "or is still running): no end-of-run figures; the rows and frames are read as far "
+                                 "as they were flushed")
+
+    def _read_summary(self) -> dict:
+        """``summary.json`` as a dict; a missing or damaged one is a problem, read as empty."""
+        p = self.path / "summary.json"
+        if not p.exists():
+            self.problems.append(f"{p}: missing (killed before it was written, or removed)")
+            return {}
+        if not p.is_file():
+            self.problems.append(f"{p}: not a regular file")
+            return {}
+        try:
+            data = json.loads(p.read_bytes().decode("utf-8"))
+        except (OSError, UnicodeDecodeError) as exc:
+            self.problems.append(f"{p}: unreadable: {exc}")
+            return {}
+        except ValueError as exc:
+            self.problems.append(f"{p}: not valid JSON: {exc}")
+            return {}
+        if not isinstance(data, dict):
+            self.problems.append(f"{p}: a JSON {type(data).__name__}, expected an object")
+            return {}
+        return data
+
+    # Keys read from the summary and the types they must have (a hand-edited summary.json).
+    _SUMMARY_TYPES = {"record": dict, "record_files": dict, "recording": dict, "loop": dict, "controller": str,
+                      "transport": str}
+    _META_TYPES = {"role": str, "transport": str, "controller": str, "reason": str, "previous": str,
+                   "can_log": str, "can_epoch_offset_ns": int}
+
+    def _check_types(self) -> None:
+        p = self.path / "summary.json"
+        s = self.summary
+
+        def bad(where, key, value, want):
+            self.problems.append(f"{p}: {where}{key} is {type(value).__name__} {value!r:.40}, expected "
+                                 f"{want}: ignored")
+
+        for key, want in self._SUMMARY_TYPES.items():
+            if key in s and s[key] is not None and not isinstance(s[key], want):
+                bad("", key, s[key], want.__name__)
+                s.pop(key)
+        meta = s.get("record", {})
+        for key, want in self._META_TYPES.items():
+            v = meta.get(key)
+            if v is not None and (not isinstance(v, want) or isinstance(v, bool)):
+                bad("record.", key, v, want.__name__)
+                meta.pop(key)
+        for where in (s, meta):
+            case = where.get("case")
+            if case is not None and (isinstance(case, bool) or not isinstance(case, int)):
+                bad("record." if where is meta else "", "case", case, "int")
+                where.pop("case")
+        for sub, val in list(s.get("record_files", {}).items()):
+            if not isinstance(val, dict):
+                bad("record_files.", sub, val, "dict")
+                s["record_files"].pop(sub)
+        for where, d in (("recording.", s.get("recording", {})),
+                         ("record_files.signals.", s.get("record_files", {}).get("signals", {})),
+                         ("record_files.can.", s.get("record_files", {}).get("can", {}))):
+            for sub, val in list(d.items()):
+                if (sub.endswith("_dropped") or sub.startswith(("rows_", "frames_"))) and val is not None \
+                        and (isinstance(val, bool) or not isinstance(val, int)):
+                    bad(where, sub, val, "int")
+                    d.pop(sub)
+        # Summaries name their layout "<what>/<version>"; this program reads version 1.
+        for where, d in (("", s), ("loop.", s.get("loop", {}))):
+            m = re.fullmatch(r"arcnn-hil\.[\w.-]+/(\d+)", str(d.get("schema", "arcnn-hil.x/1")))
+            if m is None or int(m.group(1)) > 1:
+                self.problems.append(f"{p}: {where}schema {d.get('schema')!r} is not one this program reads "
+                                     "(version 1): its figures are read as version 1's and may be wrong")
         self._cache: dict[str, np.ndarray] = {}
         self._config = None
         self._config_error = None
@@ -131,7 +243,9 @@ class Record:
         role = self.meta.get("role")
         if role:
             return role
-        return "sim" if "steady_max_error_m" in self.summary else "real-time"
+        # No role in the summary (a damaged or hand-made one): real-time rows carry the loop's
+        # timing (a plant record its catch-up), lockstep and direct rows do not.
+        return "real-time" if ("late_us" in self.columns or "catch_up_periods" in self.columns) else "sim"
 
     @property
     def real_time(self) -> bool:
@@ -249,13 +363,30 @@ class Record:
         return off
 
     def frames(self):
-        """The CAN log (drivers.canlog.CanLog: frames, torn, error), or None without one."""
+        """The CAN log (drivers.canlog.CanLog: frames, torn, error), or None without one.
+
+        A log that ends early (torn, damaged) or holds fewer frames than the
+        run wrote is added to :attr:`problems`.
+        """
         path = self.can_log_path
         if path is None:
+            name = self.meta.get("can_log")
+            if name and (self.path / name).exists():  # a FIFO would block the reader
+                raise RecordError(f"{self.path / name}: not a regular file")
             return None
         from drivers.canlog import read_frames
 
-        return read_frames(path)
+        try:
+            log = read_frames(path)
+        except (OSError, ValueError) as exc:
+            raise RecordError(f"{path}: {exc}") from exc
+        written = self.summary.get("record_files", {}).get("can", {}).get("frames_written")
+        if log.torn:
+            self.problems.append(f"{path}: unreadable after frame {len(log.frames)} ({log.error or 'torn tail'}): "
+                                 "the frames after it are lost" + (f" ({written} written)" if written else ""))
+        elif isinstance(written, int) and written > len(log.frames):
+            self.problems.append(f"{path}: {len(log.frames)} of the {written} frames the run wrote are there")
+        return log
 
     def previous(self) -> Path | None:
         name = self.meta.get("previous")

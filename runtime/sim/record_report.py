@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.sim.record import Record, find_records
+from runtime.sim.record import Record, RecordError, find_records, why_not_record
 
 COLOURS = {"arcnn": "tab:red", "arc": "tab:blue", "pid": "tab:green"}
 # Drawing order: the saturating PID first and thinnest, ARCNN last, on top.
@@ -52,7 +52,9 @@ def true_values(rec: Record) -> dict[str, float]:
     if rec.case is not None:
         from plant_emulator.model import DISTURBANCE_CASES
 
-        fn = DISTURBANCE_CASES[rec.case]
+        fn = DISTURBANCE_CASES.get(rec.case)
+        if fn is None:  # a hand-edited case: no true valve gain to draw
+            return out
         out["valve_gain_hat"] = p.flow_gain / m.flow_gain * (fn(1.0, 0.0, 0.0) - fn(0.0, 0.0, 0.0))
     return out
 
@@ -105,6 +107,8 @@ def record_metrics(rec: Record) -> dict:
     s = rec.summary
     out = {"record": rec.path.name, "controller": rec.controller or "—", "case": rec.case, "kind": rec.role,
            "rows": len(rec)}
+    if rec.problems:
+        out["problems"] = list(rec.problems)
     if not rec.real_time:
         for k in ("steady_max_error_m", "rms_error_m", "max_abs_command_v", "diverged", "ratio_to_paper"):
             out[k] = s.get(k)
@@ -128,7 +132,8 @@ def record_metrics(rec: Record) -> dict:
     u = np.abs(rec.column("command_v"))
     out["max_abs_command_v"] = float(np.nanmax(u)) if np.isfinite(u).any() else None
     loop = s.get("loop", {})
-    out["jitter_p99_us"] = loop.get("period_jitter_us", {}).get("p99")
+    jitter = loop.get("period_jitter_us")
+    out["jitter_p99_us"] = jitter.get("p99") if isinstance(jitter, dict) else None
     out["missed"] = loop.get("missed_total")
     out["frames_lost"] = s.get("frames_lost")
     rd = s.get("recording", {})
@@ -153,6 +158,12 @@ def _plt():
 def _style(rec: Record) -> dict:
     name = rec.controller or ""
     return {"color": COLOURS.get(name, "k"), "lw": WIDTHS.get(name, 0.9), "label": (name or rec.role).upper()}
+
+
+def _legend(ax, **kw) -> None:
+    """A legend when something is labelled (a record of a run stopped at once may draw nothing)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
 
 
 def _save(plt, fig, path: Path) -> Path:
@@ -217,7 +228,7 @@ def _reference_figure(plt, recs, out, tag, title_case):
     ax.set_ylabel("position (m)")
     ax.set_title(f"Reference and position{title_case}")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    _legend(ax, fontsize=8, loc="upper right")
     return _save(plt, fig, out / f"reference{tag}.png")
 
 
@@ -233,7 +244,7 @@ def _error_figure(plt, recs, out, tag, title_case):
     ax.set_ylabel("|e| (m), max per bin")
     ax.set_title(f"Tracking error envelope{title_case}" + (" (true position)" if recs[0].has("true_error_m") else ""))
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="upper right")
+    _legend(ax, fontsize=8, loc="upper right")
     return _save(plt, fig, out / f"tracking_error{tag}.png")
 
 
@@ -259,7 +270,7 @@ def _pressure_figure(plt, recs, out, tag, title_case):
         ax.plot(t, r.column(pre + "p2_pa") * 1e-6, color="tab:orange", lw=0.8, label="P2")
         ax.set_ylabel(f"{_style(r)['label']}\nMPa", fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8, loc="upper right", ncol=2)
+    _legend(axes[0, 0], fontsize=8, loc="upper right", ncol=2)
     axes[-1, 0].set_xlabel("t (s)")
     axes[0, 0].set_title(f"Chamber pressures{title_case}")
     return _save(plt, fig, out / f"pressures{tag}.png")
@@ -281,7 +292,7 @@ def _estimate_figures(plt, recs, out, tag, title_case):
                 ax.axhline(truth[n], color="k", ls="--", lw=0.9, label="true")
             ax.set_ylabel(lab, fontsize=8)
             ax.grid(alpha=0.3)
-        axes[0, 0].legend(fontsize=8, loc="lower right", ncol=3)
+        _legend(axes[0, 0], fontsize=8, loc="lower right", ncol=3)
         axes[-1, 0].set_xlabel("t (s)")
         axes[0, 0].set_title(f"Parameter estimates{title_case}" + ("" if truth else " (no true values: not emulated)"))
         written.append(_save(plt, fig, out / f"estimates{tag}.png"))
@@ -303,7 +314,7 @@ def _estimate_figures(plt, recs, out, tag, title_case):
         ax.set_ylabel(f"disturbance ({unit})")
         ax.set_title(f"Disturbance and its estimate{title_case}")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper right")
+        _legend(ax, fontsize=8, loc="upper right")
         written.append(_save(plt, fig, out / f"disturbance{tag}.png"))
     return written
 
@@ -328,7 +339,7 @@ def loop_timing_figure(recs: list[Record], out: Path) -> Path | None:
         ax.set_yscale("log")
         ax.set_xlabel(lab)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
     axes[0].set_ylabel("cycles")
     fig.suptitle("Loop timing per cycle (last bin: at or above the 99.9th percentile × 1.2)", fontsize=9)
     return _save(plt, fig, out / "loop_timing.png")
@@ -358,7 +369,8 @@ TABLE_KEYS = (("record", "record"), ("kind", "kind"), ("controller", "controller
               ("fault", "fault"))
 
 
-def write_page(metrics: list[dict], figures: list[Path], out: Path, title: str) -> Path:
+def write_page(metrics: list[dict], figures: list[Path], out: Path, title: str,
+               problems: list[str] = ()) -> Path:
     keys = [(k, lab) for k, lab in TABLE_KEYS if any(m.get(k) is not None for m in metrics)]
     rows = "\n".join("<tr>" + "".join(f"<td>{_cell(m.get(k))}</td>" for k, _ in keys) + "</tr>" for m in metrics)
     head = "".join(f"<th>{html.escape(lab)}</th>" for _, lab in keys)
@@ -367,6 +379,9 @@ def write_page(metrics: list[dict], figures: list[Path], out: Path, title: str) 
         data = base64.b64encode(f.read_bytes()).decode("ascii")
         imgs.append(f'<figure><img alt="{html.escape(f.stem)}" src="data:image/png;base64,{data}">'
                     f"<figcaption>{html.escape(f.name)}</figcaption></figure>")
+    # A damaged record is drawn as far as it reads: the page says so above the table.
+    warn = ("" if not problems else '<div class="problems"><b>Damaged record(s):</b><ul>'
+            + "".join(f"<li>{html.escape(q)}</li>" for q in problems) + "</ul></div>\n")
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>
@@ -376,9 +391,10 @@ th, td {{ border: 1px solid #bbb; padding: 0.25em 0.6em; text-align: right; }}
 th {{ background: #eee; }} td:first-child, th:first-child {{ text-align: left; }}
 figure {{ margin: 0 0 1.2em 0; }} img {{ max-width: 100%; }}
 figcaption {{ font-size: 0.75em; color: #666; }}
+.problems {{ border: 2px solid #c00; background: #fee; padding: 0.4em 0.8em; margin-bottom: 1.2em; }}
 </style></head><body>
 <h1>{html.escape(title)}</h1>
-<table><thead><tr>{head}</tr></thead><tbody>
+{warn}<table><thead><tr>{head}</tr></thead><tbody>
 {rows}
 </tbody></table>
 {"".join(imgs)}
@@ -393,8 +409,18 @@ def write_report(path: str | Path, out: str | Path | None = None, figures: bool 
     """Figures and the page for the record(s) at ``path``; returns ``{"metrics", "files"}``."""
     paths = find_records(path)
     if not paths:
-        raise FileNotFoundError(f"{path}: no run record here (a record holds signals.npy.xz and summary.json)")
-    recs = sorted((Record(p) for p in paths), key=_key)
+        raise FileNotFoundError(why_not_record(path))
+    recs, problems = [], []
+    for p in paths:
+        try:
+            recs.append(Record(p))
+        except RecordError as exc:
+            if len(paths) == 1:
+                raise
+            problems.append(f"{exc}: record left out")  # one unreadable record of a `sim --out` folder
+    if not recs:
+        raise RecordError("; ".join(problems))
+    recs.sort(key=_key)
     out = Path(out) if out is not None else Path(path)
     out.mkdir(parents=True, exist_ok=True)
     # The table in the registry's order (arcnn, arc, pid) per case; figures draw PID first.
@@ -404,6 +430,12 @@ def write_report(path: str | Path, out: str | Path | None = None, figures: bool 
     table = sorted(recs, key=lambda r: (r.case if r.case is not None else 0, rank.get(r.controller or "", 99),
                                         r.path.name))
     metrics = [record_metrics(r) for r in table]
+    for r in table:  # the CAN log is read only to check it: figures do not use it
+        try:
+            r.frames()
+        except RecordError as exc:
+            r.problems.append(str(exc))
+    problems += [q for r in table for q in r.problems]
     files: list[Path] = []
     if figures:
         for case in sorted({r.case for r in recs}, key=lambda c: (c is None, c)):
@@ -414,5 +446,5 @@ def write_report(path: str | Path, out: str | Path | None = None, figures: bool 
         if lt is not None:
             files.append(lt)
         title = f"arcnn-hil report: {Path(path).resolve().name}"
-        files.append(write_page(metrics, [f for f in files if f.suffix == ".png"], out, title))
-    return {"metrics": metrics, "files": files, "records": recs}
+        files.append(write_page(metrics, [f for f in files if f.suffix == ".png"], out, title, problems))
+    return {"metrics": metrics, "files": files, "records": recs, "problems": problems}

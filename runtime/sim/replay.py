@@ -55,7 +55,7 @@ from runtime.control.supervisor import Fault, State, Supervisor
 from runtime.frames import layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode
-from runtime.sim.record import Record, is_record
+from runtime.sim.record import Record, RecordError, find_records, is_record, why_not_record
 
 RT_ATOL_V = 1e-9
 RT_RTOL = 1e-9
@@ -193,16 +193,54 @@ class RecordedSupervisor(Supervisor):
 
 def segment_chain(path: Path) -> list[Record]:
     """The record at ``path``, preceded by the segments back to its last arming when it was cut on time."""
-    rec = Record(path)
-    chain = [rec]
+    chain = [_load(path)]
     while chain[0].meta.get("reason") == "interval":
         prev = chain[0].previous()
         if prev is None or not is_record(prev):
             raise ReplayError(f"{chain[0].path.name} begins mid-run (segment cut on time) and the segment "
                               f"before it, {prev.name if prev else '?'}, is not there (retention?): the "
                               "controller's state at its start cannot be rebuilt")
-        chain.insert(0, Record(prev))
+        chain.insert(0, _load(prev))
     return chain
+
+
+# Problems of the summary itself: without it replay cannot tell what the record is.
+_SUMMARY_UNREADABLE = (": missing", ": not a regular file", ": unreadable", ": not valid JSON", ": a JSON ")
+
+
+def _load(path: Path) -> Record:
+    try:
+        rec = Record(path)
+    except RecordError as exc:
+        raise ReplayError(str(exc)) from exc
+    for p in rec.problems:
+        if p.startswith(str(rec.path / "summary.json")) and any(m in p for m in _SUMMARY_UNREADABLE):
+            raise ReplayError(f"{p}: the summary says what was replayed (controller, lockstep or real "
+                              "time, frames not recorded)")
+    return rec
+
+
+def _layout(cfg, rec: Record):
+    """The record's own frame layout: its copies of the mapping and the DBC, never the project's."""
+    from drivers import LayoutError
+
+    for key in ("frames_path", "dbc_path"):
+        name = getattr(cfg.layout, key)
+        if not name:
+            continue
+        p = Path(name) if Path(name).is_absolute() else rec.path / name
+        if not p.is_file():
+            raise ReplayError(f"{p}: " + ("missing" if not p.exists() else "not a regular file")
+                              + f" (layout.{key} of the record's config.yaml: the layout the run used)")
+    try:
+        return layout_for(cfg)
+    except (LayoutError, ValueError) as exc:  # UnicodeDecodeError too: a damaged copy
+        msg = " ".join(str(exc).split())  # YAML errors span lines
+        if isinstance(exc, UnicodeDecodeError):  # the DBC reader falls back to cp1252: the mapping
+            msg = f"{rec.path / cfg.layout.frames_path}: not UTF-8: {msg}"
+        elif str(rec.path) not in msg:
+            msg = f"{rec.path}: {msg}"
+        raise ReplayError(f"{msg} (the record's frame layout)") from exc
 
 
 def _tape(chain: list[Record]) -> tuple[list, int]:
@@ -212,8 +250,6 @@ def _tape(chain: list[Record]) -> tuple[list, int]:
         log = rec.frames()
         if log is None:
             raise ReplayError(f"{rec.path.name}: no CAN log (a direct-transport run has no frames to replay)")
-        if log.torn:
-            dropped += 1
         off = rec.can_epoch_offset_ns or 0
         for f in log.frames:
             # Epoch seconds back to the link's clock; a float epoch keeps about 0.24 µs.
@@ -243,20 +279,33 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     name = controller or first.controller
     if not name:
         raise ReplayError(f"{first.path}: the summary names no controller; pass --controller")
+    from runtime.control.registry import CONTROLLERS
+
+    if name not in CONTROLLERS:
+        raise ReplayError(f"{first.path / 'summary.json'}: controller {name!r} is not one of {list(CONTROLLERS)}; "
+                          "pass --controller")
     lockstep = not first.real_time
     exact = lockstep and atol_v is None and rtol is None
     atol = 0.0 if exact else (RT_ATOL_V if atol_v is None else atol_v)
     rtol = 0.0 if exact else (RT_RTOL if rtol is None else rtol)
 
     cols = ("t_ns", "t", "cycle", "cycles", "state", "fault", "loop_fault", "stepped", "command_v")
-    rows = {c: np.concatenate([r.column(c) for r in chain]) for c in cols}
+    try:
+        rows = {c: np.concatenate([r.column(c) for r in chain]) for c in cols}
+    except KeyError as exc:
+        raise ReplayError(f"{first.path / 'signals.npy.xz'}: {exc.args[0]}") from exc
     n = len(rows["t_ns"])
     if n == 0:
-        raise ReplayError(f"{first.path}: the signal log is empty")
-    tape, frames_missing = _tape(chain)
-    layout = layout_for(cfg)
+        why = "; ".join(p for r in chain for p in r.problems) or f"{first.path / 'signals.npy.xz'}: no rows"
+        raise ReplayError(f"the signal log holds no complete row: {why}")
+    try:
+        tape, frames_missing = _tape(chain)
+    except RecordError as exc:
+        raise ReplayError(str(exc)) from exc
+    layout = _layout(cfg, first)
     valve = layout["valve"]
     valve_sent = sum(1 for is_rx, cid, _, _ in tape if not is_rx and cid == valve.can_id)
+    signal_rows = n
     truncated = valve_sent < n
     if truncated:
         # A record cut short (killed daemon): its CAN log and signal log end at different
@@ -264,7 +313,9 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
         n = valve_sent
         rows = {c: v[:n] for c, v in rows.items()}
         if n == 0:
-            raise ReplayError(f"{first.path}: the CAN log holds no valve command")
+            why = "; ".join(p for r in chain for p in r.problems)
+            raise ReplayError(f"{first.can_log_path or first.path}: the CAN log holds no valve command"
+                              + (f" ({why})" if why else ""))
 
     control = ControlSide(cfg, name)
     if lockstep:
@@ -349,6 +400,8 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
         "frames_not_recorded": frames_missing,
         "tape_frames_left": len(tape) - link.pos,
         "truncated_to_tape": truncated,
+        "signal_rows": signal_rows,
+        "problems": [p for r in chain for p in r.problems],
     }
     return result
 
@@ -378,6 +431,11 @@ def format_result(res: dict) -> list[str]:
         if res["tape_misaligned"]:
             lines.append(f"the replayed node's frames left the recorded sequence {res['tape_misaligned']} time(s), "
                          f"first at tape position {res['first_misalignment']}")
+    if res.get("truncated_to_tape"):
+        lines.append(f"note: replayed the first {res['cycles']} of the {res['signal_rows']} recorded cycles: "
+                     "the CAN log ends there")
+    for p in res.get("problems", []):
+        lines.append(f"note: {p}")
     if res["frames_not_recorded"]:
         lines.append(f"note: {res['frames_not_recorded']} frame(s) were not recorded (queue overflow or a torn log)")
     return lines
@@ -386,7 +444,11 @@ def format_result(res: dict) -> list[str]:
 def cmd_replay(args) -> int:
     path = Path(args.dir)
     if not is_record(path):
-        print(f"arcnn-hil replay: {path}: not a run record (signals.npy.xz and summary.json)", file=sys.stderr)
+        inside = find_records(path) if path.is_dir() else []
+        what = (f"a directory of {len(inside)} run records (`sim --out`); replay one of them, e.g. {inside[0]}"
+                if inside else None)
+        print(f"arcnn-hil replay: {path}: {what}" if what else f"arcnn-hil replay: {why_not_record(path)}",
+              file=sys.stderr)
         return EXIT_CONFIG
     overrides = list(args.gain or []) + list(args.set or [])
     try:
