@@ -280,3 +280,26 @@ def test_failed_json_write_leaves_the_old_file(tmp_path):
         write_json_atomic(path, {"bad": object()})
     assert json.loads(path.read_text()) == {"ok": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+
+
+def _written(path, rows=300):
+    with SignalWriter(path, ["t_ns", "x", "n"], {"t_ns": "i8", "n": "u2"}, max_block_rows=64) as w:
+        for k in range(rows):
+            w.put((k * 1000, k * 0.5, k % 7))
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize("old, new", [(b"'<f8'", b"'>f8'"),   # one bit: every x byte-swapped
+                                      (b"'<u2'", b"'<u8'"),   # a wider column: rows misaligned
+                                      (b"('x',", b"('x'&"),   # numpy's parser raised tokenize.TokenError
+                                      (b"'<i8'", b"'<c8'")])  # a type the writer never writes
+def test_a_damaged_header_is_refused_not_misread(tmp_path, old, new):
+    """Stream 0 (the NPY header) has no checksum: a flipped byte there changed the column types
+    silently, or raised a traceback, where the row streams' CRC32 catches any flip in the rows."""
+    path = tmp_path / "signals.npy.xz"
+    raw = _written(path)
+    assert read_records(path).records["x"][3] == 1.5
+    assert raw.count(old) == 1
+    path.write_bytes(raw.replace(old, new))
+    with pytest.raises(ValueError, match="damaged NPY header"):
+        read_records(path)

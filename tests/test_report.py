@@ -152,3 +152,19 @@ def test_sim_out_into_a_record_is_refused(sim_dir, capsys):
                      "--quiet"]) == 2
         assert "is a run record" in capsys.readouterr().err
     assert (rec / "summary.json").read_bytes() == before and not (rec / "sub").exists()
+
+
+def test_a_column_renamed_in_the_header_is_refused(sim_dir, tmp_path, capsys):
+    """One flipped bit renames a column in the unchecked header ('command_v' -> 'commanf_v'): the
+    report drew without it and said nothing; the summary names the columns the writer wrote."""
+    import shutil
+
+    rec = tmp_path / "arcnn_case4"
+    shutil.copytree(sim_dir / "arcnn_case4", rec)
+    sig = rec / "signals.npy.xz"
+    raw = sig.read_bytes()
+    assert raw.count(b"'command_v'") == 1
+    sig.write_bytes(raw.replace(b"'command_v'", b"'commanf_v'"))
+    assert main(["report", str(rec), "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "signals.npy.xz" in err and "record.columns" in err, err

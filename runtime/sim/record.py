@@ -135,6 +135,17 @@ class Record:
             log = read_records(signals)
         except (OSError, ValueError) as exc:
             raise RecordError(str(exc) if str(signals) in str(exc) else f"{signals}: {exc}") from exc
+        named = self.summary.get("record", {}).get("columns") if isinstance(self.summary.get("record"), dict) else None
+        if isinstance(named, list) and list(log.records.dtype.names or ()) != named:
+            diff = sorted(set(log.records.dtype.names or ()) ^ set(map(str, named)))[:4]
+            raise RecordError(f"{signals}: its header's columns are not the ones summary.json record.columns names "
+                              f"({diff or 'order'}): a damaged header or summary; the rows cannot be trusted")
+        row_bytes = self.summary.get("record_files", {}).get("signals", {}).get("row_bytes") \
+            if isinstance(self.summary.get("record_files"), dict) and \
+            isinstance(self.summary["record_files"].get("signals"), dict) else None
+        if isinstance(row_bytes, int) and row_bytes != log.records.dtype.itemsize:
+            raise RecordError(f"{signals}: its header's rows are {log.records.dtype.itemsize} bytes, the writer's "
+                              f"{row_bytes} (summary.json): a damaged header; the rows cannot be trusted")
         self.data = log.records
         self.header_rows = log.header_rows
         self.torn_bytes = log.torn_bytes
