@@ -276,3 +276,13 @@ def test_a_signal_log_without_a_complete_row_names_the_file(sim_records, tmp_pat
 def test_replay_of_a_sim_out_folder_names_a_record_in_it(sim_records, capsys):
     assert main(["replay", str(sim_records[0])]) == EXIT_CONFIG
     _one_line_error(capsys, "a directory of 2 run records")
+
+
+def test_a_plant_record_is_not_replayed_as_a_controller(sim_records, tmp_path, capsys):
+    """It said "the summary names no controller; pass --controller", and with one: no column 'cycle'."""
+    rec = _copy(sim_records, tmp_path)
+    s = json.loads((rec / "summary.json").read_text())
+    s["record"]["role"] = "plant"
+    (rec / "summary.json").write_text(json.dumps(s))
+    assert main(["replay", str(rec), "--controller", "arcnn"]) == EXIT_CONFIG
+    _one_line_error(capsys, "a plant record")

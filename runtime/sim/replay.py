@@ -268,6 +268,9 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
     """Replay the record at ``path``; returns the verdict as plain data (see the module doc)."""
     chain = segment_chain(Path(path))
     first = chain[0]
+    if "plant" in first.role:
+        raise ReplayError(f"{first.path}: a plant record (the emulator's side of the bus): replay takes the "
+                          "controller node's record, from `run` or `control`")
     cfg = first.config
     if cfg is None:
         raise ReplayError(f"{first.path}/config.yaml: {first.config_error}")
