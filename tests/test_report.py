@@ -168,3 +168,15 @@ def test_a_column_renamed_in_the_header_is_refused(sim_dir, tmp_path, capsys):
     assert main(["report", str(rec), "--no-figures"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "signals.npy.xz" in err and "record.columns" in err, err
+
+
+def test_a_missing_can_log_or_a_broken_config_is_said(sim_dir, tmp_path, capsys):
+    import shutil
+
+    rec = tmp_path / "arcnn_case4"
+    shutil.copytree(sim_dir / "arcnn_case4", rec)
+    (rec / "can.blf").unlink()
+    (rec / "config.yaml").write_text("loop: [\n")
+    assert main(["report", str(rec), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    assert "can.blf: missing" in err and "config.yaml" in err and "without the true values" in err, err

@@ -384,6 +384,8 @@ class Record:
             name = self.meta.get("can_log")
             if name and (self.path / name).exists():  # a FIFO would block the reader
                 raise RecordError(f"{self.path / name}: not a regular file")
+            if name and self.transport != "direct":  # a direct run has no bus, hence no log
+                self.problems.append(f"{self.path / name}: missing (the run's CAN log)")
             return None
         from drivers.canlog import read_frames
 

@@ -435,6 +435,9 @@ def write_report(path: str | Path, out: str | Path | None = None, figures: bool 
             r.frames()
         except RecordError as exc:
             r.problems.append(str(exc))
+        if r.config is None:
+            r.problems.append(f"{r.path / 'config.yaml'}: {r.config_error}: drawn without the true values and "
+                              "the steady window")
     problems += [q for r in table for q in r.problems]
     files: list[Path] = []
     if figures:
