@@ -413,7 +413,11 @@ class CanRecorder(PollingWriter):
                 self.error = exc
         finally:
             if not self._fh.closed:
-                self._fh.close()
+                try:
+                    self._fh.close()  # flushes what is buffered: ENOSPC on a full disk
+                except OSError as exc:
+                    if self.error is None:
+                        self.error = exc
         self._cap = -1
         return self.stats()
 

@@ -276,3 +276,14 @@ def test_an_empty_file_is_an_empty_log_not_a_torn_one(tmp_path):
         path.write_bytes(b"")
         log = read_frames(path)
         assert log.frames == [] and not log.torn and log.error is None, (ext, log)
+
+
+def test_a_full_disk_at_close_is_an_error_not_an_exception(tmp_path):
+    """`run` on a full disk ended in an OSError traceback from close() (the file's last flush)."""
+    path = tmp_path / "full.blf"
+    path.symlink_to("/dev/full")  # every write: ENOSPC
+    rec = CanRecorder(path, start=False)
+    for k in range(100):
+        rec.put(k * 1000, 0x101, b"\x01\x02", True)
+    stats = rec.close()  # must not raise
+    assert stats["error"] is not None and "28" in stats["error"], stats

@@ -309,10 +309,15 @@ class LoopRecording:
             self.spare = None
         self._journal_overflow()
         stats = self.active.close()
+        self._journal_errors()
         rec = self.active.rec
         final = dict(summary or {})
         final["record_files"] = stats
-        rec.close(**final)
+        try:
+            rec.close(**final)
+        except OSError as exc:  # a full disk: the run's own summary is still printed; no traceback
+            log.error("record: %s: summary.json not written at exit: %s; the record reads as killed", rec.path,
+                      exc.strerror or exc)
         log.info("record: %s closed, %d rows, %s", rec.path, stats["signals"]["rows_written"],
                  f"{stats['can']['frames_written']} CAN frames" if "can" in stats else "no CAN log")
         return rec.path
