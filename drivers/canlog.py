@@ -413,7 +413,11 @@ class CanRecorder(PollingWriter):
                 self.error = exc
         finally:
             if not self._fh.closed:
-                self._fh.close()
+                try:
+                    self._fh.close()  # flushes what is buffered: ENOSPC on a full disk
+                except OSError as exc:
+                    if self.error is None:
+                        self.error = exc
         self._cap = -1
         return self.stats()
 
@@ -473,6 +477,10 @@ def read_frames(path: str | os.PathLike) -> CanLog:
     path = Path(path)
     fmt = path.suffix.lower()
     raw = path.read_bytes()
+    if not raw:
+        # What a writer killed before its first flush leaves (python-can's BLF reader would raise
+        # on the missing header): no frame, nothing torn.
+        return CanLog([], False, None)
     torn = False
     kwargs: dict[str, Any] = {}
     if fmt == ".blf":

@@ -267,3 +267,23 @@ def test_sigkill_keeps_everything_older_than_one_second(tmp_path):
         # python-can's own reader reads the killed file as well (no torn tail here in practice)
         if not log.torn:
             assert len(log_reader(path)) == len(seq)
+
+
+def test_an_empty_file_is_an_empty_log_not_a_torn_one(tmp_path):
+    """What a writer killed before its first flush leaves: 0 bytes (BLF's reader raised on it)."""
+    for ext in FORMATS:
+        path = tmp_path / f"killed{ext}"
+        path.write_bytes(b"")
+        log = read_frames(path)
+        assert log.frames == [] and not log.torn and log.error is None, (ext, log)
+
+
+def test_a_full_disk_at_close_is_an_error_not_an_exception(tmp_path):
+    """`run` on a full disk ended in an OSError traceback from close() (the file's last flush)."""
+    path = tmp_path / "full.blf"
+    path.symlink_to("/dev/full")  # every write: ENOSPC
+    rec = CanRecorder(path, start=False)
+    for k in range(100):
+        rec.put(k * 1000, 0x101, b"\x01\x02", True)
+    stats = rec.close()  # must not raise
+    assert stats["error"] is not None and "28" in stats["error"], stats
