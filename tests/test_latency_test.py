@@ -167,3 +167,32 @@ def test_cli_bad_config(capsys):
     a = _parser().parse_args(["latency-test", "--rate-hz", "100", "--spin-margin-us", "20000"])
     assert a.func(a) == 2
     assert "spin_margin_s" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--work-us", "nan"], "--work-us"),          # was a ValueError traceback
+    (["--work-us", "inf"], "--work-us"),          # was an OverflowError traceback
+    (["--work-us", "-1"], "--work-us"),
+    (["--duration-s", "1e300"], "--duration-s"),  # was an OverflowError traceback
+    (["--duration-s", "nan"], "--duration-s"),
+    (["--rate-hz", "1e9"], "--rate-hz"),          # was named loop.period_s, in seconds
+    (["--rate-hz", "2"], "--rate-hz"),            # was named loop.stall_fault_s
+    (["--rate-hz", "nan"], "--rate-hz"),
+    (["--priority", "100"], "--priority"),
+    (["--cpu", "-1"], "--cpu"),
+])
+def test_cli_bad_option_is_one_line_naming_it_with_its_range(argv, option, capsys):
+    from runtime.cli import main
+
+    assert main(["latency-test", "--duration-s", "0.05", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f": {option}" in err[0] and ("allowed" in err[0] or "must" in err[0]), err
+
+
+def test_cli_huge_work_is_refused_not_a_hang():
+    import subprocess
+
+    # Before the bound, 1e300 µs of work in the first cycle never ended.
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "latency-test", "--duration-s", "0.05",
+                           "--work-us", "1e300"], capture_output=True, text=True, timeout=20)
+    assert proc.returncode == 2 and "--work-us" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr

@@ -64,6 +64,11 @@ REPORT_SCHEMA = "arcnn-hil.latency-test/1"
 #: (band, p99 limit µs, max limit µs or None for "half a period")
 BANDS = (("good", 10.0, 100.0), ("usable", 50.0, None))
 
+#: Longest run and longest synthetic work: beyond them a duration overflows the
+#: nanosecond clock (1e300 was a traceback) and one cycle's work never ends (a hang).
+MAX_DURATION_S = 1e12
+MAX_WORK_US = 1e6
+
 
 def _config_for(rate_hz: float, cfg: LoopConfig | None) -> LoopConfig:
     if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
@@ -96,8 +101,8 @@ def run_latency_test(
     Keys: ``schema, test, realtime, loop, verdict`` — ``loop`` is
     :meth:`runtime.rt.pacer.LoopStats.summary` with ``bins``.
     """
-    if not (math.isfinite(duration_s) and duration_s > 0):
-        raise ConfigError("duration_s", f"{duration_s!r} must be a positive number")
+    if not (math.isfinite(duration_s) and 0 < duration_s <= MAX_DURATION_S):
+        raise ConfigError("duration_s", f"{duration_s!r}; allowed (0, {MAX_DURATION_S:g}] s")
     cfg = _config_for(rate_hz, cfg)
     injected = clock is not None
     if realtime is None:
@@ -333,6 +338,25 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+#: The loop keys the options set, for the error line.
+_OPTION_OF = {"loop.spin_margin_s": "--spin-margin-us", "loop.rt_priority": "--priority",
+              "loop.cpu_affinity": "--cpu"}
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """The options' own ranges, each error naming its option (exit 2 in :func:`main`)."""
+    period_lo, period_hi = LoopConfig.__dataclass_fields__["period_s"].metadata["range"]
+    # At least two periods within the stall fault, which the test keeps at its default.
+    rate_lo, rate_hi = max(1.0 / period_hi, 2.0 / LoopConfig().stall_fault_s), 1.0 / period_lo
+    if not (math.isfinite(args.rate_hz) and rate_lo <= args.rate_hz <= rate_hi):
+        raise ConfigError("--rate-hz", f"{args.rate_hz!r}; allowed [{rate_lo:g}, {rate_hi:g}] Hz "
+                          "(two periods within loop.stall_fault_s, at least 10 µs each)")
+    if not (math.isfinite(args.duration_s) and 0.0 < args.duration_s <= MAX_DURATION_S):
+        raise ConfigError("--duration-s", f"{args.duration_s!r}; allowed (0, {MAX_DURATION_S:g}] s")
+    if not (math.isfinite(args.work_us) and 0.0 <= args.work_us <= MAX_WORK_US):
+        raise ConfigError("--work-us", f"{args.work_us!r}; allowed [0, {MAX_WORK_US:g}] µs")
+
+
 def main(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     if args.priority is not None:
@@ -342,14 +366,18 @@ def main(args: argparse.Namespace) -> int:
     if args.spin_margin_us is not None:
         overrides["spin_margin_s"] = args.spin_margin_us * 1e-6
     try:
-        if not (math.isfinite(args.rate_hz) and args.rate_hz > 0):
-            raise ConfigError("rate_hz", f"{args.rate_hz!r} must be a positive number")
+        check_options(args)
         base = to_dict(LoopConfig())
         base["period_s"] = 1.0 / args.rate_hz
         base.update(overrides)
-        cfg = build(LoopConfig, base, "loop")
-        if args.work_us < 0:
-            raise ConfigError("work_us", "must not be negative")
+        try:
+            cfg = build(LoopConfig, base, "loop")
+        except ConfigError as exc:
+            # Name the option that set the key (the key alone speaks of seconds where the option took µs).
+            option = _OPTION_OF.get(exc.key_path.split("[")[0])
+            if option is None:
+                raise
+            raise ConfigError(f"{option} ({exc.key_path})", exc.message) from None
         work_ns = int(args.work_us * 1000)
         work = (lambda _cycle: _burn(work_ns)) if work_ns > 0 else None
         show_progress = not args.json and sys.stderr.isatty()
