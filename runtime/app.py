@@ -111,11 +111,21 @@ def check_layout_and_bus(cfg, args=None):
     return layout, load
 
 
+#: Longest ``--duration-s`` (about 31 700 years): beyond it the cycle count and
+#: the nanosecond deadline of a duration overflow a float (1e300 was a traceback).
+MAX_DURATION_S = 1e12
+#: Longest ``status --window-s``: an hour of heartbeats (36 000 at 10 Hz) in its deque.
+MAX_WINDOW_S = 3600.0
+
+
 def check_arguments(args) -> None:
     """Command-line values that share the configuration's rules (key path: the option)."""
     duration = getattr(args, "duration_s", None)
-    if duration is not None and not (math.isfinite(duration) and duration > 0.0):
-        raise ConfigError("--duration-s", f"{duration!r}; allowed (0, inf) s")
+    if duration is not None and not (math.isfinite(duration) and 0.0 < duration <= MAX_DURATION_S):
+        raise ConfigError("--duration-s", f"{duration!r}; allowed (0, {MAX_DURATION_S:g}] s")
+    window = getattr(args, "window_s", None)
+    if window is not None and not (math.isfinite(window) and 0.0 < window <= MAX_WINDOW_S):
+        raise ConfigError("--window-s", f"{window!r}; allowed (0, {MAX_WINDOW_S:g}] s")
     jobs = getattr(args, "jobs", None)
     if jobs is not None and jobs < 1:
         raise ConfigError("--jobs", f"{jobs!r}; allowed at least 1")
