@@ -12,8 +12,10 @@ import importlib
 import sys
 
 from runtime.app import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_OK
-from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
+
+#: Subcommands whose signals are caught from the first line of main() (runtime.rt.signals).
+SIGNAL_GUARDED = ("control", "plant", "run", "status")
 
 EPILOG = ("Exit codes: 0 ok, 1 fault latched (--fail-on-fault), 2 usage/config, 3 bus, "
           "4 check failed, 130 interrupted.")
@@ -46,6 +48,8 @@ def _with_config(sp):
 
 
 def _daemon_args(sp, controller=True):
+    from runtime.control.registry import CONTROLLERS
+
     _with_config(sp)
     sp.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: run)")
     sp.add_argument("--json", action="store_true", help="print the summary at exit as JSON")
@@ -62,6 +66,10 @@ def _daemon_args(sp, controller=True):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # Imported here, not at the top: main() guards the daemons' signals before
+    # this import (the controllers' modules, ~30 ms) runs.
+    from runtime.control.registry import CONTROLLERS
+
     p = OneLineParser(prog="arcnn-hil", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
@@ -151,6 +159,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    previous = None
+    words = sys.argv[1:] if argv is None else argv
+    if next((w for w in words if not w.startswith("-")), None) in SIGNAL_GUARDED:
+        from runtime.rt import signals  # standard library only
+
+        # A stop signal from now on ends the daemon cleanly (valve safe, exit 0) even
+        # before its loop runs; SIGUSR1/SIGUSR2 before the loop no longer kill it.
+        previous = signals.guard_start_up()
+    try:
+        return _main(argv)
+    finally:
+        if argv is not None and previous is not None:
+            signals.restore(previous)  # an in-process caller (tests) gets its handlers back
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

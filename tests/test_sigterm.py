@@ -25,6 +25,7 @@ import os
 import sys
 import textwrap
 
+import pytest
 import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -199,3 +200,88 @@ def test_sigint_safe_command_and_exit_0(namespace, tmp_path):
     (a,), frames = run_attempts(tmp_path, ["SIGINT"])
     check_attempt(a, frames, safe_command_v(tmp_path))
     assert a["exit_s"] <= EXIT_HARD_BOUND_S, a["exit_s"]
+
+
+# -- signals during start-up and SIGHUP (runtime.rt.signals), on `run`/`plant`/`status` ------------------
+# These need no namespace: `run` is both nodes on the in-process bus, `plant` and
+# `status` open the default config's python-can `virtual` bus (in-process).
+# The signals are sent by the process to itself from inside the configuration
+# loader, i.e. before any daemon handler exists: deterministic, no sleeps.
+SELF_SIGNAL = textwrap.dedent("""
+    import os, signal, sys
+    import runtime.config.tree as tree
+    sigs = [getattr(signal, s) for s in sys.argv[1].split(",")]
+    inner = tree.load_config
+    def load_config(*a, **k):
+        for s in sigs:
+            os.kill(os.getpid(), s)
+        return inner(*a, **k)
+    tree.load_config = load_config
+    from runtime.cli import main
+    sys.argv[1:] = sys.argv[2:]
+    sys.exit(main())
+""")
+
+
+def _self_signalled(tmp_path, sigs: str, argv: list[str]):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-c", SELF_SIGNAL, sigs, *argv], capture_output=True, text=True,
+                          timeout=60, cwd=tmp_path, stdin=subprocess.DEVNULL)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT", "SIGHUP"])
+def test_a_stop_signal_during_start_up_stops_run_with_the_safe_command(tmp_path, sig):
+    # Before: SIGTERM/SIGHUP killed the process (-15/-1), SIGINT was a KeyboardInterrupt.
+    proc = _self_signalled(tmp_path, sig, ["run", "--no-record", "--json", "--duration-s", "30"])
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    # No cycle ran; the one valve frame sent is the safe command of the stop path.
+    assert summary["cycles"] == 0 and summary["frames_sent"].get("valve") == 1, summary["frames_sent"]
+    assert summary["state"] == "STOPPING" and f"{sig} during start-up" in proc.stderr
+
+
+@pytest.mark.parametrize("argv", [["plant", "--no-record", "--json", "--duration-s", "30"], ["status"]])
+def test_a_stop_signal_during_start_up_ends_plant_and_status_with_0(tmp_path, argv):
+    proc = _self_signalled(tmp_path, "SIGTERM", argv)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
+
+
+def test_requests_during_start_up_are_dropped_not_fatal(tmp_path):
+    # Before: SIGUSR1 (fault reset) or SIGUSR2 (arm) before the handlers killed the daemon (-10/-12).
+    proc = _self_signalled(tmp_path, "SIGUSR1,SIGUSR2", ["run", "--no-record", "--json", "--duration-s", "0.1"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout)["cycles"] == 100
+    assert "SIGUSR1 during start-up ignored" in proc.stderr and "SIGUSR2 during start-up ignored" in proc.stderr
+    plant = _self_signalled(tmp_path, "SIGUSR1,SIGUSR2", ["plant", "--no-record", "--json", "--duration-s", "0.1"])
+    assert plant.returncode == 0, plant.stderr[-2000:]
+
+
+def test_sighup_while_armed_stops_run_with_the_safe_command(tmp_path):
+    import signal
+    import subprocess
+
+    # A closed terminal or ssh session: before, SIGHUP killed `run`/`control` armed, the
+    # valve left at its last live command.  Here: safe command, exit 0, like SIGTERM.
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "run", "--no-record", "--json", "--duration-s", "20"],
+                            cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        # Armed: a housekeeping log line reports ARMED (at the latest the end of --duration-s ends the wait).
+        deadline_lines, armed = [], False
+        for line in proc.stderr:
+            deadline_lines.append(line)
+            if "loop: state=ARMED" in line:
+                armed = True
+                break
+        proc.send_signal(signal.SIGHUP)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert armed and proc.returncode == 0, "".join(deadline_lines)[-2000:] + err[-2000:]
+    summary = json.loads(out)
+    assert 0 < summary["armed_cycles"] and summary["cycles"] < 20_000  # stopped by the signal
+    # One valve frame per cycle, plus the safe command of the stop path.
+    assert summary["frames_sent"]["valve"] == summary["cycles"] + 1

@@ -9,9 +9,10 @@ on CLOCK_MONOTONIC with absolute deadlines drives one
 - a housekeeping thread (never the loop) that logs loop statistics at 1 Hz,
   publishes the period jitter p99 on the status frame, sends ``STATUS=`` and
   feeds the systemd watchdog only while the loop advances and is healthy;
-- signals: SIGTERM/SIGINT → safe command, ``STOPPING=1``, exit 0 (the loop
-  notices within one period); SIGUSR1 → fault reset request; SIGUSR2 →
-  enable (arm) request.
+- signals: SIGTERM/SIGINT/SIGHUP → safe command, ``STOPPING=1``, exit 0 (the
+  loop notices within one period; one during start-up stops the loop before
+  its first cycle, :mod:`runtime.rt.signals`); SIGUSR1 → fault reset
+  request; SIGUSR2 → enable (arm) request.
 
 ``READY=1`` is sent once the bus is open and the supervisor has seen
 valid, fresh sensor data (state READY or ARMED).
@@ -25,7 +26,6 @@ import dataclasses
 import json
 import logging
 import math
-import signal
 import sys
 
 from drivers import BusLoadError, BusOpenError
@@ -40,6 +40,7 @@ from runtime.rt.histogram import Histogram
 from runtime.rt.housekeeping import Housekeeping, Throttle, loop_warnings
 from runtime.rt.pacer import FAULT_OVERRUN_STREAK, FAULT_STALL, Pacer
 from runtime.rt.rtsetup import apply_realtime, format_items, realtime_section
+from runtime.rt import signals
 from runtime.rt.sdnotify import Notifier, WatchdogFeeder
 
 log = logging.getLogger("arcnn-hil")
@@ -88,10 +89,13 @@ class ControlLoop:
         self.stop_requested = True
 
     def install_signals(self) -> None:
-        signal.signal(signal.SIGTERM, self.request_stop)
-        signal.signal(signal.SIGINT, self.request_stop)
-        signal.signal(signal.SIGUSR1, lambda *_: self.supervisor.request_reset())
-        signal.signal(signal.SIGUSR2, lambda *_: self.supervisor.request_enable(True))
+        """SIGTERM/SIGINT/SIGHUP stop (a stop during start-up too: runtime.rt.signals), SIGUSR1 reset, SIGUSR2 arm."""
+        for name in signals.dropped_names():
+            log.warning("%s during start-up ignored: the loop was not running yet", name)
+        signals.install(self.request_stop, self.supervisor.request_reset,
+                        lambda: self.supervisor.request_enable(True))
+        if self.stop_requested:
+            log.info("%s during start-up: stopping with the safe command", signals.stop_signal_name() or "stop")
 
     # -- housekeeping thread ---------------------------------------------------------
     def summary(self) -> dict:

@@ -4,7 +4,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import signal
 import threading
 import time
 
@@ -15,6 +14,7 @@ from runtime.frames import emulator_rx_ids
 from runtime.rt.daemon import open_configured, setup_logging
 from runtime.rt.housekeeping import Housekeeping
 from runtime.rt.recording import open_recording
+from runtime.rt import signals
 from runtime.rt.rtsetup import apply_realtime, format_items, realtime_section
 from runtime.rt.sdnotify import Notifier
 
@@ -87,8 +87,8 @@ def cmd_plant(args) -> int:
         keeper = Housekeeping(lambda: {}, lambda _: recording.tick(lambda: plant_summary(node, cfg)), 1.0,
                               name="arcnn-hil-plant-record").start()
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    # SIGTERM/SIGINT/SIGHUP stop, also one during start-up; SIGUSR1/SIGUSR2 mean nothing here.
+    signals.install(stop.set)
     deadline = time.monotonic() + args.duration_s if args.duration_s else None
     notifier = Notifier.from_env(unset=True)
     notifier.ready(f"emulating case {cfg.emulator.case}, {cfg.emulator.mode} mode")

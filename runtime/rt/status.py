@@ -36,6 +36,7 @@ from drivers.e2e import E2EChecker, is_accepted
 from runtime.app import EXIT_BUS, EXIT_CHECK, EXIT_OK, load
 from runtime.control.supervisor import Fault, State
 from runtime.frames import layout_for
+from runtime.rt import signals
 
 log = logging.getLogger("arcnn-hil")
 
@@ -194,8 +195,10 @@ def cmd_status(args) -> int:
         return EXIT_BUS
     as_json = args.json or not sys.stdout.isatty()
     where = f"{cfg.bus.interface}:{cfg.bus.channel}"
+    stop = []
+    signals.install(lambda: stop.append(True))  # SIGTERM/SIGINT/SIGHUP end the view: exit 0
     try:
-        watch(link, view, duration_s=args.duration_s, as_json=as_json, where=where)
+        watch(link, view, duration_s=args.duration_s, as_json=as_json, where=where, should_stop=lambda: bool(stop))
     except KeyboardInterrupt:
         pass  # Ctrl-C is how a terminal view ends
     finally:
