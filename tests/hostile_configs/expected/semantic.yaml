@@ -928,19 +928,19 @@
   command: control
   args: ["--duration-s", "-1"]
   exit: 2
-  message: "allowed (0, inf)"
+  message: "allowed (0, 1e+12] s"
   key: "--duration-s"
 - file: semantic_valid_rig_template.yaml
   command: run
   args: ["--duration-s", "nan"]
   exit: 2
-  message: "allowed (0, inf)"
+  message: "allowed (0, 1e+12] s"
   key: "--duration-s"
 - file: semantic_valid_rig_template.yaml
   command: plant
   args: ["--duration-s", "0"]
   exit: 2
-  message: "allowed (0, inf)"
+  message: "allowed (0, 1e+12] s"
   key: "--duration-s"
 - file: semantic_valid_rig_template.yaml
   command: sim
