@@ -21,11 +21,19 @@ EPILOG = ("Exit codes: 0 ok, 1 fault latched (--fail-on-fault), 2 usage/config, 
           "4 check failed, 130 interrupted.")
 
 
+#: Longest error line: an argument or a path of 100 000 characters was echoed whole.
+LINE_CHARS = 400
+
+
+def _line(text: str, limit: int = LINE_CHARS) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 class OneLineParser(argparse.ArgumentParser):
     """Usage errors in one line on stderr (``arcnn-hil sim: error: ...``), exit 2; ``--help`` as usual."""
 
     def error(self, message: str):
-        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message.splitlines()[0] if message else 'bad arguments'}"
+        self.exit(EXIT_CONFIG, f"{self.prog}: error: {_line(message.splitlines()[0]) if message else 'bad arguments'}"
                                f" (see {self.prog} --help)\n")
 
 
@@ -183,10 +191,10 @@ def _main(argv: list[str] | None) -> int:
     try:
         return int(args.func(args) or 0)
     except argparse.ArgumentTypeError as exc:
-        print(f"arcnn-hil: error: {exc}", file=sys.stderr)
+        print(_line(f"arcnn-hil: error: {exc}"), file=sys.stderr)
         return EXIT_CONFIG
     except ConfigError as exc:
-        print(f"arcnn-hil: configuration error: {exc}", file=sys.stderr)
+        print(_line(f"arcnn-hil: configuration error: {exc}"), file=sys.stderr)
         return getattr(exc, "exit_code", EXIT_CONFIG)  # runtime.app.BusLoadExceeded: 3
     except KeyboardInterrupt:
         print("arcnn-hil: interrupted", file=sys.stderr)

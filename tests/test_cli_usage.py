@@ -37,3 +37,13 @@ def test_a_bad_daemon_option_is_one_line_with_its_range_exit_2(argv, option, cap
 def test_daemon_usage_errors_are_one_line(argv, capsys):
     assert main(argv) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv", [["check-config", "--config", "/" + "a" * 100_000],
+                                  ["run", "--controller", "x" * 100_000],
+                                  ["check-config", "--set", "a" * 100_000 + "=1"]])
+def test_a_huge_argument_is_not_echoed_whole(argv, capsys):
+    # Before: the whole 100 000 characters on the one error line.
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and len(err[0]) < 1000, len(err[0])
