@@ -12,18 +12,28 @@ import importlib
 import sys
 
 from runtime.app import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_OK
-from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
+
+#: Subcommands whose signals are caught from the first line of main() (runtime.rt.signals).
+SIGNAL_GUARDED = ("control", "plant", "run", "status")
 
 EPILOG = ("Exit codes: 0 ok, 1 fault latched (--fail-on-fault), 2 usage/config, 3 bus, "
           "4 check failed, 130 interrupted.")
+
+
+#: Longest error line: an argument or a path of 100 000 characters was echoed whole.
+LINE_CHARS = 400
+
+
+def _line(text: str, limit: int = LINE_CHARS) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 class OneLineParser(argparse.ArgumentParser):
     """Usage errors in one line on stderr (``arcnn-hil sim: error: ...``), exit 2; ``--help`` as usual."""
 
     def error(self, message: str):
-        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message.splitlines()[0] if message else 'bad arguments'}"
+        self.exit(EXIT_CONFIG, f"{self.prog}: error: {_line(message.splitlines()[0]) if message else 'bad arguments'}"
                                f" (see {self.prog} --help)\n")
 
 
@@ -46,6 +56,8 @@ def _with_config(sp):
 
 
 def _daemon_args(sp, controller=True):
+    from runtime.control.registry import CONTROLLERS
+
     _with_config(sp)
     sp.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: run)")
     sp.add_argument("--json", action="store_true", help="print the summary at exit as JSON")
@@ -62,6 +74,10 @@ def _daemon_args(sp, controller=True):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # Imported here, not at the top: main() guards the daemons' signals before
+    # this import (the controllers' modules, ~30 ms) runs.
+    from runtime.control.registry import CONTROLLERS
+
     p = OneLineParser(prog="arcnn-hil", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
@@ -151,6 +167,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    previous = None
+    words = sys.argv[1:] if argv is None else argv
+    if next((w for w in words if not w.startswith("-")), None) in SIGNAL_GUARDED:
+        from runtime.rt import signals  # standard library only
+
+        # A stop signal from now on ends the daemon cleanly (valve safe, exit 0) even
+        # before its loop runs; SIGUSR1/SIGUSR2 before the loop no longer kill it.
+        previous = signals.guard_start_up()
+    try:
+        return _main(argv)
+    finally:
+        if argv is not None and previous is not None:
+            signals.restore(previous)  # an in-process caller (tests) gets its handlers back
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -159,10 +191,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except argparse.ArgumentTypeError as exc:
-        print(f"arcnn-hil: error: {exc}", file=sys.stderr)
+        print(_line(f"arcnn-hil: error: {exc}"), file=sys.stderr)
         return EXIT_CONFIG
     except ConfigError as exc:
-        print(f"arcnn-hil: configuration error: {exc}", file=sys.stderr)
+        print(_line(f"arcnn-hil: configuration error: {exc}"), file=sys.stderr)
         return getattr(exc, "exit_code", EXIT_CONFIG)  # runtime.app.BusLoadExceeded: 3
     except KeyboardInterrupt:
         print("arcnn-hil: interrupted", file=sys.stderr)
