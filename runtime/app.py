@@ -3,7 +3,7 @@
 Exit codes (stable; scripts and systemd rely on them; README's table is this one):
 
 ====  =====================================================================
-0     success (for `control`/`plant`/`run`: stopped by SIGTERM/SIGINT or
+0     success (for `control`/`plant`/`run`: stopped by SIGTERM/SIGINT/SIGHUP or
       the end of ``--duration-s``)
 1     runtime failure (a fault latched and ``--fail-on-fault`` was given)
 2     usage or configuration error, layout errors included: nothing was opened
