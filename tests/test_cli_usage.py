@@ -47,3 +47,19 @@ def test_a_huge_argument_is_not_echoed_whole(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and len(err[0]) < 1000, len(err[0])
+
+
+@pytest.mark.parametrize("command", ["control", "plant"])
+def test_a_record_folder_that_cannot_be_written_is_refused_before_the_bus(command, tmp_path):
+    """`--record` naming a file is exit 2 in one line before any bus is opened: with a SocketCAN bus
+    (absent here, or down on a rig) it used to open the bus first and exit 3 on the bus error."""
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "runtime.cli", command, "--record", "/dev/null",
+                        "--set", "bus.interface=socketcan", "--set", "bus.channel=vcan0", "--duration-s", "0.1"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "record.dir" in lines[0] and "/dev/null" in lines[0] and "not a directory" in lines[0], lines
+    assert "socketcan" not in p.stderr and "CAN interface" not in p.stderr

@@ -270,6 +270,9 @@ def print_summary(summary: dict, as_json: bool) -> None:
 def cmd_control(args) -> int:
     setup_logging(args.verbose)
     cfg = _with_overrides(load(args), args)
+    from runtime.rt.recording import check_record_target
+
+    check_record_target(cfg, args)
     try:
         layout, link = open_configured(cfg, controller_rx_ids)
     except (BusOpenError, BusLoadError) as exc:

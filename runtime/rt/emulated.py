@@ -11,7 +11,7 @@ from runtime.app import EXIT_FAULT, EXIT_OK, load
 from runtime.frames import controller_rx_ids, emulator_rx_ids, frame_rates, layout_for
 from runtime.node.recorder import emulator_truth, record_columns, significant_bits
 from runtime.rt.daemon import ControlLoop, print_summary, setup_logging
-from runtime.rt.recording import open_recording
+from runtime.rt.recording import check_record_target, open_recording
 
 log = logging.getLogger("arcnn-hil")
 
@@ -25,6 +25,7 @@ def cmd_run(args) -> int:
     cfg = dataclasses.replace(cfg, bus=bus)
     cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(cfg.supervisor, auto_enable=True))
     case = args.case or cfg.emulator.case
+    check_record_target(cfg, args)
     layout = layout_for(cfg)
     load_pct = check_bus_load(layout, bus, frame_rates(cfg, layout))
     log.info("in-process bus %s %s, load %.1f %% of %d bit/s (limit %.0f %%)", bus.interface, channel, load_pct,

@@ -13,7 +13,7 @@ from runtime.app import EXIT_BUS, EXIT_OK, load
 from runtime.frames import emulator_rx_ids
 from runtime.rt.daemon import open_configured, setup_logging
 from runtime.rt.housekeeping import Housekeeping
-from runtime.rt.recording import open_recording
+from runtime.rt.recording import check_record_target, open_recording
 from runtime.rt import signals
 from runtime.rt.rtsetup import apply_realtime, format_items, realtime_section
 from runtime.rt.sdnotify import Notifier
@@ -69,6 +69,7 @@ def cmd_plant(args) -> int:
     cfg = load(args)
     if args.case is not None:
         cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, case=args.case))
+    check_record_target(cfg, args)
     try:
         layout, link = open_configured(cfg, emulator_rx_ids)
     except (BusOpenError, BusLoadError) as exc:

@@ -323,6 +323,27 @@ class LoopRecording:
         return rec.path
 
 
+def check_record_target(cfg, args) -> None:
+    """Before the bus is opened: the records' base folder exists (or is made) and takes a file.
+
+    A daemon refuses a bad ``--record`` / ``record.dir`` as it refuses any other
+    bad setting, in one line with exit 2, without having touched the bus.
+    """
+    if getattr(args, "no_record", False) or not cfg.record.enabled:
+        return
+    import tempfile
+
+    base = records_base(cfg, getattr(args, "record", None))
+    try:
+        if base.exists() and not base.is_dir():
+            raise NotADirectoryError(20, "it is not a directory")
+        base.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as exc:
+        raise ConfigError("record.dir", f"cannot write a record under {base}: {exc.strerror or exc}") from None
+
+
 def open_recording(cfg, args, role: str, name: str, columns, dtypes, link=None, **info) -> LoopRecording | None:
     """The recording a daemon's ``--record`` / ``--no-record`` and ``record:`` ask for, or None.
 
@@ -339,4 +360,4 @@ def open_recording(cfg, args, role: str, name: str, columns, dtypes, link=None, 
         raise ConfigError("record.dir", f"cannot write a record under {base}: {exc.strerror or exc}") from None
 
 
-__all__ = ["LoopRecording", "open_recording", "records_base", "under_systemd", "RECORD_DIR_ENV", "dir_size"]
+__all__ = ["LoopRecording", "check_record_target", "open_recording", "records_base", "under_systemd", "RECORD_DIR_ENV", "dir_size"]
