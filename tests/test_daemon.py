@@ -124,3 +124,14 @@ def test_watchdog_stops_while_the_loop_stalls(notify_socket, monkeypatch):
     assert len(stall_kicks) <= 1, f"watchdog kept being fed during/after the stall: {len(stall_kicks)}"
     assert not loop.pacer.healthy
     assert loop.supervisor.fault.name == "LOOP_STALL"
+
+
+def test_run_with_a_plant_integrated_past_any_use_times_its_sensors_out_and_says_why():
+    """`run` on a 1e-300 kg load: the plant state goes non-finite at once, the emulator stops
+    publishing, the controller latches SENSOR_TIMEOUT (valve safe), and the summary counts the samples."""
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "0.5", "--json", "--no-record",
+                           "--set", "plant.mass_kg=1e-300"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["fault"] == "SENSOR_TIMEOUT" and summary["controller_errors"] == 0
+    assert summary["emulator"]["nonfinite_samples"] > 100

@@ -51,7 +51,7 @@ def cmd_run(args) -> int:
         summary["case"] = case
         summary["controller"] = args.controller
         summary["emulator"] = {"samples": emulator.samples, "frames_sent": dict(emulator.tx.counters),
-                               "link": emu_link.stats()}
+                               "link": emu_link.stats(), "nonfinite_samples": emulator.nonfinite_samples}
         if recording is not None:
             summary["record_path"] = str(recording.path)
     finally:

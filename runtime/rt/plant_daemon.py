@@ -37,7 +37,9 @@ def plant_summary(node, cfg) -> dict:
     return {"schema": "arcnn-hil.plant-summary/1", "case": cfg.emulator.case, "samples": node.samples,
             "commands_accepted": node.commands.seq, "commands_rejected": node.commands.rejected,
             "commands_lost": node.commands.check.lost, "failsafe_events": node.failsafe_events,
-            "state": ["RUNNING", "VALVE_FAILSAFE", "FAULT"][node.state]}
+            "state": ["RUNNING", "VALVE_FAILSAFE", "FAULT"][node.state],
+            # Samples of a non-finite plant state (integrated past any use): not published.
+            "nonfinite_samples": node.nonfinite_samples}
 
 
 def record_samples(node, recording) -> None:
