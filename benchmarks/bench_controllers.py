@@ -111,16 +111,32 @@ def wall_time_12(cfg) -> float:
     return time.perf_counter() - t0
 
 
+def warmed(cfg, name: str, warm: int, more: int):
+    """A controller that has stepped through ``warm`` recorded samples, and the ``more`` that follow."""
+    samples = measurements(cfg, name, warm + more)
+    c = make_controller(cfg, name)
+    c.reset(samples[0][0], samples[0][1])
+    for smp in samples[:warm]:
+        c.step(*smp)
+    return c, samples[warm:]
+
+
+def _steps_hooked(cfg, name: str, set_hook, hook, warm: int, traced: int) -> None:
+    """``traced`` steps of a warmed controller with ``set_hook(hook)`` (sys.settrace / sys.setprofile) on."""
+    c, samples = warmed(cfg, name, warm, traced)
+    set_hook(hook)
+    try:
+        for smp in samples:
+            c.step(*smp)
+    finally:
+        set_hook(None)
+
+
 def bytecode_per_step(cfg, name: str, warm: int = 500, traced: int = 100) -> tuple[float, float]:
     """``(instructions, BINARY_OP instructions)`` a step, from an opcode trace."""
     import dis
 
     binary_op = dis.opmap["BINARY_OP"]
-    samples = measurements(cfg, name, warm + traced)
-    c = make_controller(cfg, name)
-    c.reset(samples[0][0], samples[0][1])
-    for smp in samples[:warm]:
-        c.step(*smp)
     counts = [0, 0]
 
     def opcode(frame, event, arg):
@@ -135,12 +151,7 @@ def bytecode_per_step(cfg, name: str, warm: int = 500, traced: int = 100) -> tup
         frame.f_trace_lines = False
         return opcode
 
-    sys.settrace(call)
-    try:
-        for smp in samples[warm:]:
-            c.step(*smp)
-    finally:
-        sys.settrace(None)
+    _steps_hooked(cfg, name, sys.settrace, call, warm, traced)
     return counts[0] / traced, counts[1] / traced
 
 
@@ -148,23 +159,13 @@ def math_calls_per_step(cfg, name: str, warm: int = 500, traced: int = 100) -> d
     """Calls into the ``math`` module a step makes, by function name, from a profile hook."""
     import math
 
-    samples = measurements(cfg, name, warm + traced)
-    c = make_controller(cfg, name)
-    c.reset(samples[0][0], samples[0][1])
-    for smp in samples[:warm]:
-        c.step(*smp)
     counts: dict[str, int] = {}
 
     def profile(frame, event, arg):
         if event == "c_call" and getattr(math, getattr(arg, "__name__", ""), None) is arg:
             counts[arg.__name__] = counts.get(arg.__name__, 0) + 1
 
-    sys.setprofile(profile)
-    try:
-        for smp in samples[warm:]:
-            c.step(*smp)
-    finally:
-        sys.setprofile(None)
+    _steps_hooked(cfg, name, sys.setprofile, profile, warm, traced)
     return {k: v / traced for k, v in sorted(counts.items())}
 
 
@@ -215,12 +216,8 @@ def step_parts(cfg, name: str) -> dict[str, float]:
     def best(fn, n=20000):
         return min(timeit.repeat(fn, number=n, repeat=7)) / n * 1e6
 
-    samples = measurements(cfg, name, 3000)
-    c = make_controller(cfg, name)
-    c.reset(samples[0][0], samples[0][1])
-    for smp in samples[:2000]:
-        c.step(*smp)
-    t, x1, x2, p1, p2 = samples[2000]
+    c, samples = warmed(cfg, name, 2000, 1000)
+    t, x1, x2, p1, p2 = samples[0]
     est, w = c.estimator, c.w_hat
     parts = {}
     if c.net is not None:

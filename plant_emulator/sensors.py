@@ -14,11 +14,7 @@ from plant_emulator.config import SensorConfig
 
 
 def quantise(x: float, q: float) -> float:
-    return round(x / q) * q if q > 0.0 else x
-
-
-def quantise_finite(x: float, q: float) -> float:
-    """:func:`quantise`, with a non-finite ``x`` (or ``x / q``) returned as it is."""
+    """``x`` to the nearest multiple of ``q`` (``q`` 0: as it is); a non-finite ``x / q`` is returned as it is."""
     return round(x / q) * q if q > 0.0 and math.isfinite(x / q) else x
 
 
@@ -58,11 +54,10 @@ class SensorModel:
                    (p1 / qpr).__round__() * qpr if qpr > 0.0 else p1,
                    (p2 / qpr).__round__() * qpr if qpr > 0.0 else p2)
         except (OverflowError, ValueError):
-            # A non-finite state (a plant integrated past any use) is reported as it is:
-            # the controller's output goes non-finite and the run ends as diverged (or the
-            # codec sends its safe value), instead of the emulator raising.
-            out = (quantise_finite(y, q), quantise_finite(v, qv), quantise_finite(p1, qpr),
-                   quantise_finite(p2, qpr))
+            # A non-finite state (a plant integrated past any use) is reported as it is,
+            # instead of raising: a direct run ends as diverged, and the emulator node
+            # publishes nothing for it (SENSOR_TIMEOUT on the controller).
+            out = (quantise(y, q), quantise(v, qv), quantise(p1, qpr), quantise(p2, qpr))
         n = cfg.latency_samples
         if n == 0:
             return out

@@ -270,7 +270,7 @@ def print_summary(summary: dict, as_json: bool) -> None:
 def cmd_control(args) -> int:
     setup_logging(args.verbose)
     cfg = _with_overrides(load(args), args)
-    from runtime.rt.recording import check_record_target
+    from runtime.rt.recording import check_record_target, open_recording  # numpy: not before it is needed
 
     check_record_target(cfg, args)
     try:
@@ -282,8 +282,6 @@ def cmd_control(args) -> int:
     recording = None
     summary = None
     try:
-        from runtime.rt.recording import open_recording
-
         columns, dtypes = record_columns(loop.control.controller, loop=True)
         recording = open_recording(cfg, args, "control", f"control-{args.controller}", columns, dtypes, link=link,
                                    controller=args.controller, significant_bits=significant_bits(columns))

@@ -50,7 +50,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from runtime.app import EXIT_CHECK
+from runtime.app import EXIT_CHECK, MAX_DURATION_S
 from runtime.config.schema import ConfigError, build, to_dict
 from runtime.rt.rtsetup import RtItem, format_items, realtime_applied, realtime_section
 from runtime.rt.histogram import DISPLAY_EDGES_NS
@@ -64,9 +64,8 @@ REPORT_SCHEMA = "arcnn-hil.latency-test/1"
 #: (band, p99 limit µs, max limit µs or None for "half a period")
 BANDS = (("good", 10.0, 100.0), ("usable", 50.0, None))
 
-#: Longest run and longest synthetic work: beyond them a duration overflows the
-#: nanosecond clock (1e300 was a traceback) and one cycle's work never ends (a hang).
-MAX_DURATION_S = 1e12
+#: Longest synthetic work a cycle (beyond it one cycle's work never ends: a hang);
+#: the longest run is the command line's (runtime.app.MAX_DURATION_S).
 MAX_WORK_US = 1e6
 
 

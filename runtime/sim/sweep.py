@@ -536,6 +536,15 @@ class Progress:
             self.stream.flush()
 
 
+def _in_job_order(outcomes, n_jobs: int, progress: Progress) -> list:
+    """``run_job``'s ``(index, metrics, wall)`` outcomes, taken as they finish, placed in job order."""
+    results: list = [None] * n_jobs
+    for n, outcome in enumerate(outcomes, 1):
+        results[outcome[0]] = outcome
+        progress.update(n)
+    return results
+
+
 def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple[list, int]:
     """Every job on a process pool of ``workers`` (in this process for 1); results in job order.
 
@@ -543,12 +552,8 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
     shutdown would wait for the runs in progress (minutes for long runs).
     """
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
-    results: list = [None] * len(jobs)
     if workers == 1:
-        for n, job in enumerate(jobs, 1):
-            results[job.index] = run_job(job)
-            progress.update(n)
-        return results, workers
+        return _in_job_order((run_job(job) for job in jobs), len(jobs), progress), workers
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -557,10 +562,7 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
     pool = ProcessPoolExecutor(workers, initializer=worker_init, initargs=(os.getpid(),))
     futures = [pool.submit(run_job, job) for job in jobs]
     try:
-        for n, fut in enumerate(as_completed(futures), 1):
-            r = fut.result()
-            results[r[0]] = r
-            progress.update(n)
+        results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress)
     except BaseException as exc:
         for fut in futures:
             fut.cancel()
@@ -627,12 +629,8 @@ def run_dask(jobs: list[Job], address, progress: Progress) -> tuple[list, int]:
     try:
         workers = sum(client.nthreads().values()) or 1
         futures = client.map(run_job, jobs, pure=False)
-        results: list = [None] * len(jobs)
         try:
-            for n, fut in enumerate(as_completed(futures), 1):
-                r = fut.result()
-                results[r[0]] = r
-                progress.update(n)
+            results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress)
         except BaseException as exc:
             client.cancel(futures)
             if isinstance(exc, Exception):  # KilledWorker, a lost scheduler: not a traceback
