@@ -297,6 +297,7 @@ class CanLink:
             # four frames and polls five empty queues a cycle).  Same counting,
             # skipping and errors as the generic methods, which they fall back to.
             self._rxq = bus._queue
+            self._rx_end = bus._rx  # tx_waiting / wake_senders: the senders' side of the queue
             self._spare = bus.spare
             self._bus_send_data = bus.send_data
             self.send = self._send_inproc
@@ -354,8 +355,9 @@ class CanLink:
                 return None
             return CanLink.recv(self, timeout_s)
         msg = q.popleft()  # one reader thread: the queue cannot have emptied since the test
-        if bus._tx_waiting:
-            bus._wake_senders()
+        rx_end = self._rx_end
+        if rx_end.tx_waiting:
+            rx_end.wake_senders()
         t_rx = self.clock_ns()
         ids = self.rx_ids
         can_id = msg.arbitration_id
@@ -383,11 +385,12 @@ class CanLink:
         clock_ns = self.clock_ns
         ids = self.rx_ids
         spare = self._spare
+        rx_end = self._rx_end
         n = 0
         while n < max_frames:
             msg = q.popleft()
-            if bus._tx_waiting:
-                bus._wake_senders()
+            if rx_end.tx_waiting:
+                rx_end.wake_senders()
             t_rx = clock_ns()
             can_id = msg.arbitration_id
             if (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or (msg.is_fd and not self._fd)

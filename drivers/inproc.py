@@ -17,6 +17,10 @@ Semantics are those of python-can's ``virtual`` for what this project uses:
 * each receiver gets its own :class:`can.Message` with its own ``bytearray``
   copy of the data; ``channel`` is the channel name;
 * a closed bus raises :class:`can.CanOperationError` on send and recv.
+* a bus dropped without ``shutdown()`` is shut down when it is collected
+  (``BusABC.__del__``, with python-can's warning) and leaves the channel: the
+  channel holds each bus's receiving end, never the bus itself;
+* ``recv`` refuses a negative timeout with ValueError.
 
 What it does differently, and why (the lockstep simulation sends 4 and reads
 8 frames a cycle through this path; VirtualBus spends ~40 µs a cycle on it):
@@ -77,14 +81,85 @@ _TIMEOUT_MAX = threading.TIMEOUT_MAX
 
 
 class _Channel:
-    """The buses on one channel name; ``members`` is replaced, never mutated,
-    so a sender iterates a snapshot without taking a lock."""
+    """The receiving ends of the buses on one channel name; ``members`` is replaced,
+    never mutated, so a sender iterates a snapshot without taking a lock."""
 
     __slots__ = ("name", "members")
 
     def __init__(self, name: Hashable):
         self.name = name
-        self.members: tuple[InProcessBus, ...] = ()
+        self.members: tuple[_Endpoint, ...] = ()
+
+
+class _Endpoint:
+    """A bus's receiving end: what senders on the channel touch.
+
+    The channel holds endpoints, not buses, and an endpoint holds no reference
+    to its bus: a bus its user drops without :meth:`~InProcessBus.shutdown` is
+    collected like any object, and ``BusABC.__del__`` then shuts it down
+    (with python-can's "was not properly shut down" warning), so it leaves the
+    channel -- as ``virtual``'s buses do.  Otherwise frames would pile up in a
+    queue nobody reads, and a bounded one would make every sender wait and raise.
+    """
+
+    __slots__ = ("queue", "accept", "maxlen", "open", "lock", "not_empty", "not_full",
+                 "rx_waiting", "tx_waiting", "spare")
+
+    def __init__(self, maxlen: int):
+        self.queue: deque[Message] = deque()
+        self.accept: tuple | None = None
+        self.maxlen = maxlen
+        self.open = True
+        self.lock = threading.Lock()
+        self.not_empty = threading.Condition(self.lock)
+        self.not_full = threading.Condition(self.lock)
+        self.rx_waiting = False  # the reader is (about to be) in not_empty.wait
+        self.tx_waiting = 0      # senders in not_full.wait
+        # Received Messages whose reader is done with them, for send_data to fill in
+        # again instead of allocating (drivers.bus.CanLink hands back the
+        # standard data frames it took from the queue, which it never lets out:
+        # nodes see (can_id, bytes, t_rx_ns)).  Only ever filled by such a reader.
+        self.spare: list[Message] = []
+
+    def wake_reader(self) -> None:
+        with self.lock:
+            self.not_empty.notify()
+
+    def wake_senders(self) -> None:
+        with self.lock:
+            self.not_full.notify_all()
+
+    def offer(self, msg: Message) -> bool:
+        """Append to this (bounded) queue if there is room; never waits."""
+        with self.lock:
+            if len(self.queue) >= self.maxlen:
+                return False
+            self.queue.append(msg)
+            if self.rx_waiting:
+                self.not_empty.notify()
+            return True
+
+    def put_before(self, msg: Message, deadline: float) -> bool:
+        """Wait until ``deadline`` (monotonic s) for room in this bounded queue; True if queued.
+
+        A receiver shut down meanwhile counts as delivered (it left the bus).
+        """
+        q = self.queue
+        with self.lock:
+            self.tx_waiting += 1  # before the re-check: see InProcessBus.recv
+            try:
+                while len(q) >= self.maxlen and self.open:
+                    left = deadline - _monotonic()
+                    if left <= 0:
+                        return False
+                    self.not_full.wait(left)
+            finally:
+                self.tx_waiting -= 1
+            if self.open:
+                q.append(msg)
+                if self.rx_waiting:
+                    self.not_empty.notify()
+            return True
 
 
 #: Open channels by name (tests look here to see that shutdown left nothing behind).
@@ -92,19 +167,25 @@ channels: dict[Hashable, _Channel] = {}
 _channels_lock = threading.Lock()
 
 
-def _compile_filters(filters) -> tuple[tuple[int, int, bool | None], ...] | None:
-    """``can_filters`` dicts -> ``(can_id & mask, mask, extended or None)`` tuples; None accepts all."""
+#: A filter without an ``extended`` key applies to both kinds of ID.
+_EITHER_KIND = object()
+
+
+def _compile_filters(filters) -> tuple[tuple[int, int, Any], ...] | None:
+    """``can_filters`` dicts -> ``(can_id & mask, mask, extended or _EITHER_KIND)`` tuples; None accepts all."""
     if not filters:
         return None
     return tuple(
-        (int(f["can_id"]) & int(f["can_mask"]), int(f["can_mask"]), f.get("extended"))
+        (int(f["can_id"]) & int(f["can_mask"]), int(f["can_mask"]), f["extended"] if "extended" in f else _EITHER_KIND)
         for f in filters
     )
 
 
-def _accepts(accept: tuple[tuple[int, int, bool | None], ...], can_id: int, extended: bool) -> bool:
+def _accepts(accept: tuple[tuple[int, int, Any], ...], can_id: int, extended: bool) -> bool:
+    # BusABC._matches_filters: a present "extended" must equal the frame's kind
+    # (so "extended": None matches no frame), an absent one matches both.
     for masked_id, mask, ext in accept:
-        if (ext is None or ext == extended) and can_id & mask == masked_id:
+        if (ext is _EITHER_KIND or ext == extended) and can_id & mask == masked_id:
             return True
     return False
 
@@ -154,28 +235,20 @@ class InProcessBus(BusABC):
         self._timestamp_clock = timestamp_clock
         self.max_send_timeout = float(max_send_timeout)
         self._can_protocol = CanProtocol.CAN_FD if fd and protocol is CanProtocol.CAN_20 else protocol
-        self._maxlen = rx_queue_size
-        self._queue: deque[Message] = deque()
-        self._lock = threading.Lock()
-        self._not_empty = threading.Condition(self._lock)
-        self._not_full = threading.Condition(self._lock)
-        self._rx_waiting = False  # the reader is (about to be) in _not_empty.wait
-        self._tx_waiting = 0      # senders in _not_full.wait
-        self._accept: tuple | None = None
-        self._members_seen: tuple | None = None  # send_data's receivers were listed for these members
-        # Received Messages whose reader is done with them, for send_data to fill in
-        # again instead of allocating (drivers.bus.CanLink hands back the
-        # standard data frames it took from the queue, which it never lets out:
-        # nodes see (can_id, bytes, t_rx_ns)).  Only ever filled by such a reader.
-        self.spare: list[Message] = []
-        self._targets: tuple = ()
         self._open = False
+        # Our receiving end (see _Endpoint); the queue and the spare Messages are also
+        # kept here, so that recv and drivers.bus.CanLink reach them in one load.
+        self._rx = rx = _Endpoint(rx_queue_size)
+        self._queue = rx.queue
+        self.spare = rx.spare
+        self._members_seen: tuple | None = None  # send_data's receivers were listed for these members
+        self._targets: tuple = ()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         with _channels_lock:
             ch = channels.get(channel)
             if ch is None:
                 ch = channels[channel] = _Channel(channel)
-            ch.members = (*ch.members, self)
+            ch.members = (*ch.members, rx)
         self._channel = ch
         self._open = True
 
@@ -183,7 +256,7 @@ class InProcessBus(BusABC):
 
     def _apply_filters(self, filters) -> None:
         # One attribute assignment: a sender on another thread sees the old or the new tuple.
-        self._accept = _compile_filters(filters)
+        self._rx.accept = _compile_filters(filters)
 
     # -- send ---------------------------------------------------------------------------
 
@@ -192,7 +265,7 @@ class InProcessBus(BusABC):
         ``receive_own_messages``).
 
         Unbounded queues: append, then wake the reader only if it said it is
-        waiting.  The reader sets ``_rx_waiting`` under its lock *before* it
+        waiting.  The reader sets its endpoint's ``rx_waiting`` under its lock *before* it
         looks at the queue a last time, so either it sees the frame or we see
         the flag; when we see it, taking the lock waits until the reader is
         inside ``wait`` (which releases the lock), so the notify is not lost.
@@ -212,14 +285,15 @@ class InProcessBus(BusABC):
         name = self.channel_id
         deadline = None
         missed = 0
+        own = self._rx
         for rx in self._channel.members:
-            if rx is self:
+            if rx is own:
                 if not self.receive_own_messages:
                     continue
                 is_rx = False
             else:
                 is_rx = True
-            accept = rx._accept
+            accept = rx.accept
             if accept is not None and not _accepts(accept, can_id, extended):
                 continue
             copy = _new_message(Message)
@@ -235,14 +309,14 @@ class InProcessBus(BusABC):
             copy.is_rx = is_rx
             copy.bitrate_switch = msg.bitrate_switch
             copy.error_state_indicator = msg.error_state_indicator
-            if not rx._maxlen:
-                rx._queue.append(copy)
-                if rx._rx_waiting:
-                    rx._wake_reader()
-            elif not rx._offer(copy):
+            if not rx.maxlen:
+                rx.queue.append(copy)
+                if rx.rx_waiting:
+                    rx.wake_reader()
+            elif not rx.offer(copy):
                 if deadline is None:
                     deadline = _monotonic() + self._send_wait(timeout)
-                if not rx._put_before(copy, deadline):
+                if not rx.put_before(copy, deadline):
                     missed += 1
         if missed:
             raise CanOperationError(
@@ -267,15 +341,15 @@ class InProcessBus(BusABC):
             raise CanOperationError("Cannot operate on a closed bus")
         members = self._channel.members
         if members is not self._members_seen:
-            own = self.receive_own_messages
-            self._targets = tuple((rx, rx is not self) for rx in members if own or rx is not self)
+            own, mine = self.receive_own_messages, self._rx
+            self._targets = tuple((rx, rx is not mine) for rx in members if own or rx is not mine)
             self._members_seen = members
         timestamp = 0.0 if self._data_frames_kept else self._timestamp_clock()
         dlc = len(data)
         missed = 0
         deadline = None
         for rx, is_rx in self._targets:
-            accept = rx._accept
+            accept = rx.accept
             if accept is not None and not _accepts(accept, can_id, False):
                 continue
             try:
@@ -296,14 +370,14 @@ class InProcessBus(BusABC):
             copy.is_rx = is_rx
             copy.bitrate_switch = False
             copy.error_state_indicator = False
-            if not rx._maxlen:
-                rx._queue.append(copy)
-                if rx._rx_waiting:
-                    rx._wake_reader()
-            elif not rx._offer(copy):
+            if not rx.maxlen:
+                rx.queue.append(copy)
+                if rx.rx_waiting:
+                    rx.wake_reader()
+            elif not rx.offer(copy):
                 if deadline is None:
                     deadline = _monotonic() + self._send_wait(timeout)
-                if not rx._put_before(copy, deadline):
+                if not rx.put_before(copy, deadline):
                     missed += 1
         if missed:
             raise CanOperationError(f"Could not send message to {missed} recipient(s) on channel "
@@ -316,42 +390,6 @@ class InProcessBus(BusABC):
             return self.max_send_timeout
         return max(timeout, 0.0)
 
-    def _wake_reader(self) -> None:
-        with self._lock:
-            self._not_empty.notify()
-
-    def _offer(self, msg: Message) -> bool:
-        """Append to this (bounded) queue if there is room; never waits."""
-        with self._lock:
-            if len(self._queue) >= self._maxlen:
-                return False
-            self._queue.append(msg)
-            if self._rx_waiting:
-                self._not_empty.notify()
-            return True
-
-    def _put_before(self, msg: Message, deadline: float) -> bool:
-        """Wait until ``deadline`` (monotonic s) for room in this bounded queue; True if queued.
-
-        A receiver shut down meanwhile counts as delivered (it left the bus).
-        """
-        q = self._queue
-        with self._lock:
-            self._tx_waiting += 1  # before the re-check: see recv
-            try:
-                while len(q) >= self._maxlen and self._open:
-                    left = deadline - _monotonic()
-                    if left <= 0:
-                        return False
-                    self._not_full.wait(left)
-            finally:
-                self._tx_waiting -= 1
-            if self._open:
-                q.append(msg)
-                if self._rx_waiting:
-                    self._not_empty.notify()
-            return True
-
     # -- receive ------------------------------------------------------------------------
 
     def recv(self, timeout: float | None = None) -> Message | None:
@@ -360,17 +398,21 @@ class InProcessBus(BusABC):
         Overrides ``BusABC.recv``: filters were applied on delivery, so there is
         nothing to skip, and no clock is read unless the call has to wait.
         Raises :class:`can.CanOperationError` on a closed bus, ValueError for a
-        NaN timeout; a timeout beyond ``threading.TIMEOUT_MAX`` (inf) waits for ever.
+        negative or NaN timeout (as ``virtual``, whose ``queue.Queue.get`` refuses
+        a negative one); a timeout beyond ``threading.TIMEOUT_MAX`` (inf) waits for ever.
         """
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
         q = self._queue
-        if q:
+        if q and (timeout is None or timeout >= 0):
             msg = q.popleft()  # one reader: the queue cannot have emptied since the test
-            if self._tx_waiting:
-                self._wake_senders()
+            rx = self._rx
+            if rx.tx_waiting:
+                rx.wake_senders()
             return msg
         if timeout is not None and timeout <= 0:
+            if timeout < 0:
+                raise ValueError(f"recv timeout must be >= 0 s or None, got {timeout}")
             return None
         return self._wait_recv(timeout)
 
@@ -378,55 +420,57 @@ class InProcessBus(BusABC):
         # The BusABC hook, for callers that use it directly; recv does not go through it.
         return self.recv(timeout), True
 
-    def _wake_senders(self) -> None:
-        with self._lock:
-            self._not_full.notify_all()
-
     def _wait_recv(self, timeout: float | None) -> Message | None:
         if timeout is not None:
             if timeout != timeout:  # NaN: Condition.wait(nan) returns at once, the loop would spin
                 raise ValueError(f"recv timeout must be a number of seconds or None, got {timeout}")
             if timeout >= _TIMEOUT_MAX:  # inf, 1e10: more than a lock can wait, i.e. for ever
                 timeout = None
-        q = self._queue
-        with self._lock:
-            self._rx_waiting = True  # before the last look at the queue: see send
+        rx = self._rx
+        q = rx.queue
+        with rx.lock:
+            rx.rx_waiting = True  # before the last look at the queue: see send
             try:
                 if not q:
                     end = None if timeout is None else _monotonic() + timeout
-                    while not q and self._open:
+                    while not q and rx.open:
                         if end is None:
-                            self._not_empty.wait()
+                            rx.not_empty.wait()
                         else:
                             left = end - _monotonic()
                             if left <= 0:
                                 return None
-                            self._not_empty.wait(left)
+                            rx.not_empty.wait(left)
             finally:
-                self._rx_waiting = False
-            if not self._open:
+                rx.rx_waiting = False
+            if not rx.open:
                 raise CanOperationError("Bus closed while waiting to receive")
             msg = q.popleft()
-            if self._tx_waiting:
-                self._not_full.notify_all()
+            if rx.tx_waiting:
+                rx.not_full.notify_all()
             return msg
 
     # -- life cycle ---------------------------------------------------------------------
 
     def shutdown(self) -> None:
-        """Leave the channel (dropping it when it is empty) and wake waiting threads; idempotent."""
+        """Leave the channel (dropping it when it is empty) and wake waiting threads; idempotent.
+
+        Also run by ``BusABC.__del__`` for a bus dropped without it (see :class:`_Endpoint`).
+        """
         super().shutdown()
         if not self._open:
             return
+        rx = self._rx
         with _channels_lock:
             ch = self._channel
-            ch.members = tuple(b for b in ch.members if b is not self)
+            ch.members = tuple(m for m in ch.members if m is not rx)
             if not ch.members and channels.get(ch.name) is ch:
                 del channels[ch.name]
-        with self._lock:
-            self._open = False
-            self._not_empty.notify_all()
-            self._not_full.notify_all()
+        self._open = False
+        with rx.lock:
+            rx.open = False
+            rx.not_empty.notify_all()
+            rx.not_full.notify_all()
 
     @staticmethod
     def _detect_available_configs() -> list[dict[str, Any]]:

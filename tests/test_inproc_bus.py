@@ -328,6 +328,63 @@ class TestBackToBack:
         b.shutdown()
         assert ch not in registry(interface)
 
+    def test_a_bus_dropped_without_shutdown_leaves_the_channel(self, interface, caplog):
+        """A forgotten bus is shut down when collected (python-can's warning says so), so it
+        neither keeps the channel alive nor fills a queue nobody reads: a bounded one would
+        make every sender on the channel wait and raise."""
+        import gc
+
+        ch = unique_channel()
+        tx = can.Bus(interface=interface, channel=ch, ignore_config=True)
+        other = can.Bus(interface=interface, channel=ch, ignore_config=True)
+        try:
+            forgotten = can.Bus(interface=interface, channel=ch, ignore_config=True, rx_queue_size=2)
+            assert members(interface, ch) == 3
+            del forgotten
+            gc.collect()
+            assert members(interface, ch) == 2
+            assert "not properly shut down" in caplog.text
+            for i in range(5):  # more than the dropped bus's queue held
+                tx.send(msg(0x181, bytes([i])), timeout=0.05)
+            assert [bytes(m.data) for m in drain(other, 0.05)] == [bytes([i]) for i in range(5)]
+        finally:
+            tx.shutdown()
+            other.shutdown()
+        assert ch not in registry(interface)
+
+    @pytest.mark.parametrize("flt", [
+        {"can_id": 0x181, "can_mask": 0x7FF, "extended": None},
+        {"can_id": 0x181, "can_mask": 0x7FF, "extended": 1},
+        {"can_id": 0x181, "can_mask": 0x7FF, "extended": 0},
+        {"can_id": 0x181, "can_mask": 0x7FF},
+        {"can_id": 0x1181, "can_mask": 0x0FF},
+        {"can_id": 0x181, "can_mask": 0},
+    ], ids=repr)
+    def test_filters_match_as_busabc_says(self, interface, open_bus, flt):
+        """The match rule is ``BusABC._matches_filters``'s, including its corners (a present
+        ``extended`` must equal the frame's kind, so ``None`` matches nothing; an id outside
+        the mask)."""
+        ch = unique_channel()
+        tx = open_bus(interface, ch)
+        rx = open_bus(interface, ch, can_filters=[flt])
+        frames = [msg(can_id, bytes([i]), is_extended_id=ext)
+                  for i, (can_id, ext) in enumerate([(0x181, False), (0x181, True), (0x281, False), (0x7FF, False),
+                                                     (0x1ABCD181, True)])]
+        expected = [bytes(m.data) for m in frames if rx._matches_filters(m)]
+        for m in frames:
+            tx.send(m)
+        assert [bytes(m.data) for m in drain(rx, 0.05)] == expected
+
+    def test_a_negative_recv_timeout_is_refused(self, interface, open_bus):
+        ch = unique_channel()
+        tx, rx = open_bus(interface, ch), open_bus(interface, ch)
+        with pytest.raises(ValueError, match="timeout"):
+            rx.recv(-1.0)
+        tx.send(msg(0x181, b"\x07"))  # refused also when a frame is waiting, and the frame stays
+        with pytest.raises(ValueError, match="timeout"):
+            rx.recv(-0.5)
+        assert bytes(rx.recv(1.0).data) == b"\x07"
+
 
 # --- what only arcnn_inproc promises ----------------------------------------------------
 
