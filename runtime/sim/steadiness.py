@@ -14,7 +14,10 @@ the error and reports
 - ``oscillation_*``: the strongest spectral line of the command and of the
   error above ``min_frequency_hz``, with its ratio to the median of the band
   (the noise floor), measured in both halves of the window.  "Sustained"
-  means both halves show the same line.
+  means both halves show the same line.  Only lines of at least
+  ``MIN_LINE_PERIODS`` periods per half are judged: the band starts at
+  max(``min_frequency_hz``, 3 / half-window), so a short window judges only
+  the frequencies it can resolve (40 Hz and up for a 0.15 s window).
 
 Thresholds (documented in docs/controller.md, tested in tests/test_metrics.py):
 
@@ -27,10 +30,23 @@ Thresholds (documented in docs/controller.md, tested in tests/test_metrics.py):
   a visible part of the error, not a trace on it).  For white noise the largest of ~2500 bins is about 3.4× the
   median, so 10× is "well above the noise"; the floors keep a clean loop's
   tiny, structured residue (quantisation, friction reversals) from counting.
+- the band of a half window of length T starts at max(5 Hz, 3 / T): a
+  half that holds fewer than 3 periods of a frequency cannot show it as a
+  repeating line, and the first two bins above DC are the Hann window's main
+  lobe of the slow tracking error (the trajectory, the start-up), which a
+  short run's window does not hold a period of.  Without this a 0.3 s run's
+  0.15 s window (bins of 13.3 Hz) called a healthy PID's slow error a 13 Hz
+  "limit cycle".  For halves longer than 0.4 s (a steady window over 0.8 s)
+  the band holds exactly the bins of the 5 Hz one.  A half needs at least
+  32 samples (at 1 kHz: lines from 94 Hz up, such as the paper's ARCNN's
+  120 Hz, 148 V oscillation in a 0.2 s run); below that only saturation and
+  runaway are judged.
 
 Pure numpy on recorded arrays; not on any loop path.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -42,12 +58,16 @@ COMMAND_LINE_FLOOR_V = 0.5
 ERROR_LINE_FLOOR_M = 2e-6
 ERROR_LINE_FLOOR_FRACTION = 0.05
 MIN_FREQUENCY_HZ = 5.0
+#: Fewest periods of a line each half of the steady window must hold for it to be judged.
+MIN_LINE_PERIODS = 3.0
+#: Fewest samples per half for a spectrum at all (fewer: no line is judged; saturation still is).
+MIN_HALF_SAMPLES = 32
 
 
 def _line(x: np.ndarray, ts: float, f_lo: float) -> tuple[float, float, float]:
     """(amplitude, frequency, ratio to the band median) of the strongest line above ``f_lo``."""
     n = len(x)
-    if n < 64:
+    if n < MIN_HALF_SAMPLES:
         return 0.0, 0.0, 0.0
     x = x - np.mean(x)
     w = np.hanning(n)
@@ -64,8 +84,20 @@ def _line(x: np.ndarray, ts: float, f_lo: float) -> tuple[float, float, float]:
     return peak, float(f[band][k]), (peak / floor if floor > 0.0 else np.inf)
 
 
+def judged_min_frequency_hz(n: int, ts: float, f_lo: float = MIN_FREQUENCY_HZ) -> float:
+    """Lowest line frequency a steady window of ``n`` samples judges (each half holds 3 periods of it).
+
+    The margin (1 - 1e-9) keeps the bin at exactly 3 / half in the band despite rounding.
+    """
+    half_s = (n // 2) * ts
+    if half_s <= 0.0:
+        return math.inf
+    return max(f_lo, MIN_LINE_PERIODS / half_s * (1.0 - 1e-9))
+
+
 def _sustained_line(x: np.ndarray, ts: float, f_lo: float, floor: float) -> tuple[bool, float, float]:
     half = len(x) // 2
+    f_lo = judged_min_frequency_hz(len(x), ts, f_lo)
     a1, f1, r1 = _line(x[:half], ts, f_lo)
     a2, f2, r2 = _line(x[half:], ts, f_lo)
     same = f1 > 0.0 and abs(f1 - f2) <= 0.1 * max(f1, f2)
