@@ -269,7 +269,8 @@ def test_summary_is_written_atomically_and_merged(tmp_path):
     s.write(record={"closed": "now"})
     back = json.loads(path.read_text())
     assert back["record"] == {"session": "abc", "closed": "now"}
-    assert back["metrics"]["steady_max_error_m"] == math.inf and back["frames"] == 7
+    # Valid JSON: +inf is null (runtime/record/jsonsafe.py), not the token Infinity.
+    assert back["metrics"]["steady_max_error_m"] is None and back["frames"] == 7
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]  # no temporary left
 
 

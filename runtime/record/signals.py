@@ -84,6 +84,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from runtime.record import jsonsafe
 from runtime.threads import PollingWriter
 
 __all__ = [
@@ -433,14 +434,14 @@ def _json_default(obj: Any):
 def write_json_atomic(path: str | os.PathLike, obj: Any, *, indent: int | None = 2) -> Path:
     """Write ``obj`` as JSON to ``path`` via a temporary file, fsync and ``os.replace``.
 
-    Non-finite floats are written as ``NaN`` / ``Infinity`` (as ``json.dump``
-    does and ``sim --json`` always has); Python and pandas read them back.
+    Valid JSON: a non-finite float is written as ``null`` (:mod:`runtime.record.jsonsafe`;
+    records before it hold the tokens ``NaN`` / ``Infinity``, which ``json.loads`` reads).
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=indent, default=_json_default)
+            jsonsafe.dump(obj, fh, indent=indent, default=_json_default)
             fh.write("\n")
             fh.flush()
             os.fsync(fh.fileno())

@@ -23,7 +23,6 @@ Exit codes are runtime.app's: 0 stopped by a signal or end of ``--duration-s``
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import math
 import sys
@@ -36,6 +35,7 @@ from runtime.frames import controller_rx_ids, frame_rates, layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode, PeerWaiter, RealTimeWaiter
 from runtime.node.recorder import CycleRecorder, record_columns, significant_bits
+from runtime.record import jsonsafe
 from runtime.rt.histogram import Histogram
 from runtime.rt.housekeeping import Housekeeping, Throttle, loop_warnings
 from runtime.rt.pacer import FAULT_OVERRUN_STREAK, FAULT_STALL, Pacer
@@ -249,7 +249,7 @@ def _with_overrides(cfg, args):
 
 def print_summary(summary: dict, as_json: bool) -> None:
     if as_json:
-        json.dump(summary, sys.stdout, indent=2)
+        jsonsafe.dump(summary, sys.stdout, indent=2)  # valid JSON: a non-finite figure is null
         sys.stdout.write("\n")
         sys.stdout.flush()
         return

@@ -43,7 +43,6 @@ percentage of the period for other rates.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -52,6 +51,7 @@ from typing import Any
 
 from runtime.app import EXIT_CHECK, MAX_DURATION_S
 from runtime.config.schema import ConfigError, build, to_dict
+from runtime.record import jsonsafe
 from runtime.rt.rtsetup import RtItem, format_items, realtime_applied, realtime_section
 from runtime.rt.histogram import DISPLAY_EDGES_NS
 from runtime.rt.housekeeping import Housekeeping
@@ -397,7 +397,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"arcnn-hil latency-test: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(summary))
+        print(jsonsafe.dumps(summary))  # valid JSON: a non-finite figure is null
     else:
         print(format_report(summary))
     return 0 if summary["verdict"]["band"] in ("good", "usable") else EXIT_CHECK

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import threading
 import time
@@ -11,6 +10,7 @@ from drivers import BusLoadError, BusOpenError
 from plant_emulator.node import build_emulator, run_realtime
 from runtime.app import EXIT_BUS, EXIT_OK, load
 from runtime.frames import emulator_rx_ids
+from runtime.record import jsonsafe
 from runtime.rt.daemon import open_configured, setup_logging
 from runtime.rt.housekeeping import Housekeeping
 from runtime.rt.recording import check_record_target, open_recording
@@ -112,7 +112,7 @@ def cmd_plant(args) -> int:
             summary["recording"] = recording.stats()
             recording.close(summary)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(jsonsafe.dumps(summary, indent=2))  # valid JSON: a non-finite figure is null
     else:
         log.info("emulator stopped: %s", summary)
     return EXIT_OK

@@ -23,7 +23,6 @@ a single valid heartbeat; 3 when the bus cannot be opened.
 """
 from __future__ import annotations
 
-import json
 import logging
 import math
 import sys
@@ -36,6 +35,7 @@ from drivers.e2e import E2EChecker, is_accepted
 from runtime.app import EXIT_BUS, EXIT_CHECK, EXIT_OK, load
 from runtime.control.supervisor import Fault, State
 from runtime.frames import layout_for
+from runtime.record import jsonsafe
 from runtime.rt import signals
 
 log = logging.getLogger("arcnn-hil")
@@ -170,7 +170,7 @@ def watch(link, view: StatusView, *, duration_s: float | None, as_json: bool, ou
         next_ns += every_ns * max(1, (now - next_ns) // every_ns + 1)
         snap = view.snapshot(now, t0)
         if as_json:
-            out.write(json.dumps(snap) + "\n")
+            out.write(jsonsafe.dumps(snap) + "\n")  # valid JSON: a non-finite figure is null
         else:
             lines = format_view(snap, where)
             # Back to the first line of the previous view, then redraw and clear the rest.

@@ -83,7 +83,9 @@ def cmd_sim(args) -> int:
         progress.close()
     metrics = [r.metrics for r in results]
     if args.json:
-        json.dump(json_records(metrics), sys.stdout, indent=2)
+        from runtime.record import jsonsafe
+
+        jsonsafe.dump(json_records(metrics), sys.stdout, indent=2)  # a runaway's inf: null
         sys.stdout.write("\n")
     else:
         print(f"config {cfg.name} ({cfg.source_path}): Ts = {cfg.loop.period_s * 1e3:g} ms, "
@@ -104,8 +106,9 @@ def cmd_sim(args) -> int:
 
 def cmd_report(args) -> int:
     """Figures and one HTML page from a run record, or a directory of them (`sim --out`)."""
+    from runtime.record import jsonsafe
     from runtime.sim.record_report import write_report
-    from runtime.sim.report import format_table, json_records
+    from runtime.sim.report import format_table, json_records, metrics_from_json
 
     path = Path(args.dir)
     try:
@@ -133,12 +136,13 @@ def cmd_report(args) -> int:
             data = data if isinstance(data, list) else json_records([r.summary for r in sims])
         else:
             data = rep["metrics"]
-        json.dump(data, sys.stdout, indent=2)
+        # Valid JSON also from an old record's NaN / Infinity: null.
+        jsonsafe.dump(data, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         if sims:
             try:
-                print(format_table([r.summary for r in sims]))
+                print(format_table([metrics_from_json(r.summary) for r in sims]))
             except (TypeError, ValueError) as exc:  # a hand-edited summary.json: a value of the wrong type
                 print(f"arcnn-hil report: warning: a summary.json of {path} holds a value of the wrong type "
                       f"({exc}): its run is listed from its rows", file=sys.stderr)

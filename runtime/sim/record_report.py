@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.sim.record import Record, RecordError, find_records, why_not_record
+from runtime.sim.report import metrics_from_json
 
 COLOURS = {"arcnn": "tab:red", "arc": "tab:blue", "pid": "tab:green"}
 # Drawing order: the saturating PID first and thinnest, ARCNN last, on top.
@@ -110,8 +111,9 @@ def record_metrics(rec: Record) -> dict:
     if rec.problems:
         out["problems"] = list(rec.problems)
     if not rec.real_time:
+        m = metrics_from_json(s)  # a runaway's figures: null in new records, Infinity in old ones, inf here
         for k in ("steady_max_error_m", "rms_error_m", "max_abs_command_v", "diverged", "ratio_to_paper"):
-            out[k] = s.get(k)
+            out[k] = m.get(k)
         return out
     if not (rec.has("error_m") or rec.has("true_error_m")):  # a plant record: no reference
         out["samples"] = len(rec)

@@ -43,7 +43,6 @@ when the record cannot be replayed (no CAN log: a direct-transport run).
 """
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -55,6 +54,8 @@ from runtime.control.supervisor import Fault, State, Supervisor
 from runtime.frames import layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode
+from runtime.record import jsonsafe
+from runtime.record.jsonsafe import nonfinite_text
 from runtime.sim.record import Record, RecordError, find_records, is_record, why_not_record
 
 RT_ATOL_V = 1e-9
@@ -368,7 +369,8 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
         if not same and not (du <= atol + rtol * abs(r)):
             if len(diverged) < keep:
                 diverged.append({"row": i, "cycle": k, "t_s": float(t[i]), "recorded_v": r, "replayed_v": u,
-                                 "delta_v": u - r})
+                                 "delta_v": u - r, "nonfinite": _nonfinite(recorded_v=r, replayed_v=u,
+                                                                           delta_v=u - r)})
             else:
                 diverged.append(None)
         if du > max_du or math.isnan(du):
@@ -394,6 +396,8 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
         "first_divergence": diverged[0] if diverged else None,
         "divergences": diverged,
         "max_abs_delta_v": max_du,
+        # JSON writes a non-finite number as null: which it was ("nan", "inf", "-inf"), by key.
+        "nonfinite": _nonfinite(max_abs_delta_v=max_du),
         "bit_identical_cycles": int(np.sum((replayed == recorded_u) | (np.isnan(replayed) & np.isnan(recorded_u)))),
         "valve_frames_differing": frame_diffs,
         "stepped_differing": stepped_diffs,
@@ -407,6 +411,11 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
         "problems": [p for r in chain for p in r.problems],
     }
     return result
+
+
+def _nonfinite(**values) -> dict[str, str]:
+    """The non-finite ones of ``values`` as text (``"nan"``, ``"inf"``, ``"-inf"``): what their null was."""
+    return {k: text for k, v in values.items() if (text := nonfinite_text(v)) is not None}
 
 
 def format_result(res: dict) -> list[str]:
@@ -460,7 +469,7 @@ def cmd_replay(args) -> int:
         print(f"arcnn-hil replay: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     if args.json:
-        json.dump(res, sys.stdout, indent=2)
+        jsonsafe.dump(res, sys.stdout, indent=2)  # valid JSON: a NaN or inf command is null ("nonfinite" says which)
         sys.stdout.write("\n")
     else:
         print("\n".join(format_result(res)))

@@ -7,6 +7,7 @@ comparing sizes (benchmarks/bench_record_loop.py --sizes).
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,31 @@ JSON_KEYS = ("controller", "case", "case_name", "transport", "steady_max_error_m
              "oscillation_command_v", "oscillation_error_m", "oscillation_frequency_hz", "valve_limit_v")
 
 
+# Keys a run's metrics always hold a number in (runtime/sim/metrics.py). Their only non-finite
+# value is +inf (a runaway: `diverged` and `runaway` true), which JSON writes as null
+# (runtime/record/jsonsafe.py) and records before that as the token Infinity.
+ALWAYS_NUMBER_KEYS = ("steady_max_error_m", "rms_error_m", "max_abs_command_v")
+
+
+def metrics_from_json(m: dict) -> dict:
+    """One run's metrics as read back from JSON: a null where a number always is reads as +inf.
+
+    Old records (``Infinity``, read as inf by ``json.loads``) and new ones (``null``) give the
+    same dict; a key the file does not have stays missing. ``ratio_to_paper`` is null also
+    when the paper gives no figure: it reads as +inf only where ``paper_steady_max_error_m``
+    is a number.
+    """
+    out = dict(m)
+    for k in ALWAYS_NUMBER_KEYS:
+        if k in out and out[k] is None:
+            out[k] = math.inf
+    paper = out.get("paper_steady_max_error_m")
+    if "ratio_to_paper" in out and out["ratio_to_paper"] is None and isinstance(paper, (int, float)) \
+            and not isinstance(paper, bool) and paper > 0:
+        out["ratio_to_paper"] = math.inf
+    return out
+
+
 def _fmt(x, spec=".2e"):
     return "—" if x is None else format(x, spec)
 
@@ -34,7 +60,7 @@ def format_table(metrics: list[dict]) -> str:
         lines.append(
             f"{m['controller']:10s} {m['case']:>4d}  {_fmt(m['steady_max_error_m']):>18s}  "
             f"{_fmt(m['paper_steady_max_error_m']):>9s}  {_fmt(m['ratio_to_paper'], '.3f'):>6s}  "
-            f"{_fmt(m['rms_error_m']):>9s}  {m['max_abs_command_v']:>11.2f}  {str(m['diverged']):>8s}")
+            f"{_fmt(m['rms_error_m']):>9s}  {_fmt(m['max_abs_command_v'], '.2f'):>11s}  {str(m['diverged']):>8s}")
     lines.extend(comparison_lines(metrics))
     return "\n".join(lines)
 
@@ -46,9 +72,10 @@ def comparison_lines(metrics: list[dict]) -> list[str]:
     for case in sorted({m["case"] for m in metrics}):
         a, b, p = by.get(("arcnn", case)), by.get(("arc", case)), by.get(("pid", case))
         parts = []
-        if a and b:
+        a = a if a and a["steady_max_error_m"] is not None else None
+        if a and b and b["steady_max_error_m"] is not None:
             parts.append(f"ARC/ARCNN = {b['steady_max_error_m'] / a['steady_max_error_m']:.2f}")
-        if a and p:
+        if a and p and p["steady_max_error_m"] is not None:
             parts.append(f"PID/ARCNN = {p['steady_max_error_m'] / a['steady_max_error_m']:.0f}")
         if parts:
             out.append(f"case {case}: " + ", ".join(parts))

@@ -25,12 +25,12 @@ Exit code 0 when every row passes, 4 (``EXIT_CHECK``) otherwise.
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
 from runtime.app import EXIT_CHECK, EXIT_OK
 from runtime.errors import ConfigError
+from runtime.record import jsonsafe
 
 PAPER_ARC_CASE2_BOUND_M = 2.6e-2  # "better than PID": the paper's PID figure in case 2
 ARCNN_OVER_ARC_LIMIT = 1.1
@@ -186,7 +186,7 @@ def cmd_robustness(args) -> int:
     rows = run_suite(suite, controllers, cases, args.jobs, "bus" if args.bus else "direct", args.duration_s,
                      getattr(args, "sets", None) or ())
     if args.json:
-        json.dump(rows, sys.stdout, indent=2)
+        jsonsafe.dump(rows, sys.stdout, indent=2)  # a runaway's inf: null (`runaway` says so)
         sys.stdout.write("\n")
     else:
         print(f"robustness suite {suite}: {len(rows)} rows "

@@ -66,6 +66,7 @@ from runtime.config.yamlsafe import (ConfigFileError, NotASection, apply_sets, e
                                      set_in)
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
+from runtime.record.jsonsafe import json_safe
 
 CASES = (1, 2, 3, 4)
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform", "choice")
@@ -688,17 +689,6 @@ def median(values) -> float:
     n = len(v)
     mid = v[n // 2]
     return mid if n % 2 else (v[n // 2 - 1] + mid) / 2.0
-
-
-def json_safe(x):
-    """``x`` with every non-finite float as None: JSON has no NaN or Infinity (jq and browsers refuse them)."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [json_safe(v) for v in x]
-    return x
 
 
 def _ranks(x):
