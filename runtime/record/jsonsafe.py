@@ -10,7 +10,7 @@ slips past it raises instead of writing bad JSON.
 
 Keys are kept as they are; only values change.  Where a reader needs to tell
 NaN from ±inf the writer says so in a key of its own (``diverged``,
-``runaway``, ``replay``'s ``*_text`` keys).  Readers accept both: old files
+``runaway``, ``replay``'s ``nonfinite`` keys).  Readers accept both: old files
 with the tokens (``json.loads`` reads them) and new ones with ``null``.
 
 Floor 2 (runtime/record): the daemons import it without numpy.
