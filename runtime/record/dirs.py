@@ -38,12 +38,32 @@ content (a ``config.yaml`` or ``summary.json`` in them), never one it was
 asked to keep (the segment being written).  Age is the time in the name
 (local time, one-second resolution), ties broken by name; in the hour a
 daylight-saving change repeats, two records may be taken out of order.
+
+Staging folders.  A daemon opens its next segment's writers ahead of time in
+``base/.staging-<session>-<n>/`` (runtime/rt/recording.py) and renames the
+files into a record folder once the loop has switched to them.  Each staging
+folder holds an owner file, ``.owner.json`` (:func:`write_staging_owner`):
+who made it (pid, the process's start time from ``/proc/PID/stat`` field 22,
+the boot id, the pid namespace, the machine) and what record it is to become
+(session, segment, name, previous segment, columns, ...), beside a copy of
+the configuration (``.config.yaml``: hidden, so the folder is no record) and
+the layout files.  :func:`sweep_staging` (a daemon's start-up) deals with the
+folders whose owner is provably dead (:func:`owner_state`): one that holds
+data (signal rows or CAN frames: the owner was killed after the loop had
+switched to it, before it was named) becomes a record folder like any other,
+marked ``record.recovered`` (no ``closed_unix``: it reads as killed); one that
+holds none is removed.  A folder whose owner is alive, or cannot be told
+(no owner file, another machine, another pid namespace), is never touched.
 """
 from __future__ import annotations
 
 import datetime
+import fcntl
+import json
+import lzma
 import os
 import re
+import socket
 import shutil
 import stat
 import time
@@ -53,7 +73,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from runtime.record.signals import Summary
+from runtime.record.signals import Summary, write_json_atomic
 
 __all__ = [
     "RecordDir",
@@ -67,6 +87,16 @@ __all__ = [
     "SUMMARY_NAME",
     "SIGNALS_NAME",
     "CAN_FORMATS",
+    "STAGING_PREFIX",
+    "OWNER_NAME",
+    "STAGED_CONFIG_NAME",
+    "Swept",
+    "process_identity",
+    "owner_state",
+    "write_staging_owner",
+    "staging_dirs",
+    "staging_holds_data",
+    "sweep_staging",
 ]
 
 STAMP_FORMAT = "%Y-%m-%dT%H-%M-%S"
@@ -322,3 +352,269 @@ def enforce_retention(base: str | os.PathLike, max_total_bytes: int | None,
         total -= size
         removed.append(Removed(rec, size))
     return removed
+
+
+# --------------------------------------------------------------------------------------
+# Staging folders: their owner, and what is done with them once it is dead
+
+STAGING_PREFIX = ".staging-"
+OWNER_NAME = ".owner.json"
+STAGED_CONFIG_NAME = ".config.yaml"  # hidden: a staging folder must not look like a record (find_records)
+OWNER_SCHEMA = "arcnn-hil.staging-owner/1"
+
+
+def _read_text(path: str) -> str | None:
+    try:
+        with open(path, encoding="ascii", errors="replace") as fh:
+            return fh.read().strip() or None
+    except OSError:
+        return None
+
+
+def _stat_fields(pid: int, proc: str = "/proc") -> list[bytes] | None:
+    """``/proc/PID/stat`` from field 3 (state) on; None when there is no such process."""
+    with open(f"{proc}/{pid}/stat", "rb") as fh:  # FileNotFoundError: no such process
+        raw = fh.read()
+    # Field 2, the command name, is in parentheses and may itself hold spaces and ')'.
+    return raw[raw.rindex(b")") + 2:].split()
+
+
+def process_identity(pid: int | None = None, proc: str = "/proc") -> dict:
+    """Who a process is, beyond its pid: what an owner file records and :func:`owner_state` checks.
+
+    ``start_time`` is field 22 of ``/proc/PID/stat`` (clock ticks after boot): a
+    pid the kernel gave to another process since has another one.  ``boot_id``
+    changes at every boot; ``pid_ns`` tells pid namespaces apart; ``machine``
+    (``/etc/machine-id``) and ``host`` tell machines apart (a records folder on a
+    shared file system).  Fields that cannot be read are None.
+    """
+    pid = os.getpid() if pid is None else int(pid)
+    try:
+        start = int(_stat_fields(pid, proc)[19])
+    except (OSError, ValueError, IndexError):
+        start = None
+    try:
+        pid_ns = os.readlink(f"{proc}/{pid}/ns/pid")
+    except OSError:
+        pid_ns = None
+    return {"pid": pid, "start_time": start, "boot_id": _read_text(f"{proc}/sys/kernel/random/boot_id"),
+            "pid_ns": pid_ns, "machine": _read_text("/etc/machine-id"), "host": socket.gethostname() or None}
+
+
+def owner_state(owner: Mapping[str, Any], me: Mapping[str, Any] | None = None,
+                proc: str = "/proc") -> tuple[str, str]:
+    """``("alive" | "dead" | "unknown", why)`` of the process an owner file names.
+
+    ``dead`` only when it is provable: the owner's boot is over (another boot id
+    on the same machine), no process has its pid, the process with its pid
+    started at another time (a reused pid) or is a zombie.  ``unknown``: fields
+    missing, another machine (a shared folder), another pid namespace (its pid
+    means another process here).  ``me``: this process's
+    :func:`process_identity` (given by tests).
+    """
+    me = process_identity(proc=proc) if me is None else me
+    pid, start = owner.get("pid"), owner.get("start_time")
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0 or not isinstance(start, int):
+        return "unknown", "the owner file names no pid and start time"
+
+    def same(key: str) -> bool | None:
+        a, b = owner.get(key), me.get(key)
+        return None if not a or not b else a == b
+
+    same_machine = same("machine")
+    if same_machine is None:
+        same_machine = same("host")
+    if same_machine is False:
+        return "unknown", f"made on another machine ({owner.get('host')}): its processes cannot be seen from here"
+    if same("boot_id") is False:
+        if same_machine:
+            return "dead", f"pid {pid} ran in an earlier boot ({owner.get('boot_id')})"
+        return "unknown", "made in another boot, and the machine cannot be told"
+    if same("pid_ns") is False:
+        return "unknown", f"made in another pid namespace ({owner.get('pid_ns')}): pid {pid} is another process here"
+    try:
+        fields = _stat_fields(pid, proc)
+    except FileNotFoundError:
+        if os.path.exists(f"{proc}/self/stat"):
+            return "dead", f"no process {pid} runs"
+        return "unknown", f"{proc} cannot be read"
+    except (OSError, ValueError) as exc:
+        return "unknown", f"{proc}/{pid}/stat: {exc}"
+    try:
+        state, now_start = fields[0], int(fields[19])
+    except (IndexError, ValueError):
+        return "unknown", f"{proc}/{pid}/stat cannot be parsed"
+    if now_start != start:
+        return "dead", f"pid {pid} is another process now (started at tick {now_start}, the owner at {start})"
+    if state in (b"Z", b"X"):
+        return "dead", f"process {pid} has exited (a zombie)"
+    return "alive", f"process {pid} runs"
+
+
+def write_staging_owner(folder: str | os.PathLike, record: Mapping[str, Any] | None = None,
+                        identity: Mapping[str, Any] | None = None) -> Path:
+    """``folder/.owner.json``: this process (:func:`process_identity`) and the record the folder becomes.
+
+    ``record``: the ``record`` section of the segment's ``summary.json`` as far
+    as it is known (``session``, ``segment``, ``name``, ``previous``,
+    ``can_format``, ``version``, ``role``, ``columns``, ...).
+    """
+    path = Path(folder) / OWNER_NAME
+    write_json_atomic(path, {"schema": OWNER_SCHEMA, "owner": dict(identity or process_identity()),
+                             "made_unix": time.time(), "record": _plain(dict(record or {}))})
+    return path
+
+
+def staging_dirs(base: str | os.PathLike) -> list[Path]:
+    """The staging folders directly under ``base`` (sorted by name)."""
+    try:
+        entries = list(os.scandir(base))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    return sorted(Path(e.path) for e in entries
+                  if e.name.startswith(STAGING_PREFIX) and e.is_dir(follow_symlinks=False))
+
+
+def _signal_rows_present(path: Path) -> bool:
+    """Anything after the signal log's stream 0 (the NPY header): rows, or a torn part of them."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            head = fh.read(64 * 1024)
+    except OSError:
+        return False
+    dec = lzma.LZMADecompressor(format=lzma.FORMAT_XZ)
+    try:
+        dec.decompress(head)
+    except lzma.LZMAError:
+        return size > 0  # not the writer's header: keep it, whatever it is
+    if not dec.eof:
+        return False  # killed while writing the header: no row
+    return bool(dec.unused_data.strip(b"\x00")) or size > len(head)
+
+
+def staging_holds_data(folder: str | os.PathLike) -> bool:
+    """A signal log with anything past its header, or a CAN log that is not empty.
+
+    A CAN log's writer writes nothing before its first frame (drivers.canlog),
+    the signal log's its header (stream 0) at once.
+    """
+    folder = Path(folder)
+    if _signal_rows_present(folder / SIGNALS_NAME):
+        return True
+    for fmt in CAN_FORMATS:
+        p = folder / f"{CAN_STEM}.{fmt}"
+        try:
+            if p.is_file() and p.stat().st_size > 0:
+                return True
+        except OSError:
+            continue
+    return False
+
+
+class Swept(NamedTuple):
+    path: Path      # the staging folder
+    action: str     # "recovered", "removed" or "left"
+    why: str        # the owner's state, in words
+    record: Path | None = None  # the record folder a recovered one became
+    bytes: int = 0
+
+
+def sweep_staging(base: str | os.PathLike, me: Mapping[str, Any] | None = None,
+                  proc: str = "/proc") -> list[Swept]:
+    """Deal with the staging folders under ``base`` whose owner is provably dead (see the module doc).
+
+    Returns one :class:`Swept` per staging folder, for the caller's journal.
+    Two processes sweeping at once do not both act on a folder: the owner file
+    is locked (``flock``) while its folder is dealt with.
+    """
+    me = process_identity(proc=proc) if me is None else me
+    out: list[Swept] = []
+    for d in staging_dirs(base):
+        owner_path = d / OWNER_NAME
+        try:
+            fd = os.open(owner_path, os.O_RDONLY | os.O_CLOEXEC)
+        except FileNotFoundError:
+            out.append(Swept(d, "left", "no owner file (made by an older version, or being made now): its "
+                                        "owner cannot be told, so it is left alone"))
+            continue
+        except OSError as exc:
+            out.append(Swept(d, "left", f"owner file unreadable ({exc.strerror or exc}): left alone"))
+            continue
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                out.append(Swept(d, "left", "another process is dealing with it"))
+                continue
+            try:
+                if os.fstat(fd).st_ino != os.stat(owner_path).st_ino:
+                    continue  # replaced meanwhile (its owner rewrote it): next time
+            except FileNotFoundError:
+                continue  # another sweeper finished it before the lock was ours
+            try:
+                with os.fdopen(os.dup(fd), encoding="utf-8") as fh:
+                    doc = json.load(fh)
+                owner = doc["owner"]
+                if not isinstance(owner, dict):
+                    raise TypeError("owner is not an object")
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                out.append(Swept(d, "left", f"owner file damaged ({exc}): left alone"))
+                continue
+            state, why = owner_state(owner, me, proc)
+            if state != "dead":
+                out.append(Swept(d, "left", f"owner {state}: {why}"))
+                continue
+            size = dir_size(d)
+            if staging_holds_data(d):
+                rec = _recover(d, doc)
+                out.append(Swept(d, "recovered", why, rec, size))
+            else:
+                shutil.rmtree(d, ignore_errors=True)
+                out.append(Swept(d, "removed" if not d.exists() else "left",
+                                 why if not d.exists() else f"{why}; could not be removed", None, size))
+        finally:
+            os.close(fd)
+    return out
+
+
+def _recover(folder: Path, doc: Mapping[str, Any]) -> Path:
+    """Make a dead owner's staging folder with data a record folder (see the module doc)."""
+    meta = doc.get("record") if isinstance(doc.get("record"), dict) else {}
+    data = [p for p in (folder / SIGNALS_NAME, *(folder / f"{CAN_STEM}.{f}" for f in CAN_FORMATS)) if p.is_file()]
+    # Stamped with the last write to its logs: about when its owner died, after the segment before it.
+    last = max((p.stat().st_mtime for p in data), default=time.time())
+    name = meta.get("name") if isinstance(meta.get("name"), str) and _NAME_RE.match(meta["name"]) else "recovered"
+    fmt = meta.get("can_format") if meta.get("can_format") in CAN_FORMATS else "blf"
+    segment = meta.get("segment") if isinstance(meta.get("segment"), int) else 0
+    previous = meta.get("previous") if isinstance(meta.get("previous"), str) else None
+    rec = RecordDir.create(folder.parent, name, version=meta.get("version"), can_format=fmt, now=last,
+                           session=meta.get("session") if isinstance(meta.get("session"), str) else None,
+                           segment=segment, reason="recovered", previous=previous)
+    extra = {k: v for k, v in meta.items() if k not in ("session", "segment", "name", "previous", "can_format",
+                                                         "version")}
+    extra["recovered"] = {
+        "from": folder.name, "owner": doc.get("owner"), "recovered_unix": time.time(),
+        "by_pid": os.getpid(),
+        "note": "the segment its owner was writing when it died, before it was named: the reason it was "
+                "cut (arming or interval) is not known; no end-of-run figures"}
+    extra["incomplete"] = True
+    rec.summary.write(record=extra)
+    # The logs first, the owner file last: a sweeper killed half-way leaves a staging folder
+    # that still names its (dead) owner, and is dealt with again.
+    for p in data:
+        os.rename(p, rec.path / p.name)
+    for p in sorted(folder.iterdir()):
+        if p.name == OWNER_NAME or not p.is_file():
+            continue
+        os.rename(p, rec.path / (CONFIG_NAME if p.name == STAGED_CONFIG_NAME else p.name))
+    shutil.rmtree(folder, ignore_errors=True)
+    if previous:  # the segment before it names it, as a rotation would have
+        prev = folder.parent / previous / SUMMARY_NAME
+        try:
+            s = Summary(prev, Summary.read(prev))
+            if isinstance(s.data.get("record"), dict) and not s.data["record"].get("next"):
+                s.write(record={"next": rec.path.name})
+        except (OSError, ValueError):
+            pass
+    return rec.path

@@ -17,6 +17,12 @@ CAN log tap on the node's link (drivers.canlog).  Who does what:
   closes the previous one, enforces the retention limit, and journals queue
   overflows and removals.
 
+Staging folders left by a daemon that was killed (SIGKILL, a power cut) are
+dealt with when a daemon starts on the same base (runtime.record.dirs.sweep_staging):
+each names its owner (pid, process start time, boot id), and only one whose
+owner is provably dead is touched -- recovered as a record marked
+``recovered`` when it holds rows or frames, removed when it is empty.
+
 Segments: a new one when the node is armed again (the cut is made before the
 first cycle in which arming is possible, so a segment holds its arming and
 the controller's reset: it replays on its own), and every
@@ -36,7 +42,8 @@ from drivers.canlog import CanRecorder
 from runtime.config.snapshot import copy_layout_files, program_version, record_config
 from runtime.control.supervisor import State
 from runtime.errors import ConfigError
-from runtime.record.dirs import RecordDir, dir_size, enforce_retention
+from runtime.record.dirs import (CONFIG_NAME, STAGED_CONFIG_NAME, RecordDir, dir_size, enforce_retention,
+                                 process_identity, sweep_staging, write_staging_owner)
 from runtime.record.signals import SignalWriter
 
 log = logging.getLogger("arcnn-hil")
@@ -136,6 +143,8 @@ class LoopRecording:
         self.retention_bytes = int(rc.retention_mb * 1e6) if rc.retention_mb else 0
         self.config = record_config(cfg)
         self.version = program_version()
+        self.identity = process_identity()
+        self.swept = self._sweep()  # before retention and before this run's own folders
         rec = RecordDir.create(self.base, self.name, config=self.config, version=self.version,
                                can_format=rc.can_format)
         copy_layout_files(cfg, rec.path)
@@ -203,15 +212,49 @@ class LoopRecording:
 
     # -- housekeeping thread --------------------------------------------------------------
 
+    def _sweep(self) -> list:
+        """Staging folders of dead daemons under the base: recovered or removed, and said (see the module doc)."""
+        try:
+            swept = sweep_staging(self.base, self.identity)
+        except OSError as exc:
+            log.error("record: staging folders under %s not checked: %s", self.base, exc)
+            return []
+        for s in swept:
+            if s.action == "recovered":
+                log.warning("record: %s of a dead daemon (%s) held data: recovered as %s (marked recovered, "
+                            "not closed)", s.path.name, s.why, s.record.name)
+            elif s.action == "removed":
+                log.info("record: removed %s, the empty staging folder of a dead daemon (%s)", s.path.name, s.why)
+            elif "owner alive" in s.why:
+                log.debug("record: %s: %s", s.path.name, s.why)
+            else:
+                log.warning("record: staging folder %s left alone: %s", s.path, s.why)
+        return swept
+
+    def _staging_meta(self) -> dict:
+        """What the spare segment's record will be, for a recovery after a kill (runtime.record.dirs)."""
+        rec = self.active.rec
+        return {"session": rec.session, "segment": rec.segment + 1, "name": rec.name, "previous": rec.path.name,
+                "can_format": rec.can_format, "version": self.version, "role": self.role,
+                "columns": list(self.columns), **self.info}
+
     def _staging(self) -> Path:
+        """A staging folder with its owner file, the configuration (hidden name) and the layout files."""
         d = self.base / f".staging-{self.active.rec.session}-{next(_staging_ids)}"
         d.mkdir(parents=True, exist_ok=False)
+        write_staging_owner(d, self._staging_meta(), self.identity)  # first: the folder is never ownerless for long
+        shutil.copyfile(self.active.rec.path / CONFIG_NAME, d / STAGED_CONFIG_NAME)
+        copy_layout_files(self.cfg, d)
         return d
 
     def _prepare_spare(self) -> None:
         if self.spare is None and self.segments:
-            self.spare = _Segment(self.cfg, self._staging(), self.columns, self.dtypes, self.link,
-                                  self.cfg.record.can_format)
+            d = self._staging()
+            seg = _Segment(self.cfg, d, self.columns, self.dtypes, self.link, self.cfg.record.can_format)
+            if seg.can is not None:  # the CAN log's time base, as _note_segment writes it once named
+                write_staging_owner(d, dict(self._staging_meta(), can_epoch_offset_ns=seg.can.epoch_offset_ns),
+                                    self.identity)
+            self.spare = seg
 
     def _note_segment(self, seg: _Segment, reason: str) -> None:
         extra = {"role": self.role, "reason": reason, "columns": list(self.columns), **self.info}
@@ -295,7 +338,9 @@ class LoopRecording:
                 "segment_reasons": list(self.segment_reasons), "rows_put": seg.signals.rows_put,
                 "rows_dropped": rows, "frames_dropped": frames,
                 "frames_put": seg.can.stats()["frames_put"] if seg.can is not None else 0,
-                "removed_by_retention": [p for p, _ in self.removed]}
+                "removed_by_retention": [p for p, _ in self.removed],
+                "staging_recovered": [str(w.record) for w in self.swept if w.action == "recovered"],
+                "staging_removed": [str(w.path) for w in self.swept if w.action == "removed"]}
 
     def close(self, summary: dict | None = None) -> Path:
         """At exit: finish the last segment (a switched-to one is named first), drop the spare."""

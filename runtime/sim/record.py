@@ -165,6 +165,12 @@ class Record:
         self._config = None
         self._config_error = None
         self._check_types()
+        recovered = self.meta.get("recovered") if isinstance(self.meta, dict) else None
+        if isinstance(recovered, dict):
+            owner = recovered.get("owner") if isinstance(recovered.get("owner"), dict) else {}
+            self.problems.append(f"{self.path}: recovered from {recovered.get('from')!r}, the staging folder of a "
+                                 f"daemon (pid {owner.get('pid')}) killed before it named this segment: why the "
+                                 "segment was cut (arming or interval) is not known")
         if self.summary and "closed_unix" not in self.meta:
             self.problems.append(f"{self.path / 'summary.json'}: the record was not closed (the process was killed, "
                                  "or is still running): no end-of-run figures; the rows and frames are read as far "
