@@ -3,7 +3,9 @@
 Writing: ``sim --out DIR`` gives every run its own record, ``DIR/<controller>_case<N>/``
 (config.yaml with the layout files, can.blf of the controller node's link in
 lockstep, signals.npy.xz, summary.json with the run's ``sim --json`` metrics),
-plus ``DIR/summary.json``, the list ``sim --json`` prints.  The writers'
+plus ``DIR/summary.json``, the list ``sim --json`` prints (:func:`write_listing`:
+every run whose record is in DIR, also those of earlier invocations, each
+saying which invocation wrote it).  The writers'
 rings are sized for the whole run, so a simulated record never drops a row
 or a frame however far the writer threads fall behind.
 
@@ -410,6 +412,130 @@ class Record:
     def previous(self) -> Path | None:
         name = self.meta.get("previous")
         return (self.path.parent / name) if name else None
+
+
+# --------------------------------------------------------------------------------------
+# DIR/summary.json of `sim --out DIR`
+
+
+def invocation_info(argv=None) -> dict:
+    """Which `sim` invocation wrote a listing entry: an id, its time and its command line."""
+    import datetime
+    import sys
+    import uuid
+
+    now = datetime.datetime.now().astimezone()
+    return {"id": uuid.uuid4().hex[:12], "unix": now.timestamp(), "time": now.isoformat(timespec="seconds"),
+            "argv": list(sys.argv[1:] if argv is None else argv)}
+
+
+def _record_meta(path: Path) -> tuple[dict, dict]:
+    """A record's summary and its ``record`` section ({} when unreadable)."""
+    try:
+        summary = json.loads((path / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return {}, {}
+    if not isinstance(summary, dict):
+        return {}, {}
+    meta = summary.get("record")
+    return summary, (meta if isinstance(meta, dict) else {})
+
+
+def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict | None = None
+                   ) -> tuple[list[dict], list[str]]:
+    """What ``DIR/summary.json`` lists after a `sim --out DIR` of ``entries`` (``json_records`` of its runs).
+
+    ``keys``: the ``sim --json`` keys (runtime.sim.report.JSON_KEYS, given: that
+    module imports this one), read from the summary of a record no listing entry describes.
+
+    Every sim run whose record is in DIR: this invocation's runs, and those an
+    earlier one left (a partial rerun replaces only its own runs' records).
+    Each entry keeps the ``sim --json`` keys and adds ``record`` (the folder),
+    ``record_session`` (the record's session id: ties the entry to that very
+    record), ``record_created`` and ``invocation`` (:func:`invocation_info` of the
+    invocation that wrote it; None when not known: a listing of an older
+    version, or none). An earlier entry is kept only while its record is the
+    one it describes (same session), else it is read again from the record's
+    own summary. Order: the earlier listing's, each rerun in its old place,
+    then this invocation's new runs in their order, then any other record.
+    Returns the listing and the records left out (not closed: no metrics), one
+    line each.
+    """
+    from runtime.control.registry import CONTROLLERS
+
+    out = Path(out)
+    invocation = invocation_info() if invocation is None else invocation
+    records = {p.name: p for p in find_records(out)} if out.is_dir() else {}
+    new: dict[str, dict] = {}
+    for e in entries:
+        name = sim_record_name(e.get("controller"), e.get("case"))
+        _, meta = _record_meta(records[name]) if name in records else ({}, {})
+        new[name] = dict(e, record=name, record_session=meta.get("session"), record_created=meta.get("created"),
+                         invocation=invocation)
+    old: dict[str, dict] = {}
+    try:
+        data = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        data = None
+    for e in data if isinstance(data, list) else []:
+        if isinstance(e, dict):
+            name = e.get("record")
+            if not isinstance(name, str):
+                try:
+                    name = sim_record_name(e["controller"], int(e["case"]))
+                except (KeyError, TypeError, ValueError):
+                    continue
+            old.setdefault(name, e)
+    listing: dict[str, dict] = {}
+    left_out: list[str] = []
+
+    def earlier(name: str) -> dict | None:
+        summary, meta = _record_meta(records[name])
+        if meta.get("role") != "sim":
+            return None  # not a sim run's record
+        e = old.get(name)
+        if e is not None and e.get("record_session") and e.get("record_session") == meta.get("session"):
+            return e
+        if "closed_unix" not in meta or "steady_max_error_m" not in summary:
+            left_out.append(f"{records[name]}: the record was not closed (its run was killed): not listed")
+            return None
+        # Read again from the record: which invocation wrote it is not known.
+        return dict({k: summary.get(k) for k in keys}, record=name, record_session=meta.get("session"),
+                    record_created=meta.get("created"), invocation=None)
+
+    for name in old:
+        if name in new:
+            listing[name] = new[name]
+        elif name in records:
+            e = earlier(name)
+            if e is not None:
+                listing[name] = e
+    for name, e in new.items():
+        listing.setdefault(name, e)
+    order = {c: i for i, c in enumerate(CONTROLLERS)}
+
+    def canonical(name: str):  # as `sim --controller all --case all` orders its runs
+        ctrl, _, case = name.rpartition("_case")
+        return (int(case) if case.isdigit() else 1 << 30, order.get(ctrl, len(order)), name)
+
+    rest = sorted((n for n in records if n not in listing and n not in old), key=canonical)
+    for name in rest:
+        e = earlier(name)
+        if e is not None:
+            listing[name] = e
+    return list(listing.values()), left_out
+
+
+def write_listing(out: str | Path, entries: list[dict], keys, invocation: dict | None = None
+                  ) -> tuple[Path, list[str]]:
+    """Write :func:`merged_listing` to ``DIR/summary.json``; returns the path and the records left out.
+
+    `sim --out` calls it as ``write_listing(out, json_records(metrics), JSON_KEYS)``.
+    """
+    from runtime.record.signals import write_json_atomic
+
+    listing, left_out = merged_listing(out, entries, keys, invocation)
+    return write_json_atomic(Path(out) / "summary.json", listing), left_out
 
 
 def load_record(path: str | Path) -> Record:
