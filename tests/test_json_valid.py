@@ -128,8 +128,11 @@ def test_sim_json_of_a_diverged_run_is_valid(diverged_dir):
         for k in RUNAWAY_INF_KEYS:
             assert r[k] is None, k
         assert r["paper_steady_max_error_m"] > 0 and r["valve_limit_v"] > 0
-    # `sim --out`'s listing is the same list; each record's summary.json is valid too.
-    assert strict((out / "summary.json").read_text()) == runs
+    # `sim --out`'s listing is the same list (with which record and invocation each run is of,
+    # keys it adds after these); each record's summary.json is valid too.
+    listing = strict((out / "summary.json").read_text())
+    assert [{k: e[k] for k in JSON_KEYS} for e in listing] == runs
+    assert [e["record"] for e in listing] == ["arc_case1", "pid_case1"]
     for r in runs:
         s = strict((out / f"{r['controller']}_case1" / "summary.json").read_text())
         assert s["diverged"] is True and s["steady_max_error_m"] is None and "record" in s

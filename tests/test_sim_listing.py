@@ -92,8 +92,6 @@ def test_an_older_listing_or_a_replaced_record_is_read_from_the_records(short_cf
     assert len(left_out) == 1 and "arcnn_case1" in left_out[0] and "not closed" in left_out[0]
 
 
-@pytest.mark.xfail(strict=True, reason="runtime/sim/commands.py (not this branch's to edit) still writes "
-                   "DIR/summary.json as json_records(metrics): it should call runtime.sim.record.write_listing")
 def test_sim_out_twice_lists_both_invocations_runs(tmp_path):
     out = tmp_path / "out"
     cli = [sys.executable, "-m", "runtime.cli", "sim", "--duration-s", "0.5", "--out", str(out), "--no-report",

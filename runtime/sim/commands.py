@@ -92,9 +92,13 @@ def cmd_sim(args) -> int:
               f"command delay {cfg.loop.command_delay_cycles} cycle(s), transport {transport}")
         print(format_table(metrics))
     if out is not None:
-        from runtime.record.signals import write_json_atomic
+        from runtime.sim.record import write_listing
+        from runtime.sim.report import JSON_KEYS
 
-        write_json_atomic(out / "summary.json", json_records(metrics))
+        # Every run whose record is in DIR: an earlier invocation's too (a partial rerun).
+        _, left_out = write_listing(out, json_records(metrics), JSON_KEYS)
+        for line in left_out:
+            print(f"arcnn-hil sim: warning: {line}", file=sys.stderr)
         n_files = len(metrics)
         if not args.no_report:
             from runtime.sim.record_report import write_report
@@ -133,7 +137,9 @@ def cmd_report(args) -> int:
                 data = json.loads(listing.read_text()) if listing.is_file() and len(recs) > 1 else None
             except ValueError:
                 data = None
-            data = data if isinstance(data, list) else json_records([r.summary for r in sims])
+            # The listing's published keys (it adds which record and invocation each run is of).
+            data = (json_records(data) if isinstance(data, list) and all(isinstance(e, dict) for e in data)
+                    else json_records([r.summary for r in sims]))
         else:
             data = rep["metrics"]
         # Valid JSON also from an old record's NaN / Infinity: null.
