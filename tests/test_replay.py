@@ -122,8 +122,29 @@ def test_replay_follows_segments_back_to_the_arming(tmp_path):
     res = replay(last)
     assert res["segments"] == [s.name for s in segs]
     assert res["match"] and res["cycles"] == sum(len(Record(s)) for s in segs)
+    # A segment recovered from a killed daemon's staging folder does not know why it was cut: it is
+    # followed back the same way (runtime/record/dirs.py marks it reason "recovered").
+    _mark_recovered(last)
+    res = replay(last)
+    assert res["segments"] == [s.name for s in segs] and res["match"], res
+    # ... and replayed alone when its predecessor is gone and its first row is unarmed.
+    alone = tmp_path / "alone" / segs[0].name
+    shutil.copytree(segs[0], alone)
+    _mark_recovered(alone, previous="2026-01-01T00-00-00_gone")
+    assert read_records(alone / "signals.npy.xz").records["state"][0] != 3
+    res = replay(alone)
+    assert res["segments"] == [alone.name] and res["match"], res
     shutil.rmtree(segs[0])
     assert main(["replay", str(last)]) == EXIT_CONFIG  # its start is gone: said, not guessed
+    if len(segs) > 2:
+        shutil.rmtree(segs[-2])
+        assert main(["replay", str(last)]) == EXIT_CONFIG  # recovered, begins armed, predecessor gone
+
+
+def _mark_recovered(seg: Path, **record) -> None:
+    summary = json.loads((seg / "summary.json").read_text())
+    summary["record"].update(reason="recovered", **record)
+    (seg / "summary.json").write_text(json.dumps(summary))
 
 
 def test_a_direct_record_has_nothing_to_replay(tmp_path, rig_cfg, capsys):
@@ -183,6 +204,17 @@ def test_each_re_arming_segment_replays_on_its_own(tmp_path):
         last_state = int(rows["state"][-1])
         res = replay(s)
         assert res["segments"] == [s.name] and res["match"], res
+    # A recovered segment whose predecessor is gone replays alone when its first row is unarmed (it
+    # holds its arming, as an "arming" cut's does); one whose first row is armed may begin mid-run
+    # (its cut reason is lost) and is refused, said, not guessed.
+    i = reasons.index("arming", 1)
+    _mark_recovered(segs[i])
+    shutil.rmtree(segs[i - 1])
+    if read_records(segs[i] / "signals.npy.xz").records["state"][0] == 3:
+        assert main(["replay", str(segs[i])]) == EXIT_CONFIG
+    else:
+        res = replay(segs[i])
+        assert res["segments"] == [segs[i].name] and res["match"], res
 
 
 # --------------------------------------------------------------------------------------

@@ -36,7 +36,10 @@ Verdicts:
   rounding boundary; such frames are counted, not failed.
 
 A segment that begins mid-run (cut on time, reason ``interval``) is replayed
-from the segment holding the last arming, following the records' links.
+from the segment holding the last arming, following the records' links.  So
+is one recovered from a killed daemon's staging folder (reason ``recovered``:
+why it was cut is lost), or alone when its predecessor is gone and its first
+row is unarmed.
 
 Exit code 0 when the replay matches, 4 (EXIT_CHECK) when it diverges, 2
 when the record cannot be replayed (no CAN log: a direct-transport run).
@@ -192,17 +195,38 @@ class RecordedSupervisor(Supervisor):
 # Loading
 
 
+_ARMED = 3  # runtime.control.supervisor.State.ARMED, as the signal log's ``state`` column holds it
+
+
 def segment_chain(path: Path) -> list[Record]:
-    """The record at ``path``, preceded by the segments back to its last arming when it was cut on time."""
+    """The record at ``path``, preceded by the segments back to its last arming when it was cut on time.
+
+    A segment recovered from a killed daemon's staging folder (reason
+    ``recovered``) lost why it was cut: it is followed back like an
+    ``interval`` one while the segment before it is there (a longer history
+    replays the same), and replayed alone only if its first row is unarmed
+    (then it holds its arming, as an ``arming`` cut's does).
+    """
     chain = [_load(path)]
-    while chain[0].meta.get("reason") == "interval":
+    while (reason := chain[0].meta.get("reason")) in ("interval", "recovered"):
         prev = chain[0].previous()
         if prev is None or not is_record(prev):
-            raise ReplayError(f"{chain[0].path.name} begins mid-run (segment cut on time) and the segment "
+            if reason == "recovered" and not _begins_armed(chain[0]):
+                break
+            cut = "segment cut on time" if reason == "interval" else "recovered after its daemon was killed"
+            raise ReplayError(f"{chain[0].path.name} begins mid-run ({cut}) and the segment "
                               f"before it, {prev.name if prev else '?'}, is not there (retention?): the "
                               "controller's state at its start cannot be rebuilt")
         chain.insert(0, _load(prev))
     return chain
+
+
+def _begins_armed(rec: Record) -> bool:
+    try:
+        state = rec.column("state")
+    except (KeyError, RecordError):
+        return True  # cannot tell: the safe answer is "mid-run"
+    return len(state) == 0 or int(state[0]) == _ARMED
 
 
 # Problems of the summary itself: without it replay cannot tell what the record is.
