@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -70,6 +71,7 @@ def test_retention_removes_oldest_first_and_reports_it(tmp_path):
     recs = [RecordDir.create(tmp_path, "control", now=T0 + 60.0 * i) for i in range(6)]
     for r in recs:
         fill(r, 10_000)
+        r.close()  # finished runs' records (one still being written is never removed: below)
     foreign = tmp_path / "notes"  # not a record: counted, never removed
     foreign.mkdir()
     (foreign / "x.txt").write_bytes(b"\0" * 5_000)
@@ -94,6 +96,7 @@ def test_retention_cannot_go_below_what_it_may_not_touch(tmp_path):
     fill(keep, 50_000)
     old = RecordDir.create(tmp_path, "plant", now=T0 - 3600)
     fill(old, 1_000)
+    old.close()
     removed = enforce_retention(tmp_path, 10_000, keep=[keep.path])
     assert [r.path for r in removed] == [old.path]
     assert keep.path.exists() and dir_size(tmp_path) > 10_000
@@ -112,3 +115,50 @@ def test_default_base_is_the_systemd_state_directory():
     assert default_base("runs", env={}) == Path("runs")
     assert default_base("runs", env={"STATE_DIRECTORY": "/var/lib/arcnn-hil:/var/lib/other"}) == \
         Path("/var/lib/arcnn-hil/records")
+
+
+def test_retention_leaves_a_record_another_live_daemon_is_writing(tmp_path):
+    """Two daemons given one record base (``control`` and ``plant`` with the same ``--record``): one's
+    retention never removes the other's open record while that daemon lives; a killed daemon's open
+    record, a closed one, a recovered one and one from before owners were recorded all may go."""
+    import subprocess
+
+    from runtime.record.dirs import being_written, process_identity
+
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    try:
+        def record(i, owner=None, closed=False, recovered=False, drop_owner=False):
+            r = RecordDir.create(tmp_path, "control", now=T0 + 60.0 * i)
+            fill(r, 10_000)
+            meta = json.loads(r.summary_path.read_text())["record"]
+            if owner is not None:
+                meta["owner"] = owner
+            if drop_owner:
+                del meta["owner"]
+            if recovered:
+                meta["recovered"] = {"from": ".staging-x-1"}
+            r.summary.data["record"] = meta
+            r.summary.write()
+            if closed:
+                r.close()
+            return r.path
+
+        others = record(0, owner=process_identity(live.pid))        # another daemon, alive: kept
+        killed = record(1, owner={**process_identity(), "pid": dead.pid})  # its pid is gone
+        done = record(2, owner=process_identity(live.pid), closed=True)
+        salvaged = record(3, owner=process_identity(live.pid), recovered=True)
+        legacy = record(4, drop_owner=True)
+        mine = record(5)                                             # this process's open one
+        assert being_written(others) and being_written(mine)
+        assert not any(being_written(p) for p in (killed, done, salvaged, legacy))
+        removed = enforce_retention(tmp_path, 1, keep=[])
+        assert [r.path for r in removed] == [killed, done, salvaged, legacy]
+        assert record_dirs(tmp_path) == [others, mine]
+    finally:
+        live.kill()
+        live.wait()
+    # Once that daemon is gone, its record is an ordinary killed run's.
+    assert not being_written(others)
+    assert [r.path for r in enforce_retention(tmp_path, 1, keep=[mine])] == [others]

@@ -35,7 +35,9 @@ until the total size of everything under the base directory is within the
 limit, and returns what it removed for the journal.  It only ever removes
 directories that are records by name (``YYYY-MM-DDTHH-MM-SS_name``) *and*
 content (a ``config.yaml`` or ``summary.json`` in them), never one it was
-asked to keep (the segment being written).  Age is the time in the name
+asked to keep (the segment being written), nor one another live process is
+writing (:func:`being_written`: not closed, and its ``record.owner`` alive
+or impossible to tell).  Age is the time in the name
 (local time, one-second resolution), ties broken by name; in the hour a
 daylight-saving change repeats, two records may be taken out of order.
 
@@ -191,6 +193,8 @@ class RecordDir:
             "name": name, "created_unix": now,
             "created": datetime.datetime.fromtimestamp(now).astimezone().isoformat(timespec="seconds"),
             "version": version, "can_log": rec.can_log_path.name, "signal_log": rec.signal_log_path.name,
+            # Who writes it: retention leaves a record alone while its writer lives (another daemon's).
+            "owner": process_identity(),
         })
         return rec
 
@@ -340,10 +344,15 @@ def enforce_retention(base: str | os.PathLike, max_total_bytes: int | None,
     kept = {Path(k).resolve() for k in keep}
     total = dir_size(base)
     removed: list[Removed] = []
+    me = None
     for rec in record_dirs(base):
         if total <= max_total_bytes:
             break
         if rec.resolve() in kept:
+            continue
+        if me is None:
+            me = process_identity()
+        if being_written(rec, me):
             continue
         size = dir_size(rec)
         shutil.rmtree(rec, ignore_errors=True)
@@ -352,6 +361,28 @@ def enforce_retention(base: str | os.PathLike, max_total_bytes: int | None,
         total -= size
         removed.append(Removed(rec, size))
     return removed
+
+
+def being_written(rec: str | os.PathLike, me: Mapping[str, Any] | None = None) -> bool:
+    """True if ``rec`` may still be written: not closed, not recovered, and its writer
+    (``record.owner``) alive or impossible to tell (another machine, another pid namespace).
+
+    A record of another daemon sharing the base (a ``control`` and a ``plant``
+    given the same ``--record``) is then never removed by this one's retention.
+    Records without an owner (written before it was recorded) and damaged
+    summaries read as not being written, as before.
+    """
+    try:
+        with open(Path(rec) / SUMMARY_NAME, encoding="utf-8") as fh:
+            meta = json.load(fh).get("record")
+    except (OSError, ValueError, AttributeError):
+        return False
+    if not isinstance(meta, dict) or "closed_unix" in meta or meta.get("recovered"):
+        return False
+    owner = meta.get("owner")
+    if not isinstance(owner, dict):
+        return False
+    return owner_state(owner, me)[0] != "dead"
 
 
 # --------------------------------------------------------------------------------------
