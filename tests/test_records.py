@@ -79,7 +79,7 @@ def test_retention_removes_oldest_first_and_reports_it(tmp_path):
     stray.mkdir()
     sizes = {r.path: dir_size(r.path) for r in recs}
     total = dir_size(tmp_path)
-    limit = total - sizes[recs[0].path] - sizes[recs[1].path] - 1  # two are not enough: three go
+    limit = total - sizes[recs[1].path] - sizes[recs[2].path] - 1  # two are not enough: three go
     # the oldest is being written (kept): the next three oldest go instead
     removed = enforce_retention(tmp_path, limit, keep=[recs[0].path])
     assert [r.path for r in removed] == [recs[1].path, recs[2].path, recs[3].path]
