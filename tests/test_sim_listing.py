@@ -101,3 +101,32 @@ def test_sim_out_twice_lists_both_invocations_runs(tmp_path):
         assert proc.returncode == 0, proc.stderr[-2000:]
     listed = json.loads((out / "summary.json").read_text())
     assert [(e["controller"], e["case"]) for e in listed] == [("arcnn", 1), ("pid", 1)]
+
+
+@pytest.mark.parametrize("occupy", ["listing is a directory", "listing is a dangling link", "run name is a file",
+                                    "run name is a foreign directory"])
+def test_sim_out_refuses_what_it_could_not_write_before_the_runs(tmp_path, capsys, occupy):
+    """Found from outside: `sim --out DIR` with DIR/summary.json a directory ran every run, then ended in a
+    traceback; with DIR/arc_case1 a file, the run's record went to arc_case1-2 and the listing named
+    the file.  Both are refused in one line, exit 2, before any run (no record is written)."""
+    from runtime.app import EXIT_CONFIG
+    from runtime.cli import main
+
+    out = tmp_path / "out"
+    out.mkdir()
+    if occupy == "listing is a directory":
+        (out / "summary.json").mkdir()
+    elif occupy == "listing is a dangling link":
+        (out / "summary.json").symlink_to(tmp_path / "nowhere")
+    elif occupy == "run name is a file":
+        (out / "arc_case1").write_text("notes\n")
+    else:
+        (out / "arc_case1").mkdir()
+        (out / "arc_case1" / "notes.txt").write_text("mine\n")
+    before = sorted(p.name for p in out.iterdir())
+    code = main(["sim", "--controller", "arc,pid", "--case", "1", "--duration-s", "0.3", "--out", str(out),
+                 "--no-report", "-q", "--jobs", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == EXIT_CONFIG
+    assert len(err) == 1 and "--out" in err[0] and ("summary.json" in err[0] or "arc_case1" in err[0]), err
+    assert sorted(p.name for p in out.iterdir()) == before  # nothing was run or written

@@ -51,6 +51,26 @@ def check_out_dir(out: Path) -> None:
         reason = exc.strerror or type(exc).__name__
         raise ConfigError("--out", f"{str(out)[:200]!r} cannot be created or written ({reason}); "
                           "allowed: a writable directory, created if missing") from None
+    listing = out / "summary.json"
+    if os.path.lexists(listing) and not listing.is_file():
+        raise ConfigError("--out", f"{str(listing)[:200]!r} is not a regular file; allowed: a directory whose "
+                          "summary.json, if there is one, is a file (sim writes its listing there)")
+
+
+def check_run_places(out: Path, controllers, cases) -> None:
+    """Each run's record goes to ``DIR/<controller>_case<k>`` (the listing and ``report`` find it
+    there): something else by that name is refused before the runs, not written beside."""
+    import os
+
+    from runtime.sim.record import is_record, sim_record_name
+
+    for c in controllers:
+        for k in cases:
+            p = out / sim_record_name(c, k)
+            if os.path.lexists(p) and not is_record(p):
+                raise ConfigError("--out", f"{str(p)[:200]!r} exists and is not a run record; allowed: a "
+                                  "directory where each run's name is free or an earlier run's record "
+                                  "(replaced)")
 
 
 def cmd_sim(args) -> int:
@@ -72,6 +92,7 @@ def cmd_sim(args) -> int:
                           "run this configuration with --direct")
     if args.out:
         check_out_dir(Path(args.out))  # before the runs, not after minutes of them
+        check_run_places(Path(args.out), controllers, cases)
     # Records only with --out (the workers write them), wherever record.dir points otherwise.
     out = Path(args.out) if args.out else None
     cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, dir=str(out) if out else ""))
