@@ -132,3 +132,76 @@ def test_a_copied_rig_controller_runs_on_its_own_state(rig_cfg, how):
     u_orig = [c.step(*s) for s in samples[1000:]]
     assert bits(u_orig) == bits(u_twin)
     assert bits(c.w_hat) == bits(twin.w_hat) and bits(c.signal_values()) == bits(twin.signal_values())
+
+
+def _fused_variants(rig_cfg):
+    import dataclasses
+
+    from conftest import replace_path
+
+    ind = "controllers.arcnn.indirect"
+    yield "rig arcnn", rig_cfg, "arcnn"
+    yield "rig arc", rig_cfg, "arc"
+    yield "raw pressures", replace_path(rig_cfg, f"{ind}.pressure_observer_gain", 1.0), "arcnn"
+    yield "nominal mass", replace_path(rig_cfg, f"{ind}.estimate_mass", False), "arcnn"
+    yield "no valve limit", replace_path(rig_cfg, "controllers.arcnn.valve_limit_v", 0.0), "arcnn"
+    lagged = replace_path(replace_path(rig_cfg, "model.spool_order", "second"), "model.sensor_latency_cycles", 2)
+    yield "second-order spool, latency and delay bridged", \
+        replace_path(lagged, f"{ind}.predict", "latency_and_delay"), "arcnn"
+    yield "first-order spool, latency bridged, arc", replace_path(lagged, "model.spool_order", "first"), "arc"
+    sines = dataclasses.replace(rig_cfg.trajectory, kind="sines", sine_amplitudes_m=(0.2, 0.1), ramp_in_s=0.5)
+    yield "sines ramped in", replace_path(rig_cfg, "trajectory", sines), "arcnn"
+    yield "point to point", replace_path(rig_cfg, "trajectory.kind", "point_to_point"), "arcnn"
+
+
+def test_the_fused_rig_step_is_the_plain_step(rig_cfg):
+    """IndirectArcnn runs :meth:`step` with its helpers written out (runtime.control.base.fuse): for
+    every branch the configurations take (observer, predictor, spool twin, mass, valve limit,
+    trajectories) and samples that reach the pressure rails, both flow directions, the valve limit,
+    a gap and a reset, its commands and every state it leaves are the plain step's, bit for bit."""
+    import types
+
+    from runtime.control.indirect import IndirectArcnn
+    from runtime.control.registry import make_controller
+
+    def state(c):
+        est = c.estimator
+        floats = [c.z1, c.z2, c.z3, c.alpha2, c.da_dt, c.da_dx1, c.da_dx2, c.raw_command, c.g3,
+                  c.reference_position, c._p1_hat, c._p2_hat, c._b1, c._b2, est.force_error, est.flow_error,
+                  est.network_error, est.x2d, est.x2f, est.x3f, est.sff, est.onef, est.x3d, est.fcf, est.fuf,
+                  est.g3xf, c.spool.position, c.spool.rate, *c.signal_values(), *c.w_hat, *c.history.buf,
+                  *est.force.R, *est.force.r, *est.force.theta, *est.flow.R, *est.flow.r, *est.flow.theta,
+                  *est.g3hf, *est.prev_g3h]
+        return bits(floats), (c.saturated, c.history.head, est.force.refused_samples, est.started)
+
+    for label, cfg, name in _fused_variants(rig_cfg):
+        fused, plain = make_controller(cfg, name), make_controller(cfg, name)
+        assert fused.fused_step_source is not None and fused.step.__func__ is not IndirectArcnn.step, label
+        plain_step = types.MethodType(IndirectArcnn.step, plain)
+        rng = random.Random(11)
+        ps, pr = cfg.model.supply_pressure_pa, cfg.model.return_pressure_pa
+        large = 0
+        for c in (fused, plain):
+            c.reset(0.0, 0.01)
+        for k in range(4000):
+            t = k * 1e-3
+            if k == 1500:
+                for c in (fused, plain):
+                    c.notice_gap(3)
+            if k == 3000:
+                for c in (fused, plain):
+                    c.reset(t, -0.02)
+            x1 = 0.4 * math.sin(0.9 * t) + rng.gauss(0.0, 0.02 if k % 700 < 50 else 1e-4)
+            x2 = 0.36 * math.cos(0.9 * t) + rng.gauss(0.0, 1e-3)
+            dp = rng.gauss(0.0, 1.5e6)
+            p1, p2 = 3.5e6 + dp, 3.5e6 - dp
+            if k % 97 == 0:
+                p1, p2 = ps, pr  # on the rails
+            elif k % 89 == 0:
+                p1, p2 = pr, ps + 1e5
+            u_f = fused.step(t, x1, x2, p1, p2)
+            u_p = plain_step(t, x1, x2, p1, p2)
+            assert bits([u_f]) == bits([u_p]), (label, k)
+            assert state(fused) == state(plain), (label, k)
+            large += abs(fused.raw_command) >= 10.0
+        assert large > 10, label  # commands beyond the valve limit (saturated where there is one)

@@ -62,3 +62,296 @@ def register(spec: ControllerSpec) -> ControllerSpec:
         raise ValueError(f"controller {spec.name!r} registered twice")
     REGISTRY[spec.name] = spec
     return spec
+
+
+
+# --- fused steps -----------------------------------------------------------------------------------
+# CPython pays for every Python call a step makes (the frame, the argument
+# binding, the tuple a multi-value return packs and the caller unpacks): the
+# rig ARCNN step calls a dozen small helpers a sample, and those calls cost
+# about as much as the arithmetic they carry.  :func:`fuse` writes such a step
+# out once, at construction: from the plain method's source it replaces each
+# statement that calls a helper written in Python by the helper's own body,
+# its locals renamed apart, its arguments evaluated where the call evaluated
+# them and each ``return`` made the assignment of the call's result.  The
+# helpers stay the one definition of their equations; the fused step runs
+# their operations in their order (the same program with the calls taken
+# out, so its results are the plain step's to the bit:
+# tests/test_control_kernels.py compares the two).
+
+import ast
+import builtins
+import inspect
+import itertools
+import linecache
+import textwrap
+import types
+
+
+class _NotFusable(Exception):
+    """A call :func:`fuse` does not write out (it stays a call)."""
+
+
+# Statements and expressions a written-out body may not contain: they open a scope, bind
+# names other than by assignment, or could hold a return that is not a branch's last word.
+_REFUSED = (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef,
+            ast.ListComp, ast.SetComp, ast.DictComp, ast.GeneratorExp, ast.NamedExpr, ast.Try, ast.With,
+            ast.Import, ast.ImportFrom, ast.Yield, ast.YieldFrom, ast.Await, ast.Match)
+
+
+def _parse_function(fn) -> ast.FunctionDef:
+    try:
+        node = ast.parse(textwrap.dedent(inspect.getsource(fn))).body[0]
+    except (OSError, TypeError, SyntaxError, IndexError):
+        raise _NotFusable(fn) from None  # no source (a generated kernel, a C function)
+    if not isinstance(node, ast.FunctionDef) or node.decorator_list:
+        raise _NotFusable(fn)
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
+            and isinstance(body[0].value.value, str):
+        node.body = body[1:] or [ast.Pass()]  # the docstring
+    return node
+
+
+def _bound_names(body: list[ast.stmt]) -> dict[str, int]:
+    """How often each name is bound in ``body``; refuses what :data:`_REFUSED` lists."""
+    counts: dict[str, int] = {}
+    for node in ast.walk(ast.Module(body=body, type_ignores=[])):
+        if isinstance(node, _REFUSED):
+            raise _NotFusable(node)
+        if isinstance(node, ast.Name) and isinstance(node.ctx, (ast.Store, ast.Del)):
+            counts[node.id] = counts.get(node.id, 0) + 1
+    return counts
+
+
+def _returns(node_or_body) -> bool:
+    root = node_or_body if isinstance(node_or_body, ast.AST) else ast.Module(body=node_or_body, type_ignores=[])
+    return any(isinstance(n, ast.Return) for n in ast.walk(root))
+
+
+def _lower_returns(stmts: list[ast.stmt], target) -> list[ast.stmt]:
+    """A callee's body with each ``return x`` made ``target = x`` (nothing for a call statement) and
+    what follows a taken return skipped: the rest of the body moves into the branches that go on."""
+    out: list[ast.stmt] = []
+    for i, s in enumerate(stmts):
+        if isinstance(s, ast.Return):
+            value = s.value if s.value is not None else ast.Constant(None)
+            if target is not None:
+                # ``a, b = x, y`` unpacks no tuple: CPython assigns the values as they are.
+                out.append(ast.Assign([target], value))
+            elif not isinstance(value, (ast.Constant, ast.Name)):
+                out.append(ast.Expr(value))
+            return out or [ast.Pass()]
+        if isinstance(s, ast.If) and _returns(s):
+            rest = stmts[i + 1:]
+            orelse = s.orelse + rest
+            out.append(ast.If(s.test, _lower_returns(s.body + rest, target),
+                              _lower_returns(orelse, target) if orelse or target is not None else []))
+            return out
+        if _returns(s):
+            raise _NotFusable(s)  # a return inside a loop
+        out.append(s)
+    if target is not None:  # the end of the body returns None
+        out.append(ast.Assign([target], ast.Constant(None)))
+    return out or [ast.Pass()]
+
+
+class _Rename(ast.NodeTransformer):
+    """A body's locals to the names ``rename`` gives them, its globals to the fused namespace's."""
+
+    def __init__(self, fuser: "_Fuser", rename: dict[str, ast.expr], fn_globals: dict):
+        self.fuser, self.rename, self.fn_globals = fuser, rename, fn_globals
+
+    def visit_Name(self, node: ast.Name):
+        new = self.rename.get(node.id)
+        if new is None:
+            new = ast.Name(self.fuser.global_name(node.id, self.fn_globals))
+        if isinstance(new, ast.Constant):
+            return ast.copy_location(ast.Constant(new.value), node)
+        return ast.copy_location(ast.Name(new.id, node.ctx), node)
+
+
+class _Fuser:
+    """The state of one fused function: its globals, its locals, and the objects names are bound to."""
+
+    def __init__(self, allowed_modules: tuple[str, ...], max_depth: int):
+        self.ns: dict = {"__builtins__": builtins}
+        self.locals: set[str] = set()
+        self.top_locals: set[str] = set()  # the method's own
+        self.live: set[str] = set()  # the locals of the calls being written out
+        self.objects: dict[str, object] = {}  # local name -> what it is bound to (resolved now)
+        self.allowed, self.max_depth = allowed_modules, max_depth
+        self.fresh = itertools.count()
+
+    def global_name(self, name: str, fn_globals: dict) -> str:
+        """The fused namespace's name for the global ``name`` of a function with ``fn_globals``."""
+        if name in fn_globals:
+            obj = fn_globals[name]
+        elif hasattr(builtins, name):
+            obj = getattr(builtins, name)
+        else:
+            raise _NotFusable(name)
+        if name not in self.locals:
+            if name not in self.ns:
+                self.ns[name] = obj
+            if self.ns[name] is obj:
+                return name
+        alias = f"_{name.lstrip('_')}_g{next(self.fresh)}"  # two modules' globals of one name
+        self.ns[alias] = obj
+        return alias
+
+    def local_name(self, name: str) -> str:
+        """A fused name for a local of a body being written out: ``_name``, or ``_name_2``… if that
+        one is in use (by the method, a global, or a call still being written out).
+
+        The locals of a written-out call are dead once it is done, so later calls reuse their
+        names (one frame slot each): CPython's frame keeps fewer than 256 locals (beyond, every
+        access to the rest takes an EXTENDED_ARG)."""
+        local, i = f"_{name}", 1
+        while local in self.live or local in self.top_locals or local in self.ns:
+            i += 1
+            local = f"_{name}_{i}"
+        self.live.add(local)
+        self.locals.add(local)
+        return local
+
+    def note_objects(self, body: list[ast.stmt], bound: dict[str, int]) -> None:
+        """Names bound once to an attribute of a known object (``force = self.force``)."""
+        for st in ast.walk(ast.Module(body=body, type_ignores=[])):
+            if isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name) \
+                    and bound.get(st.targets[0].id) == 1:
+                try:
+                    self.objects[st.targets[0].id] = self.resolve(st.value)
+                except _NotFusable:
+                    pass
+
+    def resolve(self, expr: ast.expr):
+        """The object an attribute chain from a known name is bound to now."""
+        if isinstance(expr, ast.Name) and expr.id in self.objects:
+            return self.objects[expr.id]
+        if isinstance(expr, ast.Attribute):
+            try:
+                return getattr(self.resolve(expr.value), expr.attr)
+            except AttributeError:
+                pass
+        raise _NotFusable(expr)
+
+    def callee(self, call: ast.Call):
+        """``(function, its syntax tree, the self expression or None)`` of a call to write out."""
+        if call.keywords or any(isinstance(a, ast.Starred) for a in call.args):
+            raise _NotFusable(call)
+        f = call.func
+        if isinstance(f, ast.Attribute):
+            bound = self.resolve(f)
+            if not isinstance(bound, types.MethodType):
+                raise _NotFusable(call)
+            fn, self_expr = bound.__func__, f.value
+        elif isinstance(f, ast.Name) and f.id not in self.locals and f.id in self.ns:
+            fn, self_expr = self.ns[f.id], None
+        else:
+            raise _NotFusable(call)
+        if not isinstance(fn, types.FunctionType) or fn.__closure__ or fn.__kwdefaults__ \
+                or not (fn.__module__ or "").startswith(self.allowed) \
+                or fn.__code__.co_flags & (inspect.CO_VARARGS | inspect.CO_VARKEYWORDS):
+            raise _NotFusable(call)
+        return fn, _parse_function(fn), self_expr
+
+    def block(self, stmts: list[ast.stmt], depth: int) -> list[ast.stmt]:
+        out: list[ast.stmt] = []
+        for s in stmts:
+            out.extend(self.statement(s, depth))
+        return out
+
+    def statement(self, s: ast.stmt, depth: int) -> list[ast.stmt]:
+        call = target = None
+        if isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
+            call = s.value
+        elif isinstance(s, ast.Assign) and len(s.targets) == 1 and isinstance(s.value, ast.Call):
+            call, target = s.value, s.targets[0]
+        if call is not None and depth < self.max_depth:
+            try:
+                return self.inline(call, target, depth)
+            except _NotFusable:
+                pass
+        if isinstance(s, (ast.If, ast.For, ast.While)):
+            s.body = self.block(s.body, depth)
+            s.orelse = self.block(s.orelse, depth)
+        return [s]
+
+    def inline(self, call: ast.Call, target, depth: int) -> list[ast.stmt]:
+        fn, node, self_expr = self.callee(call)
+        params = [a.arg for a in node.args.posonlyargs + node.args.args]
+        values = ([self_expr] if self_expr is not None else []) + list(call.args)
+        defaults = fn.__defaults__ or ()
+        missing = len(params) - len(values)
+        if missing < 0 or missing > len(defaults):
+            raise _NotFusable(call)
+        for d in defaults[len(defaults) - missing:]:
+            name = f"_default_g{next(self.fresh)}"
+            self.ns[name] = d
+            values.append(ast.Name(name))
+        bound = _bound_names(node.body)
+        prologue: list[ast.stmt] = []
+        rename: dict[str, ast.expr] = {}
+        for p, v in zip(params, values):
+            # A name or constant nobody rebinds is used as it is; anything else is evaluated
+            # once, here, in the order the call evaluated its arguments.
+            if p not in bound and isinstance(v, (ast.Name, ast.Constant)):
+                rename[p] = v
+            else:
+                rename[p] = ast.Name(self.local_name(p))
+                prologue.append(ast.Assign([ast.Name(rename[p].id, ast.Store())], v))
+        for name in bound:
+            if name not in rename:
+                rename[name] = ast.Name(self.local_name(name))
+        own = {rename[p].id for p, v in zip(params, values) if rename[p] is not v} | {rename[n].id for n in bound}
+        for name in own:  # forget what an earlier call bound these names to
+            self.objects.pop(name, None)
+        try:
+            if self_expr is not None:
+                self.objects[rename[params[0]].id] = self.resolve(self_expr)
+            body = [_Rename(self, rename, fn.__globals__).visit(s) for s in node.body]
+            body = _lower_returns(body, target)
+            self.note_objects(body, {rename[n].id: c for n, c in bound.items()})
+            body = self.block(body, depth + 1)  # and the callee's own calls
+        finally:
+            self.live -= own
+        return prologue + body
+
+
+def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.",), max_depth: int = 6):
+    """``(bound method, source)``: ``method`` (a plain function of ``self``) with the calls of its
+    helpers written out, bound to ``instance``; ``(None, None)`` if it cannot be (no source).
+
+    Written out are the call statements (``f(…)``, ``x = f(…)``, ``a, b = f(…)``) of Python
+    functions of ``allowed_modules``: functions the code names as globals, and methods of the
+    objects ``self`` holds, reached through attribute chains or names bound once to one
+    (``est = self.estimator`` … ``est.update(…)``), resolved on ``instance`` now.  The fused
+    method is therefore bound to this instance and to the objects it holds now, as the
+    generated kernels are bound to their lists.  Calls inside expressions, calls of
+    functions without source (generated kernels) and of C functions stay calls.
+    """
+    fuser = _Fuser(allowed_modules, max_depth)
+    try:
+        node = _parse_function(method)
+        bound = _bound_names(node.body)
+        params = [a.arg for a in node.args.args]
+        fuser.locals.update(params, bound)
+        fuser.top_locals.update(fuser.locals)
+        fuser.objects[params[0]] = instance
+        body = [_Rename(fuser, {n: ast.Name(n) for n in fuser.locals}, method.__globals__).visit(s)
+                for s in node.body]
+    except _NotFusable:
+        return None, None
+    fuser.note_objects(body, bound)
+    body = fuser.block(body, 0)
+    node.decorator_list, node.returns, node.body = [], None, body
+    node.args.defaults = []
+    for a in node.args.args:
+        a.annotation = None
+    source = ast.unparse(ast.fix_missing_locations(ast.Module(body=[node], type_ignores=[]))) + "\n"
+    # One name per source, so that tracebacks show the fused lines (and controllers built alike share it).
+    filename = f"<fused {method.__qualname__} {hash(source) & 0xFFFFFFFF:08x}>"
+    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)  # tracebacks
+    exec(compile(source, filename, "exec"), fuser.ns)
+    return types.MethodType(fuser.ns[node.name], instance), source

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+from runtime.control.base import fuse
 from runtime.control.estimation import LEAKAGE_UNIT, IndirectEstimator
 from runtime.control.shaping import loop_gain_scale
 from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel, assign_geometry
@@ -72,18 +73,29 @@ class IndirectArcnn:
         self._observer_lag = lat + dly + 1
         self._activation = self.net.make_activation() if self.net is not None else None
         self.reset(0.0, 0.0)
+        self._fuse_step()
 
-    # The generated activation is bound to this controller's network: a copy or
-    # an unpickled controller makes its own (and the estimator its kernels).
+    def _fuse_step(self) -> None:
+        """Bind :meth:`step` with its helpers written out (:func:`runtime.control.base.fuse`) as
+        this controller's ``step``; ``fused_step_source`` is what runs (None: the plain step)."""
+        fused, self.fused_step_source = fuse(IndirectArcnn.step, self)
+        if fused is not None:
+            self.step = fused
+
+    # The generated activation and the fused step are bound to this controller's
+    # objects: a copy or an unpickled controller makes its own (and the estimator
+    # its kernels).
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_activation"] = None
+        state.pop("step", None)
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         if self.net is not None:
             self._activation = self.net.make_activation()
+        self._fuse_step()
 
     def reset(self, t0: float, position_m: float) -> None:
         """Start the reference at ``t0`` from ``position_m`` and restore initial estimates."""
