@@ -84,6 +84,7 @@ import builtins
 import inspect
 import itertools
 import linecache
+import math
 import textwrap
 import types
 
@@ -156,6 +157,155 @@ def _lower_returns(stmts: list[ast.stmt], target) -> list[ast.stmt]:
     return out or [ast.Pass()]
 
 
+def _literal(value) -> ast.expr:
+    """``value`` as the parser would give it: a negative number (or -0.0) is ``-`` of a positive
+    one, so that unparsing respects precedence (``(-2.0) ** x``); CPython folds it back."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.copysign(1.0, value) < 0.0:
+        return ast.UnaryOp(ast.USub(), ast.Constant(-value))
+    return ast.Constant(value)
+
+
+def _constant_of(expr: ast.expr):
+    """``(True, value)`` for a literal (as :func:`_literal` writes it), else ``(False, None)``."""
+    if isinstance(expr, ast.Constant):
+        return True, expr.value
+    if isinstance(expr, ast.UnaryOp) and isinstance(expr.op, ast.USub) and isinstance(expr.operand, ast.Constant) \
+            and isinstance(expr.operand.value, (int, float)) and not isinstance(expr.operand.value, bool):
+        return True, -expr.operand.value
+    return False, None
+
+
+def _known(expr: ast.expr, objects: dict):
+    """``(True, value)`` if ``expr`` has one value whatever the state (constants, comparisons of
+    constants, the identity of a fixed object), else ``(False, None)``."""
+    import operator
+
+    ok, value = _constant_of(expr)
+    if ok:
+        return True, value
+    if isinstance(expr, ast.Name) and expr.id in objects and expr.id.endswith("_fixed"):
+        return True, objects[expr.id]
+    if isinstance(expr, ast.UnaryOp) and isinstance(expr.op, ast.Not):
+        ok, v = _known(expr.operand, objects)
+        return (True, not v) if ok else (False, None)
+    if isinstance(expr, ast.Compare):
+        ops = {ast.Lt: operator.lt, ast.LtE: operator.le, ast.Gt: operator.gt, ast.GtE: operator.ge,
+               ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Is: operator.is_, ast.IsNot: operator.is_not}
+        values = [_known(e, objects) for e in [expr.left, *expr.comparators]]
+        if all(ok for ok, _ in values) and all(type(op) in ops for op in expr.ops):
+            vals = [v for _, v in values]
+            return True, all(ops[type(op)](a, b) for op, a, b in zip(expr.ops, vals, vals[1:]))
+    return False, None
+
+
+class _Fold(ast.NodeTransformer):
+    """Fixed attributes (a class's ``fixed_attributes``) read as their values, and the branches
+    their values decide taken at once: what the generated kernels do with their constants."""
+
+    def __init__(self, fuser: "_Fuser"):
+        self.fuser = fuser
+
+    def visit_Call(self, node: ast.Call):
+        if isinstance(node.func, ast.Attribute):  # a method stays looked up (it may be written out)
+            node.func.value = self.visit(node.func.value)
+        else:
+            node.func = self.visit(node.func)
+        node.args = [self.visit(a) for a in node.args]
+        node.keywords = [self.visit(k) for k in node.keywords]
+        return node
+
+    def visit_Attribute(self, node: ast.Attribute):
+        self.generic_visit(node)
+        if not isinstance(node.ctx, ast.Load):
+            return node
+        try:
+            obj = self.fuser.resolve(node.value)
+        except _NotFusable:
+            return node
+        if node.attr not in getattr(type(obj), "fixed_attributes", ()) or not hasattr(obj, node.attr):
+            return node
+        return ast.copy_location(self.fuser.constant(node.attr, getattr(obj, node.attr)), node)
+
+    def visit_If(self, node: ast.If):
+        self.generic_visit(node)
+        node.test = self.test(node.test)
+        ok, value = _known(node.test, self.fuser.objects)
+        if ok:
+            return (node.body if value else node.orelse) or [ast.Pass()]
+        return node
+
+    def visit_IfExp(self, node: ast.IfExp):
+        self.generic_visit(node)
+        ok, value = _known(node.test, self.fuser.objects)
+        if ok:
+            return node.body if value else node.orelse
+        return node
+
+    def test(self, expr: ast.expr) -> ast.expr:
+        """An ``if`` test without its constant operands of ``and`` (true) and ``or`` (false): its
+        truth is the rest's, and each of the rest is evaluated or not as before."""
+        if not isinstance(expr, ast.BoolOp):
+            return expr
+        neutral = isinstance(expr.op, ast.And)
+        values = []
+        for v in expr.values:
+            ok, value = _known(v, self.fuser.objects)
+            if not (ok and bool(value) == neutral):
+                values.append(v)
+        if not values:
+            return ast.Constant(neutral)
+        return values[0] if len(values) == 1 else ast.BoolOp(expr.op, values)
+
+
+class _Substitute(ast.NodeTransformer):
+    def __init__(self, values: dict[str, object]):
+        self.values = values
+
+    def visit_Name(self, node: ast.Name):
+        if isinstance(node.ctx, ast.Load) and node.id in self.values:
+            return ast.copy_location(_literal(self.values[node.id]), node)
+        return node
+
+
+def _propagate(body: list[ast.stmt], bound: dict[str, int]) -> tuple[list[ast.stmt], bool]:
+    """Locals bound once, by a statement of ``body`` itself, to a constant: their reads after it
+    take the constant, and the assignment goes (``lp = 0.2`` … ``if lp < 1.0``)."""
+    values: dict[str, object] = {}
+    out: list[ast.stmt] = []
+    changed = False
+    for s in body:
+        if values:
+            s = _Substitute(values).visit(s)
+        if isinstance(s, ast.Assign) and len(s.targets) == 1:
+            target, value = s.targets[0], s.value
+            pairs = None
+            if isinstance(target, ast.Name):
+                pairs = [(target, value)]
+            elif isinstance(target, ast.Tuple) and isinstance(value, ast.Tuple) and len(target.elts) == len(value.elts):
+                pairs = list(zip(target.elts, value.elts))
+            elif isinstance(target, ast.Tuple) and isinstance(value, ast.Constant) \
+                    and isinstance(value.value, tuple) and len(value.value) == len(target.elts):
+                pairs = [(t, _literal(v)) for t, v in zip(target.elts, value.value)]
+            if pairs is not None:
+                keep = []
+                for t, v in pairs:
+                    if isinstance(t, ast.Name) and bound.get(t.id) == 1 and _constant_of(v)[0]:
+                        values[t.id] = _constant_of(v)[1]
+                        changed = True
+                    else:
+                        keep.append((t, v))
+                if len(keep) == len(pairs):
+                    out.append(s)
+                elif len(keep) == 1:
+                    out.append(ast.Assign([keep[0][0]], keep[0][1]))
+                elif keep:
+                    out.append(ast.Assign([ast.Tuple([t for t, _ in keep], ast.Store())],
+                                          ast.Tuple([v for _, v in keep], ast.Load())))
+                continue
+        out.append(s)
+    return out, changed
+
+
 class _Rename(ast.NodeTransformer):
     """A body's locals to the names ``rename`` gives them, its globals to the fused namespace's."""
 
@@ -165,9 +315,9 @@ class _Rename(ast.NodeTransformer):
     def visit_Name(self, node: ast.Name):
         new = self.rename.get(node.id)
         if new is None:
-            new = ast.Name(self.fuser.global_name(node.id, self.fn_globals))
-        if isinstance(new, ast.Constant):
-            return ast.copy_location(ast.Constant(new.value), node)
+            new = ast.Name(self.fuser.global_name(node.id, self.fn_globals), ast.Load())
+        if not isinstance(new, ast.Name):
+            return ast.copy_location(_literal(_constant_of(new)[1]), node)
         return ast.copy_location(ast.Name(new.id, node.ctx), node)
 
 
@@ -182,6 +332,7 @@ class _Fuser:
         self.objects: dict[str, object] = {}  # local name -> what it is bound to (resolved now)
         self.allowed, self.max_depth = allowed_modules, max_depth
         self.fresh = itertools.count()
+        self.fixed_names: dict[int, str] = {}  # id of a fixed attribute's value -> its global
 
     def global_name(self, name: str, fn_globals: dict) -> str:
         """The fused namespace's name for the global ``name`` of a function with ``fn_globals``."""
@@ -214,6 +365,38 @@ class _Fuser:
         self.live.add(local)
         self.locals.add(local)
         return local
+
+    def constant(self, attr: str, value) -> ast.expr:
+        """``value`` in the fused code: a literal for numbers and tuples of them (``repr`` of a
+        finite float is exact), else a global of the fused namespace (named ``…_fixed``)."""
+        def literal(v) -> bool:
+            if isinstance(v, float):
+                return v == v and v not in (float("inf"), float("-inf"))
+            if isinstance(v, tuple):
+                return all(literal(x) for x in v)
+            return v is None or isinstance(v, (bool, int, str))
+        if literal(value):
+            return _literal(value)
+        name = self.fixed_names.get(id(value))
+        if name is None:
+            name = f"_{attr.lstrip('_')}_{next(self.fresh)}_fixed"
+            self.fixed_names[id(value)] = name
+            self.ns[name] = value
+            self.objects[name] = value
+        return ast.Name(name, ast.Load())
+
+    def simplify(self, body: list[ast.stmt], bound: dict[str, int]) -> list[ast.stmt]:
+        """Fixed attributes as values, the branches they decide taken, constants propagated."""
+        for _ in range(4):
+            folded: list[ast.stmt] = []
+            for st in body:
+                new = _Fold(self).visit(st)
+                folded.extend(new if isinstance(new, list) else [new])
+            body = folded
+            body, changed = _propagate(body, bound)
+            if not changed:
+                break
+        return body
 
     def note_objects(self, body: list[ast.stmt], bound: dict[str, int]) -> None:
         """Names bound once to an attribute of a known object (``force = self.force``)."""
@@ -289,21 +472,21 @@ class _Fuser:
         for d in defaults[len(defaults) - missing:]:
             name = f"_default_g{next(self.fresh)}"
             self.ns[name] = d
-            values.append(ast.Name(name))
+            values.append(ast.Name(name, ast.Load()))
         bound = _bound_names(node.body)
         prologue: list[ast.stmt] = []
         rename: dict[str, ast.expr] = {}
         for p, v in zip(params, values):
             # A name or constant nobody rebinds is used as it is; anything else is evaluated
             # once, here, in the order the call evaluated its arguments.
-            if p not in bound and isinstance(v, (ast.Name, ast.Constant)):
+            if p not in bound and (isinstance(v, ast.Name) or _constant_of(v)[0]):
                 rename[p] = v
             else:
-                rename[p] = ast.Name(self.local_name(p))
+                rename[p] = ast.Name(self.local_name(p), ast.Load())
                 prologue.append(ast.Assign([ast.Name(rename[p].id, ast.Store())], v))
         for name in bound:
             if name not in rename:
-                rename[name] = ast.Name(self.local_name(name))
+                rename[name] = ast.Name(self.local_name(name), ast.Load())
         own = {rename[p].id for p, v in zip(params, values) if rename[p] is not v} | {rename[n].id for n in bound}
         for name in own:  # forget what an earlier call bound these names to
             self.objects.pop(name, None)
@@ -311,8 +494,9 @@ class _Fuser:
             if self_expr is not None:
                 self.objects[rename[params[0]].id] = self.resolve(self_expr)
             body = [_Rename(self, rename, fn.__globals__).visit(s) for s in node.body]
-            body = _lower_returns(body, target)
-            self.note_objects(body, {rename[n].id: c for n, c in bound.items()})
+            own_bound = {rename[n].id: c for n, c in bound.items()}
+            self.note_objects(body, own_bound)
+            body = _lower_returns(self.simplify(body, own_bound), target)
             body = self.block(body, depth + 1)  # and the callee's own calls
         finally:
             self.live -= own
@@ -339,12 +523,12 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
         fuser.locals.update(params, bound)
         fuser.top_locals.update(fuser.locals)
         fuser.objects[params[0]] = instance
-        body = [_Rename(fuser, {n: ast.Name(n) for n in fuser.locals}, method.__globals__).visit(s)
+        body = [_Rename(fuser, {n: ast.Name(n, ast.Load()) for n in fuser.locals}, method.__globals__).visit(s)
                 for s in node.body]
     except _NotFusable:
         return None, None
     fuser.note_objects(body, bound)
-    body = fuser.block(body, 0)
+    body = fuser.block(fuser.simplify(body, bound), 0)
     node.decorator_list, node.returns, node.body = [], None, body
     node.args.defaults = []
     for a in node.args.args:

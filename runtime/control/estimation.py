@@ -39,6 +39,10 @@ class RegularisedLeastSquares:
     prior" in the least excited direction.
     """
 
+    # Never rebound after construction (see runtime.control.base.fuse); not R and r, which the
+    # generic update swaps with its scratch.
+    fixed_attributes = frozenset(("n", "mu", "p0", "r0", "theta0", "_prior_r", "_prior_rt", "lo", "hi", "theta"))
+
     def __init__(self, p0, theta0, lo, hi, forget: float):
         n = len(p0)
         self.n = n
@@ -267,6 +271,13 @@ class IndirectEstimator:
     acting between the previous sample and this one was therefore sent
     ``latency + delay + 1`` cycles ago (``history.sent``).
     """
+
+    # Never rebound after construction (see runtime.control.base.fuse; an unpickled estimator
+    # makes its kernels before its controller fuses its step).
+    fixed_attributes = frozenset((
+        "ts", "a", "cd", "m_nominal", "ps", "pr", "a1", "a2", "g", "be", "g_be", "g3n", "_inv_g3n",
+        "estimate_mass", "force", "flow", "_phi_force", "history", "lag", "spool", "n", "g3hf", "prev_g3h",
+        "w_rate", "w_keep", "nu", "dead_zone", "_w_bounds", "_net", "_network_first", "_network_update"))
 
     def __init__(self, cfg: "ArcnnConfig", model: NominalModel, net, period_s: float,
                  history, lag_cycles: int):

@@ -35,6 +35,13 @@ class IndirectArcnn:
     name = "arcnn"
     signal_names = ("z1", "z2", "z3", "theta1", "theta2", "theta3", "theta4", "valve_gain_hat",
                     "disturbance_estimate", "mass_hat")
+    # Set at construction and never rebound (lists are changed in place only): the fused step
+    # takes their values (runtime.control.base.fuse), as the generated kernels take constants.
+    fixed_attributes = frozenset((
+        "k1", "k2", "k3", "a1", "a2", "v01", "v02", "be", "ps", "pr", "g", "ts", "_geometry", "estimator",
+        "spool", "reference", "history", "net", "w_hat", "theta_hat", "_estimate_mass", "_m_nominal",
+        "_inv_ts", "_observer_gain", "_observer_beta", "_observer_lag", "_spool_dynamic", "horizon",
+        "latency", "delay", "_shift", "_da_dx1", "_valve_limit", "_activation"))
 
     def __init__(self, cfg: "ArcnnConfig", model: NominalModel, reference: Reference, period_s: float,
                  loop_delay_cycles: int = 0):

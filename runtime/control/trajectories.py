@@ -131,6 +131,10 @@ class TrajectoryConfig:
 class PaperSine:
     """``A sin(ωt)(1 - exp(-a t³))``, the paper's ``x1d`` by default."""
 
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("amplitude", "omega", "ramp", "_aw", "_naww", "_nawww", "_nr", "_3r", "_6r",
+                                  "_9rr", "_54rr", "_27rrr"))
+
     def __init__(self, amplitude: float = 1.0, omega: float = 1.0, ramp: float = 0.01):
         self.amplitude, self.omega, self.ramp = amplitude, omega, ramp
         # eval runs once per controller step: the constant leading factors of its
@@ -164,6 +168,9 @@ class PaperSine:
 class SumOfSines:
     """``Σ aᵢ sin(ωᵢ t + φᵢ)`` under the soft start window."""
 
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("terms", "ramp"))
+
     def __init__(self, amplitudes, omegas, phases, ramp: float = 0.01):
         self.terms = tuple(zip(amplitudes, omegas, phases))
         self.ramp = ramp
@@ -181,6 +188,9 @@ class SumOfSines:
 
 class PointToPoint:
     """Back-and-forth C³ moves of ``distance`` with dwells, starting with a dwell."""
+
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("distance", "move_time", "dwell"))
 
     def __init__(self, distance: float, move_time: float, dwell: float):
         self.distance, self.move_time, self.dwell = distance, move_time, dwell
@@ -214,6 +224,9 @@ class PointToPoint:
 
 class RampIn:
     """``s(t/T)·x(t)`` for ``t < T`` (C³ smoothstep ``s``), ``x(t)`` after: any trajectory from rest."""
+
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("inner", "ramp_s", "inv"))
 
     def __init__(self, trajectory, ramp_s: float):
         self.inner = trajectory
@@ -291,6 +304,10 @@ class Reference:
     """A trajectory placed at ``origin_s`` in loop time and ``offset_m`` in position."""
 
     __slots__ = ("trajectory", "origin_s", "offset_m")
+
+    # ``trajectory`` is never rebound (``restart`` moves the origin and the offset): the rig step
+    # takes it as fixed (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("trajectory",))
 
     def __init__(self, trajectory, origin_s: float = 0.0, offset_m: float = 0.0):
         self.trajectory = trajectory

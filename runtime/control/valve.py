@@ -62,6 +62,9 @@ class SpoolModel:
     ``order == "none"`` the position is the command itself.
     """
 
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("order", "omega", "damping", "_phi", "_gam", "coefficients"))
+
     def __init__(self, order: str, bandwidth_hz: float, damping: float, period_s: float):
         self.order = order
         w = 2.0 * math.pi * bandwidth_hz
@@ -130,6 +133,9 @@ class CommandHistory:
 
     A ring buffer of fixed length; :meth:`push` is real-time safe.
     """
+
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("buf",))  # the list (its entries and ``head`` change)
 
     def __init__(self, length: int):
         self.buf = [0.0] * max(1, length)
