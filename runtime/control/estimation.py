@@ -103,18 +103,23 @@ class RegularisedLeastSquares:
         if not d1 > 0.0:  # see refused_samples
             self.refused_samples += 1
             return
-        R[:] = (r00, r01, r01, r11)
+        # Few entries are stored one by one (a slice assignment would pack a tuple first).
+        R[0] = r00
+        R[1] = r01
+        R[2] = r01
+        R[3] = r11
         b0 = mu * r[0] + f0 * y + prt0
         b1 = mu * r[1] + f1 * y + prt1
-        r[:] = (b0, b1)
+        r[0], r[1] = b0, b1
         self._pivots = (d0, d1)  # excitation, when asked
         z1 = b1 - l10 * b0
         t1 = z1 / d1
         t0 = b0 / d0 - l10 * t1
         lo0, lo1 = self.lo
         hi0, hi1 = self.hi
-        self.theta[:] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
-                         lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1))
+        th = self.theta
+        th[0], th[1] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
+                        lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1))
 
     def _update4(self, phi, y: float) -> None:
         self.update4(phi[0], phi[1], phi[2], phi[3], y)
@@ -158,7 +163,10 @@ class RegularisedLeastSquares:
         b1 = mu * r[1] + f1 * y + prt1
         b2 = mu * r[2] + f2 * y + prt2
         b3 = mu * r[3] + f3 * y + prt3
-        r[:] = (b0, b1, b2, b3)
+        r[0] = b0  # one by one (a slice assignment of a few entries would pack a tuple first)
+        r[1] = b1
+        r[2] = b2
+        r[3] = b3
         self._pivots = (d0, d1, d2, d3)  # excitation, when asked
         z1 = b1 - l10 * b0
         z2 = b2 - l20 * b0 - l21 * z1
@@ -169,10 +177,11 @@ class RegularisedLeastSquares:
         t0 = b0 / d0 - l10 * t1 - l20 * t2 - l30 * t3
         lo0, lo1, lo2, lo3 = self.lo
         hi0, hi1, hi2, hi3 = self.hi
-        self.theta[:] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
-                         lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1),
-                         lo2 if t2 < lo2 else (hi2 if t2 > hi2 else t2),
-                         lo3 if t3 < lo3 else (hi3 if t3 > hi3 else t3))
+        th = self.theta
+        th[0] = lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0)
+        th[1] = lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1)
+        th[2] = lo2 if t2 < lo2 else (hi2 if t2 > hi2 else t2)
+        th[3] = lo3 if t3 < lo3 else (hi3 if t3 > hi3 else t3)
 
     @property
     def excitation(self) -> float:
@@ -410,7 +419,7 @@ class IndirectEstimator:
         # The acting command (history.sent(lag)) through the spool twin (spool.advance).
         hist = self.history
         buf = hist.buf
-        u_acting = buf[(hist.head - self.lag) % len(buf)]
+        u_acting = buf[(hist.head - self.lag) % hist.size]
         sp = self.spool
         p00, p01, p10, p11, g0, g1 = sp.coefficients
         xp, rp = sp.position, sp.rate

@@ -299,7 +299,7 @@ class IndirectArcnn:
         buf = hist.buf
         head = hist.head
         buf[head] = u
-        hist.head = (head + 1) % len(buf)
+        hist.head = (head + 1) % hist.size
 
         self.z1, self.z2, self.z3 = z1, z2, z3
         self.alpha2 = alpha2
@@ -324,7 +324,7 @@ class IndirectArcnn:
         x1, x2, p1, p2, wh = self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, self._wh_prev
         hist = self.history  # hist.sent(latency + delay + 1)
         buf = hist.buf
-        u = buf[(hist.head - self._observer_lag) % len(buf)]
+        u = buf[(hist.head - self._observer_lag) % hist.size]
         if self._spool_dynamic:
             p00, p01, _, _, g0, _ = self.spool.coefficients
             xs_new = p00 * xs + p01 * xr + g0 * u

@@ -135,10 +135,11 @@ class CommandHistory:
     """
 
     # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
-    fixed_attributes = frozenset(("buf",))  # the list (its entries and ``head`` change)
+    fixed_attributes = frozenset(("buf", "size"))  # the list (its entries and ``head`` change)
 
     def __init__(self, length: int):
         self.buf = [0.0] * max(1, length)
+        self.size = len(self.buf)  # never changes
         self.head = 0  # index of the oldest entry (next to overwrite)
 
     def reset(self) -> None:
@@ -147,8 +148,8 @@ class CommandHistory:
 
     def push(self, u: float) -> None:
         self.buf[self.head] = u
-        self.head = (self.head + 1) % len(self.buf)
+        self.head = (self.head + 1) % self.size
 
     def sent(self, cycles_ago: int) -> float:
         """Command sent ``cycles_ago`` cycles before the current one (1 = the last one)."""
-        return self.buf[(self.head - cycles_ago) % len(self.buf)]
+        return self.buf[(self.head - cycles_ago) % self.size]
