@@ -257,6 +257,34 @@ class _Fold(ast.NodeTransformer):
         return values[0] if len(values) == 1 else ast.BoolOp(expr.op, values)
 
 
+def _split_assignments(stmts: list[ast.stmt]) -> list[ast.stmt]:
+    """``a, b, c, d = x, y, z, w`` as four assignments where that is the same program: CPython packs
+    and unpacks a tuple for four targets or more.  Split are assignments to locals whose values
+    read none of the targets, and assignments to attributes of plain names (``est.x2d, … =``)
+    from locals and constants (nothing there can raise between two stores, or read a target)."""
+    out: list[ast.stmt] = []
+    for s in stmts:
+        for field in ("body", "orelse"):
+            if isinstance(s, (ast.If, ast.For, ast.While)):
+                setattr(s, field, _split_assignments(getattr(s, field)))
+        if isinstance(s, ast.Assign) and len(s.targets) == 1 and isinstance(s.targets[0], ast.Tuple) \
+                and isinstance(s.value, ast.Tuple) and len(s.targets[0].elts) == len(s.value.elts) >= 4:
+            targets, values = s.targets[0].elts, s.value.elts
+            names = {t.id for t in targets if isinstance(t, ast.Name)}
+            read = {n.id for v in values for n in ast.walk(v) if isinstance(n, ast.Name)}
+            to_locals = all(isinstance(t, ast.Name) for t in targets) and len(names) == len(targets) \
+                and not names & read and not any(isinstance(n, (ast.Call, ast.Starred))
+                                                 for v in values for n in ast.walk(v))
+            to_attributes = all(isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name) for t in targets) \
+                and len({(t.value.id, t.attr) for t in targets}) == len(targets) \
+                and all(isinstance(v, ast.Name) or _constant_of(v)[0] for v in values)
+            if to_locals or to_attributes:
+                out.extend(ast.Assign([t], v) for t, v in zip(targets, values))
+                continue
+        out.append(s)
+    return out
+
+
 class _Substitute(ast.NodeTransformer):
     def __init__(self, values: dict[str, object]):
         self.values = values
@@ -528,7 +556,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     except _NotFusable:
         return None, None
     fuser.note_objects(body, bound)
-    body = fuser.block(fuser.simplify(body, bound), 0)
+    body = _split_assignments(fuser.block(fuser.simplify(body, bound), 0))
     node.decorator_list, node.returns, node.body = [], None, body
     node.args.defaults = []
     for a in node.args.args:

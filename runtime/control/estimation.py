@@ -437,11 +437,12 @@ class IndirectEstimator:
             return self._network_first(x1, x2, g3, w) if self.n else 0.0
         a = self.a
         # Force equation: x3 = m ẋ2 + θ1 x2 + θ2 Sf + θ3, filtered.
-        x2d = self.x2d + a * (x2 - self.x2d)
-        x2f = self.x2f + a * (0.5 * (x2 + self.prev_x2) - self.x2f)
-        x3f = self.x3f + a * (0.5 * (x3 + self.prev_x3) - self.x3f)
-        sff = self.sff + a * (0.5 * (sf + self.prev_sf) - self.sff)
-        onef = self.onef + a * (1.0 - self.onef)
+        x2d, x2f, x3f, sff, onef = self.x2d, self.x2f, self.x3f, self.sff, self.onef  # each read once
+        x2d = x2d + a * (x2 - x2d)
+        x2f = x2f + a * (0.5 * (x2 + self.prev_x2) - x2f)
+        x3f = x3f + a * (0.5 * (x3 + self.prev_x3) - x3f)
+        sff = sff + a * (0.5 * (sf + self.prev_sf) - sff)
+        onef = onef + a * (1.0 - onef)
         self.x2d, self.x2f, self.x3f, self.sff, self.onef = x2d, x2f, x3f, sff, onef
         self.prev_x2, self.prev_x3, self.prev_sf = x2, x3, sf
         acc = self.cd * (x2 - x2d)  # F[ẋ2], exactly
@@ -461,10 +462,11 @@ class IndirectEstimator:
 
         # Pressure equation, in volts: (ẋ3 + fc)/g3n = θ5 F[g3 xs]/g3n − θ4 F[fu]/g3n + Wᵀ F[g3 h]/g3n.
         inv = self._inv_g3n
-        x3d = self.x3d + a * (x3 - self.x3d)
-        fcf = self.fcf + a * (0.5 * (fc + self.prev_fc) - self.fcf)
-        fuf = self.fuf + a * (0.5 * (fu + self.prev_fu) - self.fuf)
-        g3xf = self.g3xf + a * (0.5 * (g3x + self.prev_g3x) - self.g3xf)
+        x3d, fcf, fuf, g3xf = self.x3d, self.fcf, self.fuf, self.g3xf
+        x3d = x3d + a * (x3 - x3d)
+        fcf = fcf + a * (0.5 * (fc + self.prev_fc) - fcf)
+        fuf = fuf + a * (0.5 * (fu + self.prev_fu) - fuf)
+        g3xf = g3xf + a * (0.5 * (g3x + self.prev_g3x) - g3xf)
         self.x3d, self.fcf, self.fuf, self.g3xf = x3d, fcf, fuf, g3xf
         self.prev_fc, self.prev_fu, self.prev_g3x = fc, fu, g3x
         y = (self.cd * (x3 - x3d) + fcf) * inv
