@@ -158,7 +158,9 @@ def test_the_fused_rig_step_is_the_plain_step(rig_cfg):
     """IndirectArcnn runs :meth:`step` with its helpers written out (runtime.control.base.fuse): for
     every branch the configurations take (observer, predictor, spool twin, mass, valve limit,
     trajectories) and samples that reach the pressure rails, both flow directions, the valve limit,
-    a gap and a reset, its commands and every state it leaves are the plain step's, bit for bit."""
+    a gap and a reset, its commands and every state it leaves are the plain step's, bit for bit.
+    The second controller of a configuration takes the first one's fused code from fuse's cache
+    (bound to its own objects); a configuration that differs in one value must not."""
     import types
 
     from runtime.control.indirect import IndirectArcnn
@@ -175,21 +177,23 @@ def test_the_fused_rig_step_is_the_plain_step(rig_cfg):
         return bits(floats), (c.saturated, c.history.head, est.force.refused_samples, est.started)
 
     for label, cfg, name in _fused_variants(rig_cfg):
-        fused, plain = make_controller(cfg, name), make_controller(cfg, name)
+        first, fused, plain = make_controller(cfg, name), make_controller(cfg, name), make_controller(cfg, name)
         assert fused.fused_step_source is not None and fused.step.__func__ is not IndirectArcnn.step, label
+        assert fused.step.__func__.__code__ is first.step.__func__.__code__, label  # from the cache
+        assert fused.step.__func__.__globals__ is not first.step.__func__.__globals__, label
         plain_step = types.MethodType(IndirectArcnn.step, plain)
         rng = random.Random(11)
         ps, pr = cfg.model.supply_pressure_pa, cfg.model.return_pressure_pa
         large = 0
-        for c in (fused, plain):
+        for c in (first, fused, plain):
             c.reset(0.0, 0.01)
         for k in range(4000):
             t = k * 1e-3
             if k == 1500:
-                for c in (fused, plain):
+                for c in (first, fused, plain):
                     c.notice_gap(3)
             if k == 3000:
-                for c in (fused, plain):
+                for c in (first, fused, plain):
                     c.reset(t, -0.02)
             x1 = 0.4 * math.sin(0.9 * t) + rng.gauss(0.0, 0.02 if k % 700 < 50 else 1e-4)
             x2 = 0.36 * math.cos(0.9 * t) + rng.gauss(0.0, 1e-3)
@@ -199,9 +203,35 @@ def test_the_fused_rig_step_is_the_plain_step(rig_cfg):
                 p1, p2 = ps, pr  # on the rails
             elif k % 89 == 0:
                 p1, p2 = pr, ps + 1e5
+            u_1 = first.step(t, x1, x2, p1, p2)
             u_f = fused.step(t, x1, x2, p1, p2)
             u_p = plain_step(t, x1, x2, p1, p2)
-            assert bits([u_f]) == bits([u_p]), (label, k)
-            assert state(fused) == state(plain), (label, k)
+            assert bits([u_1]) == bits([u_f]) == bits([u_p]), (label, k)
+            assert state(first) == state(fused) == state(plain), (label, k)
             large += abs(fused.raw_command) >= 10.0
         assert large > 10, label  # commands beyond the valve limit (saturated where there is one)
+
+
+@pytest.mark.parametrize("name, calls", [("arcnn", ["step", "update"]), ("arc", ["step"])])
+def test_the_fused_rig_step_calls_only_the_network_kernel(rig_cfg, name, calls):
+    """The rig step's helpers are written out: a step makes no Python call but the generated
+    network kernel's (the plain step made a dozen)."""
+    import sys
+
+    from runtime.control.registry import make_controller
+
+    c = make_controller(rig_cfg, name)
+    c.reset(0.0, 0.0)
+    seen = []
+
+    def profile(frame, event, arg):
+        if event == "call":
+            seen.append(frame.f_code.co_name)
+
+    c.step(0.0, 0.0, 0.0, 3.5e6, 3.5e6)  # the first sample primes the filters
+    sys.setprofile(profile)
+    try:
+        c.step(1e-3, 1e-4, 0.01, 3.6e6, 3.4e6)
+    finally:
+        sys.setprofile(None)
+    assert seen == calls

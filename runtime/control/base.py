@@ -93,6 +93,41 @@ class _NotFusable(Exception):
     """A call :func:`fuse` does not write out (it stays a call)."""
 
 
+_MISSING = object()
+
+
+def _describe(value, path: tuple[str, ...], paths: dict[int, tuple[str, ...]]) -> tuple:
+    """What a read gave, as :func:`fuse`'s cache compares it: a value by type and ``repr`` (exact for
+    floats, -0.0 included), a method by its function, an object seen before by its first path
+    (the code may share one name for both), another object by its type (registering its path)."""
+    if value is _MISSING:
+        return ("missing",)
+    if isinstance(value, types.MethodType):
+        return ("method", value.__func__)
+    if value is None or isinstance(value, (bool, int, float, str)) or (
+            isinstance(value, tuple) and all(isinstance(v, (bool, int, float, str)) for v in value)):
+        return ("value", type(value), repr(value))
+    if id(value) in paths:
+        return ("same", paths[id(value)])
+    paths[id(value)] = path
+    return ("object", type(value))
+
+
+def _replay(instance, reads) -> dict[int, tuple[str, ...]] | None:
+    """The paths of ``instance``'s objects if every recorded read gives what it gave, else None."""
+    paths: dict[int, tuple[str, ...]] = {id(instance): ()}
+    at: dict[tuple[str, ...], object] = {(): instance}
+    for path, seen in reads:
+        value = getattr(at[path[:-1]], path[-1], _MISSING)
+        if seen[0] == "same":
+            if value is not at[seen[1]]:
+                return None
+        elif _describe(value, path, paths) != seen:
+            return None
+        at[path] = value
+    return at
+
+
 # Statements and expressions a written-out body may not contain: they open a scope, bind
 # names other than by assignment, or could hold a return that is not a branch's last word.
 _REFUSED = (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef,
@@ -100,11 +135,36 @@ _REFUSED = (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.AsyncFunc
             ast.Import, ast.ImportFrom, ast.Yield, ast.YieldFrom, ast.Await, ast.Match)
 
 
+_SOURCES: dict = {}  # code object -> its function's source, or None (none, or not what runs)
+
+
+def _function_source(fn) -> str | None:
+    """``fn``'s source, if it is the source of the code that runs: a file edited since it was
+    imported, a method that needs its class (name mangling, ``super()``) or a generated
+    function has none (found once per function)."""
+    code = fn.__code__
+    if code not in _SOURCES:
+        source = None
+        try:
+            text = textwrap.dedent(inspect.getsource(fn))
+            compiled = [c for c in compile(text, code.co_filename, "exec").co_consts
+                        if isinstance(c, types.CodeType) and c.co_name == code.co_name]
+            doc = 1 if fn.__doc__ is not None else 0  # (dedenting changed the docstring's indentation)
+            if len(compiled) == 1 and compiled[0].co_consts[doc:] == code.co_consts[doc:] and all(
+                    getattr(compiled[0], f) == getattr(code, f) for f in
+                    ("co_code", "co_names", "co_varnames", "co_freevars")):
+                source = text
+        except (OSError, TypeError, SyntaxError, ValueError):
+            pass
+        _SOURCES[code] = source
+    return _SOURCES[code]
+
+
 def _parse_function(fn) -> ast.FunctionDef:
-    try:
-        node = ast.parse(textwrap.dedent(inspect.getsource(fn))).body[0]
-    except (OSError, TypeError, SyntaxError, IndexError):
-        raise _NotFusable(fn) from None  # no source (a generated kernel, a C function)
+    source = _function_source(fn) if isinstance(fn, types.FunctionType) else None
+    if source is None:
+        raise _NotFusable(fn)  # no source (a generated kernel, a C function)
+    node = ast.parse(source).body[0]
     if not isinstance(node, ast.FunctionDef) or node.decorator_list:
         raise _NotFusable(fn)
     body = node.body
@@ -222,9 +282,12 @@ class _Fold(ast.NodeTransformer):
             obj = self.fuser.resolve(node.value)
         except _NotFusable:
             return node
-        if node.attr not in getattr(type(obj), "fixed_attributes", ()) or not hasattr(obj, node.attr):
+        if node.attr not in getattr(type(obj), "fixed_attributes", ()):
             return node
-        return ast.copy_location(self.fuser.constant(node.attr, getattr(obj, node.attr)), node)
+        value = self.fuser.get(obj, node.attr)
+        if value is _MISSING:
+            return node
+        return ast.copy_location(self.fuser.constant(node.attr, value), node)
 
     def visit_If(self, node: ast.If):
         self.generic_visit(node)
@@ -361,6 +424,21 @@ class _Fuser:
         self.allowed, self.max_depth = allowed_modules, max_depth
         self.fresh = itertools.count()
         self.fixed_names: dict[int, str] = {}  # id of a fixed attribute's value -> its global
+        # What the fused code depends on, for :func:`fuse`'s cache: the attribute reads from the
+        # instance (by path), what each gave, and the globals that are objects of the instance.
+        self.paths: dict[int, tuple[str, ...]] = {}
+        self.reads: list[tuple[tuple[str, ...], tuple]] = []
+        self.ns_paths: dict[str, tuple[str, ...]] = {}
+
+    def get(self, obj, attr: str):
+        """``getattr(obj, attr)`` (:data:`_MISSING` if absent), recorded if ``obj`` is reached from
+        the instance."""
+        value = getattr(obj, attr, _MISSING)
+        base = self.paths.get(id(obj))
+        if base is not None:
+            path = base + (attr,)
+            self.reads.append((path, _describe(value, path, self.paths)))
+        return value
 
     def global_name(self, name: str, fn_globals: dict) -> str:
         """The fused namespace's name for the global ``name`` of a function with ``fn_globals``."""
@@ -411,6 +489,8 @@ class _Fuser:
             self.fixed_names[id(value)] = name
             self.ns[name] = value
             self.objects[name] = value
+            if id(value) in self.paths:
+                self.ns_paths[name] = self.paths[id(value)]
         return ast.Name(name, ast.Load())
 
     def simplify(self, body: list[ast.stmt], bound: dict[str, int]) -> list[ast.stmt]:
@@ -441,10 +521,9 @@ class _Fuser:
         if isinstance(expr, ast.Name) and expr.id in self.objects:
             return self.objects[expr.id]
         if isinstance(expr, ast.Attribute):
-            try:
-                return getattr(self.resolve(expr.value), expr.attr)
-            except AttributeError:
-                pass
+            value = self.get(self.resolve(expr.value), expr.attr)
+            if value is not _MISSING:
+                return value
         raise _NotFusable(expr)
 
     def callee(self, call: ast.Call):
@@ -543,7 +622,16 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     generated kernels are bound to their lists.  Calls inside expressions, calls of
     functions without source (generated kernels) and of C functions stay calls.
     """
+    key = (method.__code__, type(instance), allowed_modules, max_depth)
+    for entry in _FUSED.get(key, ()):
+        at = _replay(instance, entry["reads"])
+        if at is not None:  # built before from what this instance holds: bind it to this one's objects
+            ns = dict(entry["ns"])
+            ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
+            fn = types.FunctionType(entry["code"], ns, method.__name__)
+            return types.MethodType(fn, instance), entry["source"]
     fuser = _Fuser(allowed_modules, max_depth)
+    fuser.paths[id(instance)] = ()
     try:
         node = _parse_function(method)
         bound = _bound_names(node.body)
@@ -551,8 +639,8 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
         fuser.locals.update(params, bound)
         fuser.top_locals.update(fuser.locals)
         fuser.objects[params[0]] = instance
-        body = [_Rename(fuser, {n: ast.Name(n, ast.Load()) for n in fuser.locals}, method.__globals__).visit(s)
-                for s in node.body]
+        own = {n: ast.Name(n, ast.Load()) for n in fuser.locals}
+        body = [_Rename(fuser, own, method.__globals__).visit(s) for s in node.body]
     except _NotFusable:
         return None, None
     fuser.note_objects(body, bound)
@@ -566,4 +654,13 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     filename = f"<fused {method.__qualname__} {hash(source) & 0xFFFFFFFF:08x}>"
     linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)  # tracebacks
     exec(compile(source, filename, "exec"), fuser.ns)
-    return types.MethodType(fuser.ns[node.name], instance), source
+    fn = fuser.ns[node.name]
+    entries = _FUSED.setdefault(key, [])
+    if len(entries) < 32:
+        entries.append({"reads": fuser.reads, "code": fn.__code__, "source": source, "ns_paths": fuser.ns_paths,
+                        "ns": {k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name}})
+    return types.MethodType(fn, instance), source
+
+
+# Fused methods by (method, class, options): each with the reads it depends on (see _Fuser.get).
+_FUSED: dict[tuple, list[dict]] = {}
