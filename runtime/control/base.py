@@ -268,6 +268,14 @@ class _Fold(ast.NodeTransformer):
     def visit_Call(self, node: ast.Call):
         if isinstance(node.func, ast.Attribute):  # a method stays looked up (it may be written out)
             node.func.value = self.visit(node.func.value)
+            try:
+                obj = self.fuser.resolve(node.func.value)
+            except _NotFusable:
+                obj = _MISSING
+            if node.func.attr in getattr(type(obj), "fixed_attributes", ()):
+                fn = self.fuser.get(obj, node.func.attr)
+                if isinstance(fn, types.FunctionType):  # a generated kernel: a global, not a lookup
+                    node.func = ast.copy_location(self.fuser.constant(node.func.attr, fn), node.func)
         else:
             node.func = self.visit(node.func)
         node.args = [self.visit(a) for a in node.args]
