@@ -12,6 +12,11 @@ Per sample:
    nominal model with the current estimates and the commands in flight;
 3. the paper's control law (eq. 16, 29, 30) with the estimated mass, and the
    valve inversion ``u = (N/g3 − Ŵᵀh)/θ̂5``.
+
+What runs is :meth:`IndirectArcnn.step` fused at construction
+(:func:`runtime.control.base.fuse`): the same program with its helpers'
+bodies written in place of their calls and the attributes listed in
+``fixed_attributes`` read as values (``fused_step_source`` shows it).
 """
 from __future__ import annotations
 
@@ -85,7 +90,7 @@ class IndirectArcnn:
     def _fuse_step(self) -> None:
         """Bind :meth:`step` with its helpers written out (:func:`runtime.control.base.fuse`) as
         this controller's ``step``; ``fused_step_source`` is what runs (None: the plain step)."""
-        fused, self.fused_step_source = fuse(IndirectArcnn.step, self)
+        fused, self.fused_step_source = fuse(type(self).step, self)
         if fused is not None:
             self.step = fused
 
@@ -180,7 +185,8 @@ class IndirectArcnn:
         observer's one-period prediction reduced to the pressures it uses,
         nothing computed twice.  Every floating-point operation is the one the plain form
         would do, in the same order (tests/test_fingerprint.py holds the
-        results to the bit).
+        results to the bit).  An instance runs this fused with its helpers
+        (module docstring; tests/test_control_kernels.py compares the two).
         """
         k1, k2, k3 = self.k1, self.k2, self.k3
         a1, a2, a1a1, a2a2, be, v01, v02 = self._geometry
