@@ -113,8 +113,8 @@ def _describe(value, path: tuple[str, ...], paths: dict[int, tuple[str, ...]]) -
     return ("object", type(value))
 
 
-def _replay(instance, reads) -> dict[int, tuple[str, ...]] | None:
-    """The paths of ``instance``'s objects if every recorded read gives what it gave, else None."""
+def _replay(instance, reads) -> dict[tuple[str, ...], object] | None:
+    """What each recorded path gives on ``instance``, if every read gives what it gave, else None."""
     paths: dict[int, tuple[str, ...]] = {id(instance): ()}
     at: dict[tuple[str, ...], object] = {(): instance}
     for path, seen in reads:
@@ -629,6 +629,15 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     method is therefore bound to this instance and to the objects it holds now, as the
     generated kernels are bound to their lists.  Calls inside expressions, calls of
     functions without source (generated kernels) and of C functions stay calls.
+
+    Attributes a class lists in ``fixed_attributes`` (set at construction, never rebound)
+    are read now: numbers become literals, objects globals of the fused namespace, and a
+    branch their values decide is taken at once.  Nothing else is rewritten: every operation
+    keeps its operands and its place.
+
+    Built once per distinct instance: the attribute reads fuse makes are recorded with what
+    they gave, and an instance whose reads give the same gets the same code, bound to its
+    own objects.
     """
     key = (method.__code__, type(instance), allowed_modules, max_depth)
     for entry in _FUSED.get(key, ()):
