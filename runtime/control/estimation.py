@@ -410,22 +410,14 @@ class IndirectEstimator:
         list is not filled: nothing in this design reads it).  The spool
         twin's ``position`` is the opening ``xs`` at the sample's instant.
 
-        ``CommandHistory.sent`` and ``SpoolModel.advance`` are
-        written out, and the least squares take φ as arguments
-        (``update4``/``update2``): the rig step runs at 1 kHz in CPython,
-        where a call and its tuples cost as much as the arithmetic they
-        carry.  The operations and their order are those of the helpers.
+        The least squares take φ as arguments (``update4``/``update2``), and
+        the rig controller runs this written out in its fused step
+        (runtime.control.base.fuse): at 1 kHz in CPython a call and its
+        tuples cost as much as the arithmetic they carry.
         """
-        # The acting command (history.sent(lag)) through the spool twin (spool.advance).
-        hist = self.history
-        buf = hist.buf
-        u_acting = buf[(hist.head - self.lag) % hist.size]
-        sp = self.spool
-        p00, p01, p10, p11, g0, g1 = sp.coefficients
-        xp, rp = sp.position, sp.rate
-        xs = p00 * xp + p01 * rp + g0 * u_acting
-        sp.position = xs
-        sp.rate = p10 * xp + p11 * rp + g1 * u_acting
+        # The acting command through the spool twin.
+        u_acting = self.history.sent(self.lag)
+        xs = self.spool.advance(u_acting)
         g3 = g3_of(p1, p2, v1, v2, xs >= 0.0, self.ps, self.pr, self.a1, self.a2, self.g, self.be)
         g3x = g3 * xs
         if not self.started:

@@ -180,8 +180,7 @@ class IndirectArcnn:
         """Valve command (V) for the sample received at ``t``. Real-time safe.
 
         Written for CPython's cost model (this runs at 1 kHz next to the bus
-        and the plant): constants bound once at construction, the small
-        per-sample helper ``CommandHistory`` written out, the
+        and the plant): constants bound once at construction, the
         observer's one-period prediction reduced to the pressures it uses,
         nothing computed twice.  Every floating-point operation is the one the plain form
         would do, in the same order (tests/test_fingerprint.py holds the
@@ -301,11 +300,7 @@ class IndirectArcnn:
                 u_raw = 0.0
         lim = self._valve_limit
         u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
-        hist = self.history  # history.push(u)
-        buf = hist.buf
-        head = hist.head
-        buf[head] = u
-        hist.head = (head + 1) % hist.size
+        self.history.push(u)
 
         self.z1, self.z2, self.z3 = z1, z2, z3
         self.alpha2 = alpha2
@@ -328,9 +323,7 @@ class IndirectArcnn:
         """The chamber pressures one period on from the observer's last state: ``_predict(…, steps=1)``'s
         ``p1``, ``p2`` (its positions are not needed and not computed). Real-time safe."""
         x1, x2, p1, p2, wh = self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, self._wh_prev
-        hist = self.history  # hist.sent(latency + delay + 1)
-        buf = hist.buf
-        u = buf[(hist.head - self._observer_lag) % hist.size]
+        u = self.history.sent(self._observer_lag)  # the command acting over the last period
         if self._spool_dynamic:
             p00, p01, _, _, g0, _ = self.spool.coefficients
             xs_new = p00 * xs + p01 * xr + g0 * u
