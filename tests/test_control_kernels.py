@@ -235,3 +235,79 @@ def test_the_fused_rig_step_calls_only_the_network_kernel(rig_cfg, name, calls):
     finally:
         sys.setprofile(None)
     assert seen == calls
+
+
+# --- runtime.control.base.fuse on a small program of its own ------------------------------------------
+
+def _toy_sign(x, lo=-1.0):
+    if x < 0.0:
+        return lo
+    elif x == 0.0:
+        return 0.0
+    return 1.0
+
+
+def _toy_pair(a, b):
+    return a * b, a - b
+
+
+class _ToyPart:
+    fixed_attributes = frozenset(("k", "neg", "items"))
+
+    def __init__(self):
+        self.k, self.neg, self.items, self.count = 3.0, -2.0, [1.0, 2.5], 0
+
+    def bump(self, x):
+        self.count += 1
+        if x > self.k:
+            return self.neg ** 2 + x  # (-2.0) ** 2, not -(2.0 ** 2)
+        y = x
+        for v in self.items:
+            y = y + v
+        return y
+
+
+class _Toy:
+    fixed_attributes = frozenset(("part", "scale"))
+
+    def __init__(self, scale):
+        self.part, self.scale = _ToyPart(), scale
+
+    def step(self, x):
+        part = self.part
+        s = _toy_sign(x)
+        p, q = _toy_pair(x, s)
+        r = part.bump(p * self.scale)
+        if self.scale > 1.0:
+            r = r + q
+        return r + s
+
+
+@pytest.mark.parametrize("scale", [0.5, 2.0])
+def test_fuse_writes_out_returns_defaults_loops_and_fixed_values(scale):
+    """fuse on a program with early returns, an elif, a default argument, a tuple return, a loop,
+    a fixed negative number under ``**`` and a branch a fixed value decides: the same results
+    and the same state as the plain method, and no Python call left."""
+    import sys
+    import types
+
+    from runtime.control.base import fuse
+
+    fused_toy, plain_toy = _Toy(scale), _Toy(scale)
+    fused, source = fuse(_Toy.step, fused_toy, allowed_modules=(__name__,))
+    assert fused is not None and "**" in source
+    plain = types.MethodType(_Toy.step, plain_toy)
+    for x in (-3.0, -0.0, 0.0, 0.7, 1.4, 2.9, 5.0, 1e300, -1e-300):
+        assert bits([fused(x)]) == bits([plain(x)]), x
+    assert fused_toy.part.count == plain_toy.part.count == 9
+    seen = []
+    sys.setprofile(lambda frame, event, arg: seen.append(frame.f_code.co_name) if event == "call" else None)
+    try:
+        fused(5.0)
+    finally:
+        sys.setprofile(None)
+    assert seen == ["step"]
+    again, _ = fuse(_Toy.step, _Toy(scale), allowed_modules=(__name__,))  # from the cache ...
+    assert again.__func__.__code__ is fused.__func__.__code__
+    other, _ = fuse(_Toy.step, _Toy(scale + 0.25), allowed_modules=(__name__,))  # ... not for another value
+    assert other.__func__.__code__ is not fused.__func__.__code__
