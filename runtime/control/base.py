@@ -254,7 +254,10 @@ def _known(expr: ast.expr, objects: dict):
         values = [_known(e, objects) for e in [expr.left, *expr.comparators]]
         if all(ok for ok, _ in values) and all(type(op) in ops for op in expr.ops):
             vals = [v for _, v in values]
-            return True, all(ops[type(op)](a, b) for op, a, b in zip(expr.ops, vals, vals[1:]))
+            try:
+                return True, all(ops[type(op)](a, b) for op, a, b in zip(expr.ops, vals, vals[1:]))
+            except Exception:  # (a comparison that would raise is left to raise when it runs)
+                return False, None
     return False, None
 
 
