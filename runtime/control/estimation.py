@@ -39,6 +39,10 @@ class RegularisedLeastSquares:
     prior" in the least excited direction.
     """
 
+    # Never rebound after construction (see runtime.control.base.fuse); not R and r, which the
+    # generic update swaps with its scratch.
+    fixed_attributes = frozenset(("n", "mu", "p0", "r0", "theta0", "_prior_r", "_prior_rt", "lo", "hi", "theta"))
+
     def __init__(self, p0, theta0, lo, hi, forget: float):
         n = len(p0)
         self.n = n
@@ -99,18 +103,23 @@ class RegularisedLeastSquares:
         if not d1 > 0.0:  # see refused_samples
             self.refused_samples += 1
             return
-        R[:] = (r00, r01, r01, r11)
+        # Few entries are stored one by one (a slice assignment would pack a tuple first).
+        R[0] = r00
+        R[1] = r01
+        R[2] = r01
+        R[3] = r11
         b0 = mu * r[0] + f0 * y + prt0
         b1 = mu * r[1] + f1 * y + prt1
-        r[:] = (b0, b1)
+        r[0], r[1] = b0, b1
         self._pivots = (d0, d1)  # excitation, when asked
         z1 = b1 - l10 * b0
         t1 = z1 / d1
         t0 = b0 / d0 - l10 * t1
         lo0, lo1 = self.lo
         hi0, hi1 = self.hi
-        self.theta[:] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
-                         lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1))
+        th = self.theta
+        th[0], th[1] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
+                        lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1))
 
     def _update4(self, phi, y: float) -> None:
         self.update4(phi[0], phi[1], phi[2], phi[3], y)
@@ -154,7 +163,10 @@ class RegularisedLeastSquares:
         b1 = mu * r[1] + f1 * y + prt1
         b2 = mu * r[2] + f2 * y + prt2
         b3 = mu * r[3] + f3 * y + prt3
-        r[:] = (b0, b1, b2, b3)
+        r[0] = b0  # one by one (a slice assignment of a few entries would pack a tuple first)
+        r[1] = b1
+        r[2] = b2
+        r[3] = b3
         self._pivots = (d0, d1, d2, d3)  # excitation, when asked
         z1 = b1 - l10 * b0
         z2 = b2 - l20 * b0 - l21 * z1
@@ -165,10 +177,11 @@ class RegularisedLeastSquares:
         t0 = b0 / d0 - l10 * t1 - l20 * t2 - l30 * t3
         lo0, lo1, lo2, lo3 = self.lo
         hi0, hi1, hi2, hi3 = self.hi
-        self.theta[:] = (lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0),
-                         lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1),
-                         lo2 if t2 < lo2 else (hi2 if t2 > hi2 else t2),
-                         lo3 if t3 < lo3 else (hi3 if t3 > hi3 else t3))
+        th = self.theta
+        th[0] = lo0 if t0 < lo0 else (hi0 if t0 > hi0 else t0)
+        th[1] = lo1 if t1 < lo1 else (hi1 if t1 > hi1 else t1)
+        th[2] = lo2 if t2 < lo2 else (hi2 if t2 > hi2 else t2)
+        th[3] = lo3 if t3 < lo3 else (hi3 if t3 > hi3 else t3)
 
     @property
     def excitation(self) -> float:
@@ -267,6 +280,13 @@ class IndirectEstimator:
     acting between the previous sample and this one was therefore sent
     ``latency + delay + 1`` cycles ago (``history.sent``).
     """
+
+    # Never rebound after construction (see runtime.control.base.fuse; an unpickled estimator
+    # makes its kernels before its controller fuses its step).
+    fixed_attributes = frozenset((
+        "ts", "a", "cd", "m_nominal", "ps", "pr", "a1", "a2", "g", "be", "g_be", "g3n", "_inv_g3n",
+        "estimate_mass", "force", "flow", "_phi_force", "history", "lag", "spool", "n", "g3hf", "prev_g3h",
+        "w_rate", "w_keep", "nu", "dead_zone", "_w_bounds", "_net", "_network_first", "_network_update"))
 
     def __init__(self, cfg: "ArcnnConfig", model: NominalModel, net, period_s: float,
                  history, lag_cycles: int):
@@ -390,22 +410,14 @@ class IndirectEstimator:
         list is not filled: nothing in this design reads it).  The spool
         twin's ``position`` is the opening ``xs`` at the sample's instant.
 
-        ``CommandHistory.sent`` and ``SpoolModel.advance`` are
-        written out, and the least squares take φ as arguments
-        (``update4``/``update2``): the rig step runs at 1 kHz in CPython,
-        where a call and its tuples cost as much as the arithmetic they
-        carry.  The operations and their order are those of the helpers.
+        The least squares take φ as arguments (``update4``/``update2``), and
+        the rig controller runs this written out in its fused step
+        (runtime.control.base.fuse): at 1 kHz in CPython a call and its
+        tuples cost as much as the arithmetic they carry.
         """
-        # The acting command (history.sent(lag)) through the spool twin (spool.advance).
-        hist = self.history
-        buf = hist.buf
-        u_acting = buf[(hist.head - self.lag) % len(buf)]
-        sp = self.spool
-        p00, p01, p10, p11, g0, g1 = sp.coefficients
-        xp, rp = sp.position, sp.rate
-        xs = p00 * xp + p01 * rp + g0 * u_acting
-        sp.position = xs
-        sp.rate = p10 * xp + p11 * rp + g1 * u_acting
+        # The acting command through the spool twin.
+        u_acting = self.history.sent(self.lag)
+        xs = self.spool.advance(u_acting)
         g3 = g3_of(p1, p2, v1, v2, xs >= 0.0, self.ps, self.pr, self.a1, self.a2, self.g, self.be)
         g3x = g3 * xs
         if not self.started:
@@ -417,11 +429,12 @@ class IndirectEstimator:
             return self._network_first(x1, x2, g3, w) if self.n else 0.0
         a = self.a
         # Force equation: x3 = m ẋ2 + θ1 x2 + θ2 Sf + θ3, filtered.
-        x2d = self.x2d + a * (x2 - self.x2d)
-        x2f = self.x2f + a * (0.5 * (x2 + self.prev_x2) - self.x2f)
-        x3f = self.x3f + a * (0.5 * (x3 + self.prev_x3) - self.x3f)
-        sff = self.sff + a * (0.5 * (sf + self.prev_sf) - self.sff)
-        onef = self.onef + a * (1.0 - self.onef)
+        x2d, x2f, x3f, sff, onef = self.x2d, self.x2f, self.x3f, self.sff, self.onef  # each read once
+        x2d = x2d + a * (x2 - x2d)
+        x2f = x2f + a * (0.5 * (x2 + self.prev_x2) - x2f)
+        x3f = x3f + a * (0.5 * (x3 + self.prev_x3) - x3f)
+        sff = sff + a * (0.5 * (sf + self.prev_sf) - sff)
+        onef = onef + a * (1.0 - onef)
         self.x2d, self.x2f, self.x3f, self.sff, self.onef = x2d, x2f, x3f, sff, onef
         self.prev_x2, self.prev_x3, self.prev_sf = x2, x3, sf
         acc = self.cd * (x2 - x2d)  # F[ẋ2], exactly
@@ -441,10 +454,11 @@ class IndirectEstimator:
 
         # Pressure equation, in volts: (ẋ3 + fc)/g3n = θ5 F[g3 xs]/g3n − θ4 F[fu]/g3n + Wᵀ F[g3 h]/g3n.
         inv = self._inv_g3n
-        x3d = self.x3d + a * (x3 - self.x3d)
-        fcf = self.fcf + a * (0.5 * (fc + self.prev_fc) - self.fcf)
-        fuf = self.fuf + a * (0.5 * (fu + self.prev_fu) - self.fuf)
-        g3xf = self.g3xf + a * (0.5 * (g3x + self.prev_g3x) - self.g3xf)
+        x3d, fcf, fuf, g3xf = self.x3d, self.fcf, self.fuf, self.g3xf
+        x3d = x3d + a * (x3 - x3d)
+        fcf = fcf + a * (0.5 * (fc + self.prev_fc) - fcf)
+        fuf = fuf + a * (0.5 * (fu + self.prev_fu) - fuf)
+        g3xf = g3xf + a * (0.5 * (g3x + self.prev_g3x) - g3xf)
         self.x3d, self.fcf, self.fuf, self.g3xf = x3d, fcf, fuf, g3xf
         self.prev_fc, self.prev_fu, self.prev_g3x = fc, fu, g3x
         y = (self.cd * (x3 - x3d) + fcf) * inv

@@ -12,11 +12,17 @@ Per sample:
    nominal model with the current estimates and the commands in flight;
 3. the paper's control law (eq. 16, 29, 30) with the estimated mass, and the
    valve inversion ``u = (N/g3 − Ŵᵀh)/θ̂5``.
+
+What runs is :meth:`IndirectArcnn.step` fused at construction
+(:func:`runtime.control.base.fuse`): the same program with its helpers'
+bodies written in place of their calls and the attributes listed in
+``fixed_attributes`` read as values (``fused_step_source`` shows it).
 """
 from __future__ import annotations
 
 import math
 
+from runtime.control.base import fuse
 from runtime.control.estimation import LEAKAGE_UNIT, IndirectEstimator
 from runtime.control.shaping import loop_gain_scale
 from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel, assign_geometry
@@ -34,6 +40,13 @@ class IndirectArcnn:
     name = "arcnn"
     signal_names = ("z1", "z2", "z3", "theta1", "theta2", "theta3", "theta4", "valve_gain_hat",
                     "disturbance_estimate", "mass_hat")
+    # Set at construction and never rebound (lists are changed in place only): the fused step
+    # takes their values (runtime.control.base.fuse), as the generated kernels take constants.
+    fixed_attributes = frozenset((
+        "k1", "k2", "k3", "a1", "a2", "v01", "v02", "be", "ps", "pr", "g", "ts", "_geometry", "estimator",
+        "spool", "reference", "history", "net", "w_hat", "theta_hat", "_estimate_mass", "_m_nominal",
+        "_inv_ts", "_observer_gain", "_observer_beta", "_observer_lag", "_spool_dynamic", "horizon",
+        "latency", "delay", "_shift", "_da_dx1", "_valve_limit", "_activation"))
 
     def __init__(self, cfg: "ArcnnConfig", model: NominalModel, reference: Reference, period_s: float,
                  loop_delay_cycles: int = 0):
@@ -72,18 +85,29 @@ class IndirectArcnn:
         self._observer_lag = lat + dly + 1
         self._activation = self.net.make_activation() if self.net is not None else None
         self.reset(0.0, 0.0)
+        self._fuse_step()
 
-    # The generated activation is bound to this controller's network: a copy or
-    # an unpickled controller makes its own (and the estimator its kernels).
+    def _fuse_step(self) -> None:
+        """Bind :meth:`step` with its helpers written out (:func:`runtime.control.base.fuse`) as
+        this controller's ``step``; ``fused_step_source`` is what runs (None: the plain step)."""
+        fused, self.fused_step_source = fuse(type(self).step, self)
+        if fused is not None:
+            self.step = fused
+
+    # The generated activation and the fused step are bound to this controller's
+    # objects: a copy or an unpickled controller makes its own (and the estimator
+    # its kernels).
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_activation"] = None
+        state.pop("step", None)
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         if self.net is not None:
             self._activation = self.net.make_activation()
+        self._fuse_step()
 
     def reset(self, t0: float, position_m: float) -> None:
         """Start the reference at ``t0`` from ``position_m`` and restore initial estimates."""
@@ -156,12 +180,12 @@ class IndirectArcnn:
         """Valve command (V) for the sample received at ``t``. Real-time safe.
 
         Written for CPython's cost model (this runs at 1 kHz next to the bus
-        and the plant): constants bound once at construction, the small
-        per-sample helper ``CommandHistory`` written out, the
+        and the plant): constants bound once at construction, the
         observer's one-period prediction reduced to the pressures it uses,
         nothing computed twice.  Every floating-point operation is the one the plain form
         would do, in the same order (tests/test_fingerprint.py holds the
-        results to the bit).
+        results to the bit).  An instance runs this fused with its helpers
+        (module docstring; tests/test_control_kernels.py compares the two).
         """
         k1, k2, k3 = self.k1, self.k2, self.k3
         a1, a2, a1a1, a2a2, be, v01, v02 = self._geometry
@@ -276,11 +300,7 @@ class IndirectArcnn:
                 u_raw = 0.0
         lim = self._valve_limit
         u = (-lim if u_raw < -lim else (lim if u_raw > lim else u_raw)) if lim > 0.0 else u_raw
-        hist = self.history  # history.push(u)
-        buf = hist.buf
-        head = hist.head
-        buf[head] = u
-        hist.head = (head + 1) % len(buf)
+        self.history.push(u)
 
         self.z1, self.z2, self.z3 = z1, z2, z3
         self.alpha2 = alpha2
@@ -303,9 +323,7 @@ class IndirectArcnn:
         """The chamber pressures one period on from the observer's last state: ``_predict(…, steps=1)``'s
         ``p1``, ``p2`` (its positions are not needed and not computed). Real-time safe."""
         x1, x2, p1, p2, wh = self._x1_prev, self._x2_prev, self._p1_hat, self._p2_hat, self._wh_prev
-        hist = self.history  # hist.sent(latency + delay + 1)
-        buf = hist.buf
-        u = buf[(hist.head - self._observer_lag) % len(buf)]
+        u = self.history.sent(self._observer_lag)  # the command acting over the last period
         if self._spool_dynamic:
             p00, p01, _, _, g0, _ = self.spool.coefficients
             xs_new = p00 * xs + p01 * xr + g0 * u

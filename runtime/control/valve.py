@@ -62,6 +62,9 @@ class SpoolModel:
     ``order == "none"`` the position is the command itself.
     """
 
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("order", "omega", "damping", "_phi", "_gam", "coefficients"))
+
     def __init__(self, order: str, bandwidth_hz: float, damping: float, period_s: float):
         self.order = order
         w = 2.0 * math.pi * bandwidth_hz
@@ -131,8 +134,12 @@ class CommandHistory:
     A ring buffer of fixed length; :meth:`push` is real-time safe.
     """
 
+    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    fixed_attributes = frozenset(("buf", "size"))  # the list (its entries and ``head`` change)
+
     def __init__(self, length: int):
         self.buf = [0.0] * max(1, length)
+        self.size = len(self.buf)  # never changes
         self.head = 0  # index of the oldest entry (next to overwrite)
 
     def reset(self) -> None:
@@ -141,8 +148,8 @@ class CommandHistory:
 
     def push(self, u: float) -> None:
         self.buf[self.head] = u
-        self.head = (self.head + 1) % len(self.buf)
+        self.head = (self.head + 1) % self.size
 
     def sent(self, cycles_ago: int) -> float:
         """Command sent ``cycles_ago`` cycles before the current one (1 = the last one)."""
-        return self.buf[(self.head - cycles_ago) % len(self.buf)]
+        return self.buf[(self.head - cycles_ago) % self.size]
