@@ -311,3 +311,37 @@ def test_fuse_writes_out_returns_defaults_loops_and_fixed_values(scale):
     assert again.__func__.__code__ is fused.__func__.__code__
     other, _ = fuse(_Toy.step, _Toy(scale + 0.25), allowed_modules=(__name__,))  # ... not for another value
     assert other.__func__.__code__ is not fused.__func__.__code__
+
+
+def test_a_rebound_fixed_attribute_is_caught_once_a_run():
+    """``fixed_attributes`` is a promise the fused step relies on (it took their values as literals):
+    rebinding one after construction must not go unnoticed.  Every simulation checks it when it
+    finishes (runtime.sim.direct.finish), so all the suite's runs guard the promise."""
+    import dataclasses
+
+    from runtime.config.tree import load_config
+    from runtime.control.base import fused_assumptions_hold
+    from runtime.node.control_side import ControlSide
+    from runtime.sim.direct import finish, simulate_direct
+
+    cfg = load_config()
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration_s=0.2, steady_start_s=0.1))
+    side = ControlSide(cfg, "arcnn")
+    ctrl = side.controller
+    assert ctrl.fused_step_source is not None and ctrl.fused_step_holds()
+    assert fused_assumptions_hold(ctrl.step)
+    side.reset(0.0, 0.0)
+    for k in range(50):
+        side.step(k * 1e-3, 0.0, 0.0, 3.5e6, 3.5e6)
+    assert ctrl.fused_step_holds()  # stepping and reset change state, never a fixed attribute
+    fixed = sorted(type(ctrl).fixed_attributes)
+    assert fixed
+    name = fixed[0]
+    value = getattr(ctrl, name)
+    setattr(ctrl, name, value + 1.0 if isinstance(value, float) else object())
+    assert not ctrl.fused_step_holds()
+    result = simulate_direct(cfg, "pid", 1)  # any finished run; the controller is what is checked
+    with pytest.raises(RuntimeError, match="fixed attribute changed"):
+        finish(result, cfg, 0.0, ctrl)
+    setattr(ctrl, name, value)
+    assert ctrl.fused_step_holds()

@@ -649,6 +649,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
             ns = dict(entry["ns"])
             ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
             fn = types.FunctionType(entry["code"], ns, method.__name__)
+            fn.fused_reads = entry["reads"]
             return types.MethodType(fn, instance), entry["source"]
     fuser = _Fuser(allowed_modules, max_depth)
     fuser.paths[id(instance)] = ()
@@ -679,7 +680,20 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     if len(entries) < 32:
         entries.append({"reads": fuser.reads, "code": fn.__code__, "source": source, "ns_paths": fuser.ns_paths,
                         "ns": {k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name}})
+    fn.fused_reads = fuser.reads
     return types.MethodType(fn, instance), source
+
+
+def fused_assumptions_hold(method) -> bool:
+    """True unless ``method`` is a fused method whose instance no longer holds what it was built
+    from: a ``fixed_attributes`` entry rebound, or another object where it read one.
+
+    The fused code took those values as literals, so it would go on computing with the old
+    ones.  Not for the loop (it walks every recorded read): the simulations check it once a
+    run (runtime.sim.direct.finish), so every test that runs a controller checks the promise.
+    """
+    reads = getattr(getattr(method, "__func__", None), "fused_reads", None)
+    return reads is None or _replay(method.__self__, reads) is not None
 
 
 # Fused methods by (method, class, options): each with the reads it depends on (see _Fuser.get).

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from runtime.control.base import fuse
+from runtime.control.base import fuse, fused_assumptions_hold
 from runtime.control.estimation import LEAKAGE_UNIT, IndirectEstimator
 from runtime.control.shaping import loop_gain_scale
 from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel, assign_geometry
@@ -93,6 +93,12 @@ class IndirectArcnn:
         fused, self.fused_step_source = fuse(type(self).step, self)
         if fused is not None:
             self.step = fused
+
+    def fused_step_holds(self) -> bool:
+        """False if the fused step no longer matches this controller (a ``fixed_attributes``
+        entry was rebound since it was built; :func:`runtime.control.base.fused_assumptions_hold`)."""
+        step = self.__dict__.get("step")
+        return step is None or fused_assumptions_hold(step)
 
     # The generated activation and the fused step are bound to this controller's
     # objects: a copy or an unpickled controller makes its own (and the estimator

@@ -102,7 +102,7 @@ def simulate_direct(cfg, controller_name: str, case: int) -> RunResult:
             delay.append(u)
             u = delay.popleft()
         plant.advance(u)
-    result = finish(rec.result(controller_name, case, transport), cfg, wall0)
+    result = finish(rec.result(controller_name, case, transport), cfg, wall0, ctrl.controller)
     if cfg.record.dir:  # `sim --out`: the run's record (runtime.sim.record)
         from runtime.sim.record import write_direct_record
 
@@ -110,8 +110,17 @@ def simulate_direct(cfg, controller_name: str, case: int) -> RunResult:
     return result
 
 
-def finish(result: RunResult, cfg, wall0: float) -> RunResult:
-    """Metrics and wall time of a finished run (shared by both transports)."""
+def finish(result: RunResult, cfg, wall0: float, controller=None) -> RunResult:
+    """Metrics and wall time of a finished run (shared by both transports).
+
+    ``controller``: checked to still be what its fused step was built from
+    (runtime.control.base.fuse): a code change that rebinds a ``fixed_attributes``
+    entry fails every simulation instead of computing with stale constants.
+    """
+    holds = getattr(controller, "fused_step_holds", None)
+    if holds is not None and not holds():
+        raise RuntimeError(f"{type(controller).__name__}: a fixed attribute changed after its fused step was "
+                           "built (fixed_attributes promises it never does): the run computed with the old value")
     result.metrics = compute_metrics(result, cfg)
     result.wall_time_s = time.perf_counter() - wall0
     result.metrics["wall_time_s"] = result.wall_time_s

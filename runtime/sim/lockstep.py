@@ -154,7 +154,7 @@ def simulate_over_bus(cfg, controller_name: str, case: int) -> RunResult:
                 cycle_rec.put(k, t_ns, sensors.position_seq != pos_seq and sensors.pressure_seq != prs_seq)
             if not isfinite(u) or u > limit_u or u < -limit_u or supervisor.fault:  # |u| > limit
                 break
-    result = finish(rec.result(controller_name, case, "bus"), cfg, wall0)
+    result = finish(rec.result(controller_name, case, "bus"), cfg, wall0, rig.control.controller)
     if sim_record is not None:
         sim_record.close(result.metrics)
     return result
