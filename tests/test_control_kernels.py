@@ -345,3 +345,13 @@ def test_a_rebound_fixed_attribute_is_caught_once_a_run():
         finish(result, cfg, 0.0, ctrl)
     setattr(ctrl, name, value)
     assert ctrl.fused_step_holds()
+    # A held object's fixed attribute (the estimator's filter factor, taken as a literal) counts too;
+    # its plain state (the force error) does not.
+    est = ctrl.estimator
+    a = est.a
+    est.force_error = 123.0
+    assert ctrl.fused_step_holds()
+    est.a = a * 0.5
+    assert not ctrl.fused_step_holds()
+    est.a = a
+    assert ctrl.fused_step_holds()

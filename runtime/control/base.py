@@ -693,7 +693,31 @@ def fused_assumptions_hold(method) -> bool:
     run (runtime.sim.direct.finish), so every test that runs a controller checks the promise.
     """
     reads = getattr(getattr(method, "__func__", None), "fused_reads", None)
-    return reads is None or _replay(method.__self__, reads) is not None
+    if reads is None:
+        return True
+    # The reads are what fuse's cache compares, which is more than the code took as given: a
+    # plain attribute's value (``mass_hat``) was read but stays a load in the fused code.  What
+    # it took: fixed attributes' values and objects, and the type of every object it wrote a
+    # method of out.
+    instance = method.__self__
+    paths: dict[int, tuple[str, ...]] = {id(instance): ()}
+    at: dict[tuple[str, ...], object] = {(): instance}
+    for path, seen in reads:
+        owner = at.get(path[:-1], _MISSING)
+        value = getattr(owner, path[-1], _MISSING)
+        fixed = path[-1] in getattr(type(owner), "fixed_attributes", ())
+        now = _describe(value, path, paths)
+        if fixed or seen[0] in ("method", "object", "missing"):
+            if seen[0] == "same":
+                if value is not at.get(seen[1], _MISSING):
+                    return False
+            elif seen[0] == "object":
+                if now[0] not in ("object", "same") or type(value) is not seen[1]:
+                    return False
+            elif now != seen:
+                return False
+        at[path] = value
+    return True
 
 
 # Fused methods by (method, class, options): each with the reads it depends on (see _Fuser.get).
