@@ -355,3 +355,77 @@ def test_a_rebound_fixed_attribute_is_caught_once_a_run():
     assert not ctrl.fused_step_holds()
     est.a = a
     assert ctrl.fused_step_holds()
+
+
+# Random valid configurations over the keys whose values the fused step takes as literals or whose
+# branches it takes at once (gains, limits, estimator and network settings, the told spool, latency
+# and delay, the model, the period, the trajectory).  Checked on 1674 of them (seeds 1-3, 600 steps)
+# when the fused step came; the test keeps 40.
+_FUZZED_KEYS = {
+    "controllers.arcnn.k1": [1.0, 30.0, 100.0, 1e3, 1e4],
+    "controllers.arcnn.k2": [10.0, 2000.0, 1e5],
+    "controllers.arcnn.k3": [1.0, 250.0, 5e4],
+    "controllers.arcnn.valve_limit_v": [0.0, 1.0, 10.0, 100.0],
+    "controllers.arcnn.force_loop_phase_margin_deg": [0.0, 20.0, 60.0],
+    "controllers.arcnn.valve_gain_estimate": [True, False],
+    "controllers.arcnn.indirect.filter_rad_s": [1.0, 30.0, 300.0],
+    "controllers.arcnn.indirect.memory_s": [0.05, 5.0, 1e4],
+    "controllers.arcnn.indirect.estimate_mass": [True, False],
+    "controllers.arcnn.indirect.network_gain": [0.0, 10.0, 1e4],
+    "controllers.arcnn.indirect.network_leakage": [0.0, 0.1, 50.0],
+    "controllers.arcnn.indirect.network_dead_zone_v": [0.0, 0.01, 1.0],
+    "controllers.arcnn.indirect.network_normalisation": [0.0, 1.0, 1e3],
+    "controllers.arcnn.indirect.predict": ["none", "latency", "latency_and_delay"],
+    "controllers.arcnn.indirect.pressure_observer_gain": [1e-4, 0.2, 1.0],
+    "controllers.arcnn.network.channel": ["input", "none"],
+    "controllers.arcnn.network.width": [0.01, 0.5, 5.0],
+    "controllers.arcnn.network.weight_max": [0.1, 2.5, 50.0],
+    "model.spool_order": ["none", "first", "second"],
+    "model.spool_bandwidth_hz": [20.0, 80.0, 400.0],
+    "model.sensor_latency_cycles": [0, 1, 3],
+    "model.command_delay_cycles": [0, 1, 2, 4],
+    "model.mass_kg": [5.0, 40.0, 400.0],
+    "model.supply_pressure_pa": [3e6, 7e6, 2.1e7],
+    "loop.period_s": [1e-4, 5e-4, 1e-3, 4e-3],
+    "trajectory.kind": ["paper", "sines", "point_to_point"],
+}
+
+
+def test_the_fused_step_is_the_plain_step_on_random_configurations():
+    import types
+
+    from runtime.config.tree import load_config
+    from runtime.control.indirect import IndirectArcnn
+    from runtime.control.registry import make_controller
+    from runtime.errors import ConfigError
+
+    r = random.Random(20261223)
+    compared = 0
+    for i in range(40):
+        sets = [f"{k}={str(r.choice(v)).lower() if isinstance(v[0], bool) else r.choice(v)}"
+                for k, v in _FUZZED_KEYS.items() if r.random() < 0.5]
+        try:
+            cfg = load_config(sets=sets)
+        except ConfigError:
+            continue  # a combination the configuration refuses (said with its key at load)
+        for name in ("arcnn", "arc"):
+            fused, plain = make_controller(cfg, name), make_controller(cfg, name)
+            assert fused.fused_step_source is not None, sets
+            plain_step = types.MethodType(IndirectArcnn.step, plain)
+            ps = cfg.model.supply_pressure_pa
+            rng = random.Random(i)
+            fused.reset(0.0, 0.0)
+            plain.reset(0.0, 0.0)
+            for k in range(300):
+                t = k * cfg.loop.period_s
+                if k == 150:
+                    fused.notice_gap(2)
+                    plain.notice_gap(2)
+                x1, x2 = 0.3 * math.sin(t) + rng.gauss(0, 1e-3), 0.3 * math.cos(t) + rng.gauss(0, 1e-2)
+                dp = rng.gauss(0, 0.3 * ps)
+                p1, p2 = (1.1 * ps, -1e5) if k % 53 == 0 else (0.5 * ps + dp, 0.5 * ps - dp)
+                u_f, u_p = fused.step(t, x1, x2, p1, p2), plain_step(t, x1, x2, p1, p2)
+                assert bits([u_f]) == bits([u_p]), (name, sets, k)
+                assert bits(fused.signal_values()) == bits(plain.signal_values()), (name, sets, k)
+            compared += 1
+    assert compared >= 40  # most draws are valid configurations
