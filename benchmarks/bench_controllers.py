@@ -3,6 +3,7 @@
 
     python3 benchmarks/bench_controllers.py [--steps 20000] [--repeats 5] [--no-wall] [--json]
     python3 benchmarks/bench_controllers.py --parts
+    python3 benchmarks/bench_controllers.py --baseline REV [--rounds 3]
 
 For the rig configuration (configs/emulated-rig.yaml) and the paper's
 (configs/paper.yaml), each controller is built by
@@ -31,6 +32,14 @@ step runs and the same calls into ``math`` (counted by a profile hook), with
 one operand load per operation and nothing else, timed like a step.  No
 rewrite of the step that keeps its results to the bit does fewer of those
 operations, so no such rewrite runs faster than the floor on this machine.
+
+``--baseline REV``: this tree against the controllers of git revision
+``REV`` (a temporary worktree), the two runs of this script (``--no-wall``)
+alternated ``--rounds`` times in one sitting, so that a host whose speed
+drifts (this VM's does, by 10 % within an hour) moves both alike.  Prints
+each row's medians, round by round, their median and the ratio this tree /
+baseline.  Rows whose code did not change (the paper's configuration) show
+what the drift alone does.
 """
 from __future__ import annotations
 
@@ -39,8 +48,11 @@ import dataclasses
 import gc
 import json
 import platform
+import shutil
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -251,6 +263,42 @@ def print_parts() -> None:
         print()
 
 
+def against_baseline(ref: str, rounds: int, steps: int, repeats: int) -> int:
+    """``--baseline`` (see the module doc)."""
+    root = Path(__file__).resolve().parent.parent
+    rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", ref], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-controllers-"))
+    base = tmp / "baseline"
+    subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(base), ref], check=True,
+                   capture_output=True)
+    medians: dict[str, dict[tuple[str, str], list[float]]] = {"baseline": {}, "this tree": {}}
+    try:
+        for _ in range(rounds):
+            for label, tree in (("baseline", base), ("this tree", root)):
+                out = subprocess.run([sys.executable, str(tree / "benchmarks" / "bench_controllers.py"), "--no-wall",
+                                      "--json", "--steps", str(steps), "--repeats", str(repeats)],
+                                     capture_output=True, text=True, check=True, cwd=tree,
+                                     env={**__import__("os").environ, "PYTHONPATH": str(tree)}).stdout
+                for r in json.loads(out)["rows"]:
+                    medians[label].setdefault((r["controller"], r["config"]), []).append(r["median_us"])
+    finally:
+        subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(base)], capture_output=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"Python {platform.python_version()} on {platform.machine()}; step median µs, {rounds} rounds "
+          f"alternated (baseline {ref} = {rev}, then this tree)\n")
+    print("| controller | config | baseline, by round | this tree, by round | baseline | this tree | ratio |")
+    print("|---|---|---|---|---:|---:|---:|")
+    for key, b in medians["baseline"].items():
+        t = medians["this tree"].get(key)
+        if not t:
+            continue
+        mb, mt = statistics.median(b), statistics.median(t)
+        print(f"| {key[0]} | {key[1]} | {' / '.join(f'{x:.2f}' for x in b)} | {' / '.join(f'{x:.2f}' for x in t)} "
+              f"| {mb:.2f} | {mt:.2f} | {mt / mb:.2f} |")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
@@ -258,7 +306,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-wall", action="store_true", help="skip the 12-run wall time")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--parts", action="store_true", help="only: where the rig ARCNN/ARC step goes")
+    ap.add_argument("--baseline", metavar="REV", help="only: this tree against REV's controllers, alternated")
+    ap.add_argument("--rounds", type=int, default=3, help="with --baseline: alternations (default 3)")
     args = ap.parse_args(argv)
+    if args.baseline:
+        return against_baseline(args.baseline, args.rounds, args.steps, args.repeats)
     if args.parts:
         print_parts()
         return 0
