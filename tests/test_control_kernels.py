@@ -429,3 +429,21 @@ def test_the_fused_step_is_the_plain_step_on_random_configurations():
                 assert bits(fused.signal_values()) == bits(plain.signal_values()), (name, sets, k)
             compared += 1
     assert compared >= 40  # most draws are valid configurations
+
+
+def test_fusing_many_configurations_keeps_a_bounded_number_of_sources():
+    """A sweep over a controller's gains fuses a new source every run: those kept for tracebacks
+    (linecache) are bounded, or a long sweep's workers grow without end (~30 kB a run before)."""
+    import linecache
+
+    from runtime.config.tree import load_config
+    from runtime.control import base
+    from runtime.control.registry import make_controller
+
+    for i in range(base.MAX_SOURCES_SHOWN + 40):
+        ctrl = make_controller(load_config(sets=[f"controllers.arcnn.k1={1000.0 + 0.5 * i}"]), "arcnn")
+    fused = [name for name in linecache.cache if name.startswith("<fused ")]
+    assert 0 < len(fused) <= base.MAX_SOURCES_SHOWN
+    # The newest one still shows its lines in a traceback.
+    filename = ctrl.step.__func__.__code__.co_filename
+    assert filename in fused and "def step" in "".join(linecache.getlines(filename))

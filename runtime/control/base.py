@@ -673,7 +673,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     source = ast.unparse(ast.fix_missing_locations(ast.Module(body=[node], type_ignores=[]))) + "\n"
     # One name per source, so that tracebacks show the fused lines (and controllers built alike share it).
     filename = f"<fused {method.__qualname__} {hash(source) & 0xFFFFFFFF:08x}>"
-    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)  # tracebacks
+    _show_in_tracebacks(filename, source)
     exec(compile(source, filename, "exec"), fuser.ns)
     fn = fuser.ns[node.name]
     entries = _FUSED.setdefault(key, [])
@@ -682,6 +682,22 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
                         "ns": {k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name}})
     fn.fused_reads = fuser.reads
     return types.MethodType(fn, instance), source
+
+
+#: Fused sources kept in ``linecache`` for tracebacks, newest last: a sweep over a controller's
+#: gains fuses a new source every run, and keeping them all grew a worker by ~30 kB a run.
+_SHOWN: dict[str, None] = {}
+MAX_SOURCES_SHOWN = 64
+
+
+def _show_in_tracebacks(filename: str, source: str) -> None:
+    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+    _SHOWN.pop(filename, None)
+    _SHOWN[filename] = None
+    while len(_SHOWN) > MAX_SOURCES_SHOWN:
+        oldest = next(iter(_SHOWN))
+        del _SHOWN[oldest]
+        linecache.cache.pop(oldest, None)  # its tracebacks lose their lines, nothing else
 
 
 def fused_assumptions_hold(method) -> bool:
