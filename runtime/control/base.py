@@ -81,10 +81,12 @@ def register(spec: ControllerSpec) -> ControllerSpec:
 
 import ast
 import builtins
+import copy
 import inspect
 import itertools
 import linecache
 import math
+import struct
 import textwrap
 import types
 
@@ -96,17 +98,44 @@ class _NotFusable(Exception):
 _MISSING = object()
 
 
+def _is_literal(value) -> bool:
+    """True for what the fused code writes as a literal: ``None``, a ``bool``, ``int``, ``str`` or
+    finite ``float`` of exactly that type (a subclass, numpy's float64 say, has arithmetic of its
+    own: ``1.0 / np.float64(0.0)`` is inf where ``1.0 / 0.0`` raises), and tuples of these."""
+    t = type(value)
+    if t is float:
+        return value == value and value not in (math.inf, -math.inf)
+    if t is tuple:
+        return all(_is_literal(v) for v in value)
+    return value is None or t is bool or t is int or t is str
+
+
+def _value_key(value):
+    """A value as fuse's cache compares it (exact: a float by its bits, -0.0 and NaNs included,
+    every number with its type, tuples element by element), or None if it is not a value."""
+    t = type(value)
+    if t is float:
+        return (t, struct.pack("<d", value))
+    if value is None or t is bool or t is int or t is str:
+        return (t, value)
+    if t is tuple:
+        keys = tuple(_value_key(v) for v in value)
+        return None if any(k is None for k in keys) else (t, keys)
+    return None
+
+
 def _describe(value, path: tuple[str, ...], paths: dict[int, tuple[str, ...]]) -> tuple:
-    """What a read gave, as :func:`fuse`'s cache compares it: a value by type and ``repr`` (exact for
-    floats, -0.0 included), a method by its function, an object seen before by its first path
-    (the code may share one name for both), another object by its type (registering its path)."""
+    """What a read gave, as :func:`fuse`'s cache compares it: a value by :func:`_value_key`, a
+    method by its function and the path of the object it is bound to (the code wrote it out for
+    that object), an object seen before by its first path (the code may share one name for both),
+    another object by its type (registering its path)."""
     if value is _MISSING:
         return ("missing",)
     if isinstance(value, types.MethodType):
-        return ("method", value.__func__)
-    if value is None or isinstance(value, (bool, int, float, str)) or (
-            isinstance(value, tuple) and all(isinstance(v, (bool, int, float, str)) for v in value)):
-        return ("value", type(value), repr(value))
+        return ("method", value.__func__, paths.get(id(value.__self__)))
+    key = _value_key(value)
+    if key is not None:
+        return ("value", key)
     if id(value) in paths:
         return ("same", paths[id(value)])
     paths[id(value)] = path
@@ -205,7 +234,9 @@ def _lower_returns(stmts: list[ast.stmt], target) -> list[ast.stmt]:
             return out or [ast.Pass()]
         if isinstance(s, ast.If) and _returns(s):
             rest = stmts[i + 1:]
-            orelse = s.orelse + rest
+            # Two copies of the rest, one a branch: each is written out on its own (block()
+            # replaces the bodies of the ifs it visits, so one shared node would be visited twice).
+            orelse = s.orelse + copy.deepcopy(rest)
             out.append(ast.If(s.test, _lower_returns(s.body + rest, target),
                               _lower_returns(orelse, target) if orelse or target is not None else []))
             return out
@@ -235,23 +266,31 @@ def _constant_of(expr: ast.expr):
     return False, None
 
 
-def _known(expr: ast.expr, objects: dict):
+def _known(expr: ast.expr, objects: dict, identity: bool = False):
     """``(True, value)`` if ``expr`` has one value whatever the state (constants, comparisons of
-    constants, the identity of a fixed object), else ``(False, None)``."""
+    constants, the identity of a fixed object), else ``(False, None)``.
+
+    A fixed object is known by its identity only (``identity``: an operand of ``is``): it is never
+    rebound, but a list may change in place, so its truth, its length and its ``==`` are the
+    running code's to find (a fixed inf or NaN, a float, is known by its value)."""
     import operator
 
     ok, value = _constant_of(expr)
     if ok:
         return True, value
     if isinstance(expr, ast.Name) and expr.id in objects and expr.id.endswith("_fixed"):
-        return True, objects[expr.id]
+        value = objects[expr.id]
+        if identity or type(value) is float:
+            return True, value
+        return False, None
     if isinstance(expr, ast.UnaryOp) and isinstance(expr.op, ast.Not):
         ok, v = _known(expr.operand, objects)
         return (True, not v) if ok else (False, None)
     if isinstance(expr, ast.Compare):
         ops = {ast.Lt: operator.lt, ast.LtE: operator.le, ast.Gt: operator.gt, ast.GtE: operator.ge,
                ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Is: operator.is_, ast.IsNot: operator.is_not}
-        values = [_known(e, objects) for e in [expr.left, *expr.comparators]]
+        by_identity = all(type(op) in (ast.Is, ast.IsNot) for op in expr.ops)
+        values = [_known(e, objects, by_identity) for e in [expr.left, *expr.comparators]]
         if all(ok for ok, _ in values) and all(type(op) in ops for op in expr.ops):
             vals = [v for _, v in values]
             try:
@@ -486,13 +525,7 @@ class _Fuser:
     def constant(self, attr: str, value) -> ast.expr:
         """``value`` in the fused code: a literal for numbers and tuples of them (``repr`` of a
         finite float is exact), else a global of the fused namespace (named ``…_fixed``)."""
-        def literal(v) -> bool:
-            if isinstance(v, float):
-                return v == v and v not in (float("inf"), float("-inf"))
-            if isinstance(v, tuple):
-                return all(literal(x) for x in v)
-            return v is None or isinstance(v, (bool, int, str))
-        if literal(value):
+        if _is_literal(value):
             return _literal(value)
         name = self.fixed_names.get(id(value))
         if name is None:
@@ -543,8 +576,11 @@ class _Fuser:
             raise _NotFusable(call)
         f = call.func
         if isinstance(f, ast.Attribute):
-            bound = self.resolve(f)
-            if not isinstance(bound, types.MethodType):
+            owner = self.resolve(f.value)
+            bound = self.get(owner, f.attr)
+            # Written out with ``f.value`` as its self: a method bound to another object (a
+            # callback held here, a classmethod) is not.
+            if not isinstance(bound, types.MethodType) or bound.__self__ is not owner:
                 raise _NotFusable(call)
             fn, self_expr = bound.__func__, f.value
         elif isinstance(f, ast.Name) and f.id not in self.locals and f.id in self.ns:
@@ -553,6 +589,7 @@ class _Fuser:
             raise _NotFusable(call)
         if not isinstance(fn, types.FunctionType) or fn.__closure__ or fn.__kwdefaults__ \
                 or not (fn.__module__ or "").startswith(self.allowed) \
+                or fn.__code__.co_kwonlyargcount \
                 or fn.__code__.co_flags & (inspect.CO_VARARGS | inspect.CO_VARKEYWORDS):
             raise _NotFusable(call)
         return fn, _parse_function(fn), self_expr
@@ -649,7 +686,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
             ns = dict(entry["ns"])
             ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
             fn = types.FunctionType(entry["code"], ns, method.__name__)
-            fn.fused_reads = entry["reads"]
+            fn.fused_reads, fn.fused_objects = entry["reads"], entry["ns_paths"]
             return types.MethodType(fn, instance), entry["source"]
     fuser = _Fuser(allowed_modules, max_depth)
     fuser.paths[id(instance)] = ()
@@ -680,7 +717,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     if len(entries) < 32:
         entries.append({"reads": fuser.reads, "code": fn.__code__, "source": source, "ns_paths": fuser.ns_paths,
                         "ns": {k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name}})
-    fn.fused_reads = fuser.reads
+    fn.fused_reads, fn.fused_objects = fuser.reads, fuser.ns_paths
     return types.MethodType(fn, instance), source
 
 
@@ -733,7 +770,12 @@ def fused_assumptions_hold(method) -> bool:
             elif now != seen:
                 return False
         at[path] = value
-    return True
+    # The objects the code holds (its ``…_fixed`` globals) must be the ones there now: another
+    # object of the same type in a fixed attribute's place (a new list for ``w_hat``) passes the
+    # reads, but the code would go on working on the old one.
+    ns = method.__func__.__globals__
+    return all(ns.get(name, _MISSING) is at.get(path, _MISSING)
+               for name, path in getattr(method.__func__, "fused_objects", {}).items())
 
 
 # Fused methods by (method, class, options): each with the reads it depends on (see _Fuser.get).

@@ -1,0 +1,272 @@
+"""An outsider's review of runtime.control.base.fuse: programs it must write out as the plain
+method runs them (or leave as calls), and rebound fixed objects its guard must notice.
+
+Each toy here is a small program of this module (``allowed_modules=(__name__,)``), so that the
+case is fuse's own, not the rig step's; the last tests use the rig controller.  Floats are
+compared by their bits (0.0 and -0.0 differ).
+"""
+import struct
+import types
+import warnings
+
+import pytest
+
+from runtime.control.base import fuse, fused_assumptions_hold
+
+
+def bits(x: float) -> bytes:
+    return struct.pack("<d", x)
+
+
+def fused_and_plain(cls, instance, **kw):
+    fused, source = fuse(cls.step, instance, allowed_modules=(__name__,), **kw)
+    assert fused is not None, "fuse refused the toy"
+    return fused, types.MethodType(cls.step, instance), source
+
+
+# --- fuse's cache: a nested tuple (or one holding None) is a literal of the code --------------------
+
+class _Pairs:
+    fixed_attributes = frozenset(("pairs",))
+
+    def __init__(self, pairs):
+        self.pairs = pairs
+
+    def total(self, x):
+        y = x
+        for a, b in self.pairs:
+            y = y + a * b
+        return y
+
+    def step(self, x):
+        y = self.total(x)
+        return y
+
+
+class _Optional:
+    fixed_attributes = frozenset(("opt",))
+
+    def __init__(self, opt):
+        self.opt = opt
+
+    def step(self, x):
+        return x * self.opt[1]
+
+
+@pytest.mark.parametrize("cls, first, second", [
+    (_Pairs, ((1.0, 2.0),), ((3.0, 4.0),)),
+    (_Optional, (None, 2.0), (None, 3.0)),
+])
+def test_the_cache_does_not_hand_out_code_with_another_instances_literal_tuple(cls, first, second):
+    """The fused code takes a nested tuple (or one holding None) as a literal: a second instance
+    whose tuple differs must not get the first one's code from the cache."""
+    fused_and_plain(cls, cls(first))
+    fused, plain, _ = fused_and_plain(cls, cls(second))
+    for x in (0.0, 1.5, -2.0):
+        assert bits(fused(x)) == bits(plain(x)), x
+
+
+# --- a fixed object is fixed by identity, not by its contents ----------------------------------------
+
+class _Items:
+    fixed_attributes = frozenset(("items",))
+
+    def __init__(self):
+        self.items = []  # changed in place only, as fixed_attributes allows
+
+    def first(self, x):
+        if self.items:
+            return x + self.items[0]
+        return x
+
+    def step(self, x):
+        y = self.first(x)
+        if self.items == []:
+            y = y - 1.0
+        return y
+
+
+def test_the_truth_and_contents_of_a_fixed_list_stay_tests_of_the_running_code():
+    """A fixed list is never rebound but may change in place: its truth and its ``==`` are not
+    known when fuse runs, only its identity."""
+    toy = _Items()
+    fused, plain, _ = fused_and_plain(_Items, toy)
+    assert bits(fused(2.0)) == bits(plain(2.0))
+    toy.items.append(0.5)
+    assert bits(fused(2.0)) == bits(plain(2.0)) == bits(2.5)
+
+
+# --- a fixed number of a float subclass keeps its own arithmetic --------------------------------------
+
+class _Gain:
+    fixed_attributes = frozenset(("k",))
+
+    def __init__(self, k):
+        self.k = k
+
+    def step(self, x):
+        return x / self.k
+
+
+def test_a_fixed_numpy_float_is_not_made_a_python_float():
+    """``1.0 / np.float64(0.0)`` is inf (numpy's division), ``1.0 / 0.0`` raises: a fixed value of
+    a float subclass written as a plain literal would raise where the plain step does not (the
+    node turns ZeroDivisionError into a NaN command)."""
+    np = pytest.importorskip("numpy")
+    fused, plain, _ = fused_and_plain(_Gain, _Gain(np.float64(0.0)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        expected = plain(1.0)
+        assert expected == float("inf")
+        got = fused(1.0)
+    assert bits(got) == bits(expected) and type(got) is type(expected)
+
+
+# --- a bound method of another object runs with its own self -------------------------------------------
+
+class _Scale:
+    fixed_attributes = frozenset(("k",))
+
+    def __init__(self, k):
+        self.k = k
+
+    def apply(self, x):
+        return self.k * x
+
+
+class _Holder:
+    fixed_attributes = frozenset(("k", "scale"))
+
+    def __init__(self):
+        self.k = 5.0
+        self.scale = _Scale(2.0)
+        self.callback = self.scale.apply  # a method of another object, held by this one
+
+    def step(self, x):
+        y = self.callback(x)
+        return y
+
+
+def test_a_held_method_of_another_object_is_not_given_the_holder_as_self():
+    fused, plain, _ = fused_and_plain(_Holder, _Holder())
+    assert bits(fused(3.0)) == bits(plain(3.0)) == bits(6.0)
+
+
+# --- a keyword-only parameter is not taken from a global of the same name -------------------------------
+
+offset = 100.0  # a global that happens to share the keyword-only parameter's name
+
+
+def _shifted(a, *, offset):
+    return a + offset
+
+
+class _KeywordOnly:
+    fixed_attributes = frozenset()
+
+    def step(self, x):
+        y = _shifted(x)  # a TypeError in the plain method (offset is missing)
+        return y
+
+
+def test_a_call_missing_a_keyword_only_argument_still_raises():
+    fused, plain, _ = fused_and_plain(_KeywordOnly, _KeywordOnly())
+    with pytest.raises(TypeError):
+        plain(1.0)
+    with pytest.raises(TypeError):
+        fused(1.0)
+
+
+# --- a statement list an early return puts in two branches is written out once per branch --------------
+
+def _triple(u):
+    v = u * 3.0
+    return v
+
+
+def _middle(u):
+    v = u + 1.0
+    w = _triple(u)
+    return v * w
+
+
+def _outer(x):
+    if x > 0.0:
+        if x > 100.0:
+            return 0.0
+        x = x + 0.0
+    if x > -1e300:  # after the first if: in both branches of its lowered form
+        y = _middle(x)
+    else:
+        y = x
+    return y
+
+
+class _Nested:
+    fixed_attributes = frozenset()
+
+    def step(self, x):
+        y = _outer(x)
+        return y
+
+
+@pytest.mark.parametrize("max_depth", [2, 3, 6])
+def test_an_early_return_that_shares_the_rest_keeps_each_copys_locals_apart(max_depth):
+    """``_lower_returns`` puts what follows an ``if`` with a return into both of its branches; the
+    two copies are then written out separately, and a call left at the depth limit in one must
+    not be written out later over locals still in use around it."""
+    fused, plain, source = fused_and_plain(_Nested, _Nested(), max_depth=max_depth)
+    for x in (-2.0, 0.5, 2.0, 500.0):
+        assert bits(fused(x)) == bits(plain(x)), (x, source)
+
+
+# --- the guard: a fixed object rebound to another of the same type --------------------------------------
+
+def _rig():
+    from runtime.config.tree import load_config
+    from runtime.control.registry import make_controller
+
+    ctrl = make_controller(load_config(), "arcnn")
+    assert ctrl.fused_step_source is not None and ctrl.fused_step_holds()
+    return ctrl
+
+
+@pytest.mark.parametrize("rebind", [
+    lambda c: setattr(c, "w_hat", list(c.w_hat)),
+    lambda c: setattr(c, "theta_hat", list(c.theta_hat)),
+    lambda c: setattr(c.estimator.force, "theta", list(c.estimator.force.theta)),
+    lambda c: setattr(c.history, "buf", list(c.history.buf)),
+])
+def test_a_fixed_list_rebound_to_an_equal_new_list_is_caught(rebind):
+    """The fused step holds the fixed lists themselves (it updates ``w_hat`` in place): a new list
+    of the same type and contents in their place leaves the fused step working on the old one."""
+    ctrl = _rig()
+    rebind(ctrl)
+    assert not ctrl.fused_step_holds()
+    assert not fused_assumptions_hold(ctrl.step)
+
+
+def test_a_shared_fixed_object_rebound_in_both_places_is_caught():
+    """``spool`` is one object held by the controller and its estimator: rebound in both to a new
+    one, the aliasing still agrees, but the fused step still moves the old one."""
+    import copy
+
+    ctrl = _rig()
+    spool = copy.copy(ctrl.spool)
+    ctrl.spool = spool
+    ctrl.estimator.spool = spool
+    assert not ctrl.fused_step_holds()
+
+
+def test_the_guard_holds_for_the_instance_it_was_built_for_and_for_copies():
+    import copy
+    import pickle
+
+    ctrl = _rig()
+    ctrl.reset(0.0, 0.0)
+    for k in range(20):
+        ctrl.step(k * 1e-3, 0.0, 0.0, 3.5e6, 3.5e6)
+    assert ctrl.fused_step_holds()
+    for twin in (copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))):
+        assert twin.fused_step_source is not None and twin.fused_step_holds()
+        assert twin.step.__func__.__globals__["_w_hat_1_fixed"] is twin.w_hat
