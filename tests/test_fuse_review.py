@@ -270,3 +270,91 @@ def test_the_guard_holds_for_the_instance_it_was_built_for_and_for_copies():
     for twin in (copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))):
         assert twin.fused_step_source is not None and twin.fused_step_holds()
         assert twin.step.__func__.__globals__["_w_hat_1_fixed"] is twin.w_hat
+
+
+# --- a global that shares the fused method's name ---------------------------------------------------
+
+import math  # noqa: E402
+
+evaluate = math.sqrt  # a C function (it stays a call) named as the toy's method
+
+
+class _SameName:
+    fixed_attributes = frozenset()
+
+    def evaluate(self, x):
+        y = evaluate(x)  # the module's global, not this method
+        return y + 1.0
+
+
+def test_a_global_named_as_the_fused_method_is_not_the_fused_method():
+    toy = _SameName()
+    fused, _ = fuse(_SameName.evaluate, toy, allowed_modules=(__name__,))
+    assert fused is not None
+    assert bits(fused(9.0)) == bits(toy.evaluate(9.0)) == bits(4.0)
+
+
+# --- module globals the fused code took, rebound since -------------------------------------------------
+
+_RATE = 2.0
+
+
+def _rated(x):
+    return x * _RATE
+
+
+class _Rated:
+    fixed_attributes = frozenset()
+
+    def step(self, x):
+        y = _rated(x)
+        return y
+
+
+def _doubled_rate(x):
+    return x * (2.0 * _RATE)
+
+
+@pytest.mark.parametrize("name, value", [("_RATE", 3.0), ("_rated", _doubled_rate)])
+def test_a_module_global_rebound_since_is_not_taken_from_the_cache(monkeypatch, name, value):
+    """The plain method looks its globals up each call; the fused code holds what they were when
+    it was built.  Once one is rebound (a test's spy, a reload), a controller built after must
+    not get the old code from the cache, and the one built before must fail its check."""
+    import sys
+
+    before, _, _ = fused_and_plain(_Rated, _Rated())
+    assert fused_assumptions_hold(before)
+    monkeypatch.setattr(sys.modules[__name__], name, value)
+    assert not fused_assumptions_hold(before)
+    fused, plain, _ = fused_and_plain(_Rated, _Rated())
+    assert bits(fused(1.5)) == bits(plain(1.5)) != bits(before(1.5))
+    assert fused_assumptions_hold(fused)
+
+
+# --- a written-out body CPython will not compile ------------------------------------------------------
+
+def test_a_body_too_deep_to_compile_leaves_the_plain_method(tmp_path, monkeypatch):
+    """Each early return of a written-out helper nests what follows it one level deeper; past
+    CPython's 100 levels of indentation the fused source does not compile.  fuse must leave the
+    plain method (as for a function without source), not fail the controller's construction."""
+    import importlib
+
+    lines = ["def guards(x):"]
+    for i in range(120):
+        lines += [f"    if x == {i}.0:", f"        return {i}.0", "    x = x + 0.0"]
+    lines.append("    return -1.0")
+    (tmp_path / "fuse_review_guards.py").write_text("\n".join(lines) + "\n")
+    (tmp_path / "fuse_review_deep.py").write_text(
+        "from fuse_review_guards import guards\n\n\n"
+        "class Deep:\n"
+        "    fixed_attributes = frozenset()\n\n"
+        "    def step(self, x):\n"
+        "        y = guards(x)\n"
+        "        return y\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    deep = importlib.import_module("fuse_review_deep")
+    fused, source = fuse(deep.Deep.step, deep.Deep(), allowed_modules=("fuse_review_",))
+    if fused is not None:  # (a CPython that compiles it must run it as the plain method does)
+        assert [fused(float(x)) for x in (0, 57, 119, 500)] == [0.0, 57.0, 119.0, -1.0]
+    else:
+        assert source is None

@@ -142,6 +142,17 @@ def _describe(value, path: tuple[str, ...], paths: dict[int, tuple[str, ...]]) -
     return ("object", type(value))
 
 
+def _global_value(fn_globals: dict, name: str):
+    """What the global ``name`` of a function with ``fn_globals`` is now (as :meth:`_Fuser.global_name` found it)."""
+    if name in fn_globals:
+        return fn_globals[name]
+    return getattr(builtins, name, _MISSING)
+
+
+def _globals_hold(globals_read, ns: dict) -> bool:
+    return all(_global_value(g, name) is ns.get(ns_name, _MISSING) for g, name, ns_name in globals_read)
+
+
 def _replay(instance, reads) -> dict[tuple[str, ...], object] | None:
     """What each recorded path gives on ``instance``, if every read gives what it gave, else None."""
     paths: dict[int, tuple[str, ...]] = {id(instance): ()}
@@ -479,6 +490,11 @@ class _Fuser:
         self.paths: dict[int, tuple[str, ...]] = {}
         self.reads: list[tuple[tuple[str, ...], tuple]] = []
         self.ns_paths: dict[str, tuple[str, ...]] = {}
+        # The globals it took (functions written out, constants): (module namespace, name, its
+        # name in the fused namespace).  The plain code looks them up each call; the fused code
+        # holds what they were, so a module global rebound since (a test's monkeypatch, a reload)
+        # makes the code stale for the cache and for fused_assumptions_hold.
+        self.globals_read: dict[tuple[int, str], tuple[dict, str, str]] = {}
 
     def get(self, obj, attr: str):
         """``getattr(obj, attr)`` (:data:`_MISSING` if absent), recorded if ``obj`` is reached from
@@ -502,9 +518,11 @@ class _Fuser:
             if name not in self.ns:
                 self.ns[name] = obj
             if self.ns[name] is obj:
+                self.globals_read.setdefault((id(fn_globals), name), (fn_globals, name, name))
                 return name
         alias = f"_{name.lstrip('_')}_g{next(self.fresh)}"  # two modules' globals of one name
         self.ns[alias] = obj
+        self.globals_read.setdefault((id(fn_globals), name), (fn_globals, name, alias))
         return alias
 
     def local_name(self, name: str) -> str:
@@ -681,12 +699,14 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     """
     key = (method.__code__, type(instance), allowed_modules, max_depth)
     for entry in _FUSED.get(key, ()):
+        if not _globals_hold(entry["globals"], entry["ns"]):
+            continue  # built from module globals since rebound
         at = _replay(instance, entry["reads"])
         if at is not None:  # built before from what this instance holds: bind it to this one's objects
             ns = dict(entry["ns"])
             ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
             fn = types.FunctionType(entry["code"], ns, method.__name__)
-            fn.fused_reads, fn.fused_objects = entry["reads"], entry["ns_paths"]
+            fn.fused_reads, fn.fused_objects, fn.fused_globals = entry["reads"], entry["ns_paths"], entry["globals"]
             return types.MethodType(fn, instance), entry["source"]
     fuser = _Fuser(allowed_modules, max_depth)
     fuser.paths[id(instance)] = ()
@@ -698,26 +718,38 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
         fuser.top_locals.update(fuser.locals)
         fuser.objects[params[0]] = instance
         own = {n: ast.Name(n, ast.Load()) for n in fuser.locals}
+        # The fused function is defined under this name in its namespace: a global of the same
+        # name (a module's ``step``) gets an alias, or the code would call itself in its place.
+        fuser.locals.add(node.name)
         body = [_Rename(fuser, own, method.__globals__).visit(s) for s in node.body]
     except _NotFusable:
         return None, None
-    fuser.note_objects(body, bound)
-    body = _split_assignments(fuser.block(fuser.simplify(body, bound), 0))
-    node.decorator_list, node.returns, node.body = [], None, body
-    node.args.defaults = []
-    for a in node.args.args:
-        a.annotation = None
-    source = ast.unparse(ast.fix_missing_locations(ast.Module(body=[node], type_ignores=[]))) + "\n"
-    # One name per source, so that tracebacks show the fused lines (and controllers built alike share it).
-    filename = f"<fused {method.__qualname__} {hash(source) & 0xFFFFFFFF:08x}>"
+    try:
+        fuser.note_objects(body, bound)
+        body = _split_assignments(fuser.block(fuser.simplify(body, bound), 0))
+        node.decorator_list, node.returns, node.body = [], None, body
+        node.args.defaults = []
+        for a in node.args.args:
+            a.annotation = None
+        source = ast.unparse(ast.fix_missing_locations(ast.Module(body=[node], type_ignores=[]))) + "\n"
+        # One name per source, so that tracebacks show the fused lines (and controllers built alike share it).
+        filename = f"<fused {method.__qualname__} {hash(source) & 0xFFFFFFFF:08x}>"
+        code = compile(source, filename, "exec")
+    except (SyntaxError, RecursionError, MemoryError, ValueError, OverflowError):
+        # What CPython will not compile (more than 100 levels of indentation: each early return
+        # of a written-out body nests what follows it) or the rewrite could not walk: the plain
+        # method runs, as it does for a function without source.
+        return None, None
     _show_in_tracebacks(filename, source)
-    exec(compile(source, filename, "exec"), fuser.ns)
+    exec(code, fuser.ns)
     fn = fuser.ns[node.name]
+    globals_read = list(fuser.globals_read.values())
     entries = _FUSED.setdefault(key, [])
     if len(entries) < 32:
         entries.append({"reads": fuser.reads, "code": fn.__code__, "source": source, "ns_paths": fuser.ns_paths,
+                        "globals": globals_read,
                         "ns": {k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name}})
-    fn.fused_reads, fn.fused_objects = fuser.reads, fuser.ns_paths
+    fn.fused_reads, fn.fused_objects, fn.fused_globals = fuser.reads, fuser.ns_paths, globals_read
     return types.MethodType(fn, instance), source
 
 
@@ -775,7 +807,8 @@ def fused_assumptions_hold(method) -> bool:
     # reads, but the code would go on working on the old one.
     ns = method.__func__.__globals__
     return all(ns.get(name, _MISSING) is at.get(path, _MISSING)
-               for name, path in getattr(method.__func__, "fused_objects", {}).items())
+               for name, path in getattr(method.__func__, "fused_objects", {}).items()) \
+        and _globals_hold(getattr(method.__func__, "fused_globals", ()), ns)
 
 
 # Fused methods by (method, class, options): each with the reads it depends on (see _Fuser.get).
