@@ -358,3 +358,34 @@ def test_a_body_too_deep_to_compile_leaves_the_plain_method(tmp_path, monkeypatc
         assert [fused(float(x)) for x in (0, 57, 119, 500)] == [0.0, 57.0, 119.0, -1.0]
     else:
         assert source is None
+
+
+# --- checked sound: a source edited on disk after import is not what runs ---------------------------
+
+def test_a_helper_edited_on_disk_after_import_is_left_a_call(tmp_path, monkeypatch):
+    """inspect.getsource reads the file as it is now; fuse writes a helper out only if that
+    source compiles to the code that runs, so an edit after import changes nothing."""
+    import importlib
+    import linecache
+
+    (tmp_path / "fuse_review_edited.py").write_text(
+        "def helper(x):\n    return x * 2.0\n\n\n"
+        "class Edited:\n"
+        "    fixed_attributes = frozenset()\n\n"
+        "    def step(self, x):\n"
+        "        y = helper(x)\n"
+        "        return y\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mod = importlib.import_module("fuse_review_edited")
+    (tmp_path / "fuse_review_edited.py").write_text(
+        "def helper(x):\n    return x * 3.0\n\n\n"
+        "class Edited:\n"
+        "    fixed_attributes = frozenset()\n\n"
+        "    def step(self, x):\n"
+        "        y = helper(x)\n"
+        "        return y\n")
+    linecache.checkcache()
+    toy = mod.Edited()
+    fused, source = fuse(mod.Edited.step, toy, allowed_modules=("fuse_review_",))
+    assert fused is not None and "helper(x)" in source and "3.0" not in source  # step unchanged, helper a call
+    assert bits(fused(1.5)) == bits(toy.step(1.5)) == bits(3.0)
