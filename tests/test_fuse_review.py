@@ -389,3 +389,51 @@ def test_a_helper_edited_on_disk_after_import_is_left_a_call(tmp_path, monkeypat
     fused, source = fuse(mod.Edited.step, toy, allowed_modules=("fuse_review_",))
     assert fused is not None and "helper(x)" in source and "3.0" not in source  # step unchanged, helper a call
     assert bits(fused(1.5)) == bits(toy.step(1.5)) == bits(3.0)
+
+
+# --- the fused method's own signature ---------------------------------------------------------------
+
+class _Signature:
+    fixed_attributes = frozenset(("k",))
+
+    def __init__(self):
+        self.k = 5.0
+
+    def step(self, x, scale=2.0, *rest, shift=1.0, **extra):
+        return x * scale + shift + self.k + len(rest) + len(extra)
+
+
+class _Defaults:
+    fixed_attributes = frozenset(("k",))
+
+    def __init__(self):
+        self.k = 5.0
+
+    def step(self, x, scale=2.0):
+        return x * scale + self.k
+
+
+class _PositionalOnlySelf:
+    fixed_attributes = frozenset(("k",))
+
+    def __init__(self):
+        self.k = 5.0
+
+    def step(self, /, x):
+        return x * 2.0 + self.k
+
+
+@pytest.mark.parametrize("cls, calls", [
+    (_Defaults, [((3.0,), {}), ((3.0, 4.0), {})]),  # (fused before, without its default: a TypeError)
+    (_Signature, [((3.0,), {}), ((3.0, 4.0), {}), ((3.0, 4.0, 9.0), {"shift": -1.0, "more": 1})]),
+    (_PositionalOnlySelf, [((3.0,), {})]),
+])
+def test_the_fused_method_keeps_the_plain_methods_signature(cls, calls):
+    """Defaults (positional and keyword-only), ``*args``, ``**kwargs`` and a positional-only self:
+    the fused method is called as the plain one is."""
+    for _ in range(2):  # built, then from the cache
+        toy = cls()
+        fused, _ = fuse(cls.step, toy, allowed_modules=(__name__,))
+        assert fused is not None
+        for args, kwargs in calls:
+            assert bits(fused(*args, **kwargs)) == bits(toy.step(*args, **kwargs)), (args, kwargs)

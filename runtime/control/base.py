@@ -705,7 +705,8 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
         if at is not None:  # built before from what this instance holds: bind it to this one's objects
             ns = dict(entry["ns"])
             ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
-            fn = types.FunctionType(entry["code"], ns, method.__name__)
+            fn = types.FunctionType(entry["code"], ns, method.__name__, method.__defaults__)
+            fn.__kwdefaults__ = method.__kwdefaults__
             fn.fused_reads, fn.fused_objects, fn.fused_globals = entry["reads"], entry["ns_paths"], entry["globals"]
             return types.MethodType(fn, instance), entry["source"]
     fuser = _Fuser(allowed_modules, max_depth)
@@ -713,8 +714,11 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     try:
         node = _parse_function(method)
         bound = _bound_names(node.body)
-        params = [a.arg for a in node.args.args]
-        fuser.locals.update(params, bound)
+        arguments = node.args
+        every = arguments.posonlyargs + arguments.args + arguments.kwonlyargs + [
+            a for a in (arguments.vararg, arguments.kwarg) if a is not None]
+        params = [a.arg for a in arguments.posonlyargs + arguments.args]  # params[0]: self
+        fuser.locals.update((a.arg for a in every), bound)
         fuser.top_locals.update(fuser.locals)
         fuser.objects[params[0]] = instance
         own = {n: ast.Name(n, ast.Load()) for n in fuser.locals}
@@ -728,8 +732,11 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
         fuser.note_objects(body, bound)
         body = _split_assignments(fuser.block(fuser.simplify(body, bound), 0))
         node.decorator_list, node.returns, node.body = [], None, body
+        # The defaults are the method's own objects (set on the function below), the annotations
+        # are not the fused namespace's to evaluate.
         node.args.defaults = []
-        for a in node.args.args:
+        node.args.kw_defaults = [None] * len(node.args.kwonlyargs)
+        for a in every:
             a.annotation = None
         source = ast.unparse(ast.fix_missing_locations(ast.Module(body=[node], type_ignores=[]))) + "\n"
         # One name per source, so that tracebacks show the fused lines (and controllers built alike share it).
@@ -743,6 +750,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     _show_in_tracebacks(filename, source)
     exec(code, fuser.ns)
     fn = fuser.ns[node.name]
+    fn.__defaults__, fn.__kwdefaults__ = method.__defaults__, method.__kwdefaults__
     globals_read = list(fuser.globals_read.values())
     entries = _FUSED.setdefault(key, [])
     if len(entries) < 32:
