@@ -437,3 +437,72 @@ def test_the_fused_method_keeps_the_plain_methods_signature(cls, calls):
         assert fused is not None
         for args, kwargs in calls:
             assert bits(fused(*args, **kwargs)) == bits(toy.step(*args, **kwargs)), (args, kwargs)
+
+
+# --- checked sound: the rig step on samples that raise, and on NaN and infinite samples ------------------
+
+def test_the_fused_rig_step_raises_where_the_plain_step_raises_and_leaves_the_same_state():
+    """The node turns ArithmeticError and ValueError into a NaN command, so the fused step must
+    raise exactly where the plain one does (a position at a chamber's zero volume divides by
+    zero) and leave the same state behind, and take NaN and infinite samples as it does.
+    NaNs are compared as NaN: their sign is CPython's (its specialised float add and multiply
+    give the other NaN sign than the generic ones, in the plain step as much as in the fused)."""
+    import math
+    import random
+
+    from conftest import replace_path
+    from runtime.config.tree import load_config
+    from runtime.control.indirect import IndirectArcnn
+    from runtime.control.registry import make_controller
+
+    def canonical(values):
+        return b"".join(bits(math.nan if v != v else v) for v in values)
+
+    def state(c):
+        est = c.estimator
+        floats = [c.z1, c.z2, c.z3, c.alpha2, c.da_dt, c.da_dx2, c.raw_command, c.g3, c.reference_position,
+                  c._p1_hat, c._p2_hat, c._b1, c._b2, est.force_error, est.flow_error, est.network_error,
+                  est.x2d, est.x2f, est.x3f, est.sff, est.onef, est.x3d, est.fcf, est.fuf, est.g3xf,
+                  c.spool.position, c.spool.rate, *c.signal_values(), *c.w_hat, *c.history.buf,
+                  *est.force.R, *est.force.r, *est.flow.R, *est.flow.r, *est.g3hf, *est.prev_g3h]
+        return canonical(floats), (c.saturated, c.history.head, est.started, c._observer_started,
+                                   est.force.refused_samples, est.flow.refused_samples)
+
+    def outcome(step, sample):
+        try:
+            return "value", canonical([step(*sample)])
+        except Exception as exc:  # noqa: BLE001 (the type and the message are what is compared)
+            return type(exc).__name__, str(exc)
+
+    base = load_config()
+    lagged = replace_path(replace_path(base, "model.spool_order", "second"), "model.sensor_latency_cycles", 2)
+    configs = [base, replace_path(lagged, "controllers.arcnn.indirect.predict", "latency_and_delay"),
+               replace_path(base, "controllers.arcnn.indirect.estimate_mass", False)]
+    special = [0.0, -0.0, math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324]
+    raised = 0
+    for n, cfg in enumerate(configs):
+        m = cfg.model
+        zero_volume = [-m.chamber1_dead_volume_m3 / m.area1_m2, m.chamber2_dead_volume_m3 / m.area2_m2]
+        for name in ("arcnn", "arc"):
+            fused, plain = make_controller(cfg, name), make_controller(cfg, name)
+            plain_step = types.MethodType(IndirectArcnn.step, plain)
+            rng = random.Random(n)
+            for c in (fused, plain):
+                c.reset(0.0, 0.0)
+            for k in range(400):
+                t = k * cfg.loop.period_s
+                if k == 200:
+                    for c in (fused, plain):
+                        c.notice_gap(1)
+                dp = rng.gauss(0.0, 0.3 * m.supply_pressure_pa)
+                sample = [t, 0.3 * math.sin(t), 0.3 * math.cos(t), 0.5 * m.supply_pressure_pa + dp,
+                          0.5 * m.supply_pressure_pa - dp]
+                if rng.random() < 0.1:
+                    sample[rng.randrange(1, 5)] = rng.choice(special)
+                if rng.random() < 0.1:
+                    sample[1] = rng.choice(zero_volume)
+                got, want = outcome(fused.step, sample), outcome(plain_step, sample)
+                assert got == want, (name, n, k, sample)
+                assert state(fused) == state(plain), (name, n, k, sample)
+                raised += want[0] != "value"
+    assert raised > 50  # the exceptions were exercised
