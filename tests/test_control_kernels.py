@@ -447,3 +447,30 @@ def test_fusing_many_configurations_keeps_a_bounded_number_of_sources():
     # The newest one still shows its lines in a traceback.
     filename = ctrl.step.__func__.__code__.co_filename
     assert filename in fused and "def step" in "".join(linecache.getlines(filename))
+
+
+def test_controllers_built_on_several_threads_at_once_all_fuse():
+    """The bounded traceback sources are shared: building controllers on threads at once must not
+    raise while the oldest are dropped (the review found a KeyError there)."""
+    import threading
+
+    from runtime.config.tree import load_config
+    from runtime.control import base
+    from runtime.control.registry import make_controller
+
+    cfgs = [load_config(sets=[f"controllers.arcnn.k1={2000.0 + 0.25 * i}"]) for i in range(base.MAX_SOURCES_SHOWN + 24)]
+    errors, built = [], []
+
+    def build(part):
+        try:
+            for cfg in part:
+                built.append(make_controller(cfg, "arcnn").fused_step_source is not None)
+        except Exception as exc:  # noqa: BLE001 - the test reports what any thread raised
+            errors.append(exc)
+
+    threads = [threading.Thread(target=build, args=(cfgs[i::4],)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not errors and len(built) == len(cfgs) and all(built)

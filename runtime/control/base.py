@@ -88,6 +88,7 @@ import linecache
 import math
 import struct
 import textwrap
+import threading
 import types
 
 
@@ -767,14 +768,18 @@ _SHOWN: dict[str, None] = {}
 MAX_SOURCES_SHOWN = 64
 
 
+_SHOWN_LOCK = threading.Lock()  # controllers may be built on two threads at once
+
+
 def _show_in_tracebacks(filename: str, source: str) -> None:
-    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
-    _SHOWN.pop(filename, None)
-    _SHOWN[filename] = None
-    while len(_SHOWN) > MAX_SOURCES_SHOWN:
-        oldest = next(iter(_SHOWN))
-        del _SHOWN[oldest]
-        linecache.cache.pop(oldest, None)  # its tracebacks lose their lines, nothing else
+    with _SHOWN_LOCK:
+        linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+        _SHOWN.pop(filename, None)
+        _SHOWN[filename] = None
+        while len(_SHOWN) > MAX_SOURCES_SHOWN:
+            oldest = next(iter(_SHOWN))
+            del _SHOWN[oldest]
+            linecache.cache.pop(oldest, None)  # its tracebacks lose their lines, nothing else
 
 
 def fused_assumptions_hold(method) -> bool:
