@@ -135,3 +135,37 @@ def test_run_with_a_plant_integrated_past_any_use_times_its_sensors_out_and_says
     summary = json.loads(proc.stdout)
     assert summary["fault"] == "SENSOR_TIMEOUT" and summary["controller_errors"] == 0
     assert summary["emulator"]["nonfinite_samples"] > 100
+
+
+def test_the_final_summary_says_whether_the_fused_step_still_matched_its_controller():
+    """The real-time daemons check the fixed-attributes promise of the fused step once, at exit
+    (``controller_fused_step_held``): True for a healthy run, False (and an error logged) if a
+    fixed attribute was rebound while the loop ran, None for a controller without a fused step."""
+    import dataclasses
+
+    from drivers.bus import open_link
+    from runtime.config.tree import load_config
+    from runtime.frames import controller_rx_ids, layout_for
+    from runtime.rt.daemon import ControlLoop
+
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "0.3", "--json", "--no-record"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["controller_fused_step_held"] is True
+
+    cfg = load_config()
+    bus = dataclasses.replace(cfg.bus, channel=f"fused-held-{os.getpid()}")
+    cfg = dataclasses.replace(cfg, bus=bus)
+    layout = layout_for(cfg)
+    for name, expected in (("arcnn", False), ("pid", None)):
+        link = open_link(bus, rx_ids=controller_rx_ids(layout))
+        try:
+            loop = ControlLoop(cfg, name, link, layout)
+            assert "controller_fused_step_held" not in loop.summary()  # not on every tick
+            ctrl = loop.control.controller
+            if expected is False:
+                assert loop.summary(final=True)["controller_fused_step_held"] is True
+                ctrl.estimator.a = ctrl.estimator.a * 0.5  # a fixed attribute rebound
+            assert loop.summary(final=True)["controller_fused_step_held"] is expected
+        finally:
+            link.close()

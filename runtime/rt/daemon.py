@@ -98,7 +98,8 @@ class ControlLoop:
             log.info("%s during start-up: stopping with the safe command", signals.stop_signal_name() or "stop")
 
     # -- housekeeping thread ---------------------------------------------------------
-    def summary(self) -> dict:
+    def summary(self, final: bool = False) -> dict:
+        """The daemon's summary; ``final`` (at exit) adds ``controller_fused_step_held``."""
         loop = self.pacer.stats.summary()
         sup, node, s = self.supervisor, self.node, self.node.sensors
         snap = self.latency.snapshot().stats_us()
@@ -125,7 +126,20 @@ class ControlLoop:
             "frames_sent": dict(node.tx.counters),
             "link": self.link.stats(),
             **({"recording": self.recording.stats()} if self.recording is not None else {}),
+            # At exit only (it walks what the fused step took as given: not for every tick): False if a
+            # fixed attribute of the controller was rebound while it ran; None: no fused step.
+            **({"controller_fused_step_held": self._fused_step_held()} if final else {}),
         }
+
+    def _fused_step_held(self) -> bool | None:
+        holds = getattr(self.control.controller, "fused_step_holds", None)
+        if holds is None:
+            return None
+        held = bool(holds())
+        if not held:
+            log.error("controller: a fixed attribute changed after its fused step was built: the loop ran "
+                      "with the old value (a defect: fixed_attributes promises it never changes)")
+        return held
 
     def watchdog_view(self) -> dict:
         """What every housekeeping tick needs: cheap, so the GIL is back at once."""
@@ -225,7 +239,7 @@ class ControlLoop:
             node.send_status()
             self.notifier.stopping()
             self.housekeeping.stop()
-        return self.summary()
+        return self.summary(final=True)
 
 
 def open_configured(cfg, rx_ids):
