@@ -1,5 +1,6 @@
 """The daemon as a process: sd_notify protocol on a fake NOTIFY_SOCKET, exit status, summary."""
 import json
+import math
 import os
 import socket
 import subprocess
@@ -169,3 +170,40 @@ def test_the_final_summary_says_whether_the_fused_step_still_matched_its_control
             assert loop.summary(final=True)["controller_fused_step_held"] is expected
         finally:
             link.close()
+
+
+def test_the_emulated_plant_s_cost_a_period_is_measured_and_a_budget_it_overruns_is_said(monkeypatch):
+    """`run` and `plant` time the plant model before they start: `plant.substeps` and
+    `loop.period_s` are each valid alone, but 1000 RK4 steps a period overran a 1 ms loop (1.5 ms
+    here) and the daemon only said OVERRUN_STREAK.  Now a warning names the keys."""
+    import logging
+
+    from runtime.config.tree import load_config
+    from runtime.rt import plantcost
+
+    cfg = load_config(sets=["plant.substeps=1000"])
+    cost = plantcost.plant_period_cost_us(cfg, 4)
+    assert math.isfinite(cost) and cost > 0.0
+
+    class Log:
+        def __init__(self):
+            self.lines = []
+
+        def warning(self, fmt, *a):
+            self.lines.append(fmt % a)
+
+    period_us = cfg.loop.period_s * 1e6
+    for measured, warned in ((0.49 * period_us, False), (0.51 * period_us, True), (1.5 * period_us, True)):
+        monkeypatch.setattr(plantcost, "plant_period_cost_us", lambda *_a, m=measured: m)
+        log = Log()
+        assert plantcost.check_plant_budget(cfg, 4, log) == measured
+        assert bool(log.lines) == warned
+        if warned:
+            assert "plant.substeps=1000" in log.lines[0] and "loop.period_s" in log.lines[0]
+    monkeypatch.undo()
+    # The default rig's plant takes a small share of its period: `run` says nothing and reports the cost.
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "run", "--duration-s", "0.2", "--json", "--no-record"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "cannot keep real time" not in proc.stderr
+    assert 0.0 < json.loads(proc.stdout)["emulator"]["model_period_cost_us"] < 0.5 * period_us

@@ -11,6 +11,7 @@ from runtime.app import EXIT_FAULT, EXIT_OK, load
 from runtime.frames import controller_rx_ids, emulator_rx_ids, frame_rates, layout_for
 from runtime.node.recorder import emulator_truth, record_columns, significant_bits
 from runtime.rt.daemon import ControlLoop, print_summary, setup_logging
+from runtime.rt.plantcost import check_plant_budget
 from runtime.rt.recording import check_record_target, open_recording
 
 log = logging.getLogger("arcnn-hil")
@@ -30,6 +31,7 @@ def cmd_run(args) -> int:
     load_pct = check_bus_load(layout, bus, frame_rates(cfg, layout))
     log.info("in-process bus %s %s, load %.1f %% of %d bit/s (limit %.0f %%)", bus.interface, channel, load_pct,
              bus.bitrate, bus.bus_load_limit_pct)
+    plant_cost_us = check_plant_budget(cfg, case, log)
     emu_link = open_link(bus, rx_ids=emulator_rx_ids(layout))
     emulator = build_emulator(cfg, case, emu_link, layout)
     ctrl_link = open_link(bus, rx_ids=controller_rx_ids(layout))
@@ -51,7 +53,8 @@ def cmd_run(args) -> int:
         summary["case"] = case
         summary["controller"] = args.controller
         summary["emulator"] = {"samples": emulator.samples, "frames_sent": dict(emulator.tx.counters),
-                               "link": emu_link.stats(), "nonfinite_samples": emulator.nonfinite_samples}
+                               "link": emu_link.stats(), "nonfinite_samples": emulator.nonfinite_samples,
+                               "model_period_cost_us": plant_cost_us}
         if recording is not None:
             summary["record_path"] = str(recording.path)
     finally:

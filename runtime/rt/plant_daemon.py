@@ -8,6 +8,7 @@ import time
 
 from drivers import BusLoadError, BusOpenError
 from plant_emulator.node import build_emulator, run_realtime
+from runtime.rt.plantcost import check_plant_budget
 from runtime.app import EXIT_BUS, EXIT_OK, load
 from runtime.frames import emulator_rx_ids
 from runtime.record import jsonsafe
@@ -77,6 +78,7 @@ def cmd_plant(args) -> int:
     except (BusOpenError, BusLoadError) as exc:
         log.error("%s", exc)
         return EXIT_BUS
+    check_plant_budget(cfg, cfg.emulator.case, log)
     node = build_emulator(cfg, cfg.emulator.case, link, layout)
     try:
         recording = open_recording(cfg, args, "plant", f"plant-case{cfg.emulator.case}", PLANT_COLUMNS,
