@@ -155,7 +155,7 @@ def _fused_variants(rig_cfg):
 
 
 def test_the_fused_rig_step_is_the_plain_step(rig_cfg):
-    """IndirectArcnn runs :meth:`step` with its helpers written out (runtime.control.base.fuse): for
+    """IndirectArcnn runs :meth:`step` with its helpers written out (runtime.control.fuse): for
     every branch the configurations take (observer, predictor, spool twin, mass, valve limit,
     trajectories) and samples that reach the pressure rails, both flow directions, the valve limit,
     a gap and a reset, its commands and every state it leaves are the plain step's, bit for bit.
@@ -237,7 +237,7 @@ def test_the_fused_rig_step_calls_only_the_network_kernel(rig_cfg, name, calls):
     assert seen == calls
 
 
-# --- runtime.control.base.fuse on a small program of its own ------------------------------------------
+# --- runtime.control.fuse on a small program of its own ------------------------------------------
 
 def _toy_sign(x, lo=-1.0):
     if x < 0.0:
@@ -291,7 +291,7 @@ def test_fuse_writes_out_returns_defaults_loops_and_fixed_values(scale):
     import sys
     import types
 
-    from runtime.control.base import fuse
+    from runtime.control.fuse import fuse
 
     fused_toy, plain_toy = _Toy(scale), _Toy(scale)
     fused, source = fuse(_Toy.step, fused_toy, allowed_modules=(__name__,))
@@ -320,7 +320,7 @@ def test_a_rebound_fixed_attribute_is_caught_once_a_run():
     import dataclasses
 
     from runtime.config.tree import load_config
-    from runtime.control.base import fused_assumptions_hold
+    from runtime.control.fuse import fused_assumptions_hold
     from runtime.node.control_side import ControlSide
     from runtime.sim.direct import finish, simulate_direct
 
@@ -437,13 +437,13 @@ def test_fusing_many_configurations_keeps_a_bounded_number_of_sources():
     import linecache
 
     from runtime.config.tree import load_config
-    from runtime.control import base
+    from runtime.control import fuse
     from runtime.control.registry import make_controller
 
-    for i in range(base.MAX_SOURCES_SHOWN + 40):
+    for i in range(fuse.MAX_SOURCES_SHOWN + 40):
         ctrl = make_controller(load_config(sets=[f"controllers.arcnn.k1={1000.0 + 0.5 * i}"]), "arcnn")
     fused = [name for name in linecache.cache if name.startswith("<fused ")]
-    assert 0 < len(fused) <= base.MAX_SOURCES_SHOWN
+    assert 0 < len(fused) <= fuse.MAX_SOURCES_SHOWN
     # The newest one still shows its lines in a traceback.
     filename = ctrl.step.__func__.__code__.co_filename
     assert filename in fused and "def step" in "".join(linecache.getlines(filename))
@@ -455,10 +455,10 @@ def test_controllers_built_on_several_threads_at_once_all_fuse():
     import threading
 
     from runtime.config.tree import load_config
-    from runtime.control import base
+    from runtime.control import fuse
     from runtime.control.registry import make_controller
 
-    cfgs = [load_config(sets=[f"controllers.arcnn.k1={2000.0 + 0.25 * i}"]) for i in range(base.MAX_SOURCES_SHOWN + 24)]
+    cfgs = [load_config(sets=[f"controllers.arcnn.k1={2000.0 + 0.25 * i}"]) for i in range(fuse.MAX_SOURCES_SHOWN + 24)]
     errors, built = [], []
 
     def build(part):

@@ -1,4 +1,4 @@
-"""An outsider's review of runtime.control.base.fuse: programs it must write out as the plain
+"""An outsider's review of runtime.control.fuse: programs it must write out as the plain
 method runs them (or leave as calls), and rebound fixed objects its guard must notice.
 
 Each toy here is a small program of this module (``allowed_modules=(__name__,)``), so that the
@@ -11,7 +11,7 @@ import warnings
 
 import pytest
 
-from runtime.control.base import fuse, fused_assumptions_hold
+from runtime.control.fuse import fuse, fused_assumptions_hold
 
 
 def bits(x: float) -> bytes:

@@ -39,7 +39,7 @@ class RegularisedLeastSquares:
     prior" in the least excited direction.
     """
 
-    # Never rebound after construction (see runtime.control.base.fuse); not R and r, which the
+    # Never rebound after construction (see runtime.control.fuse); not R and r, which the
     # generic update swaps with its scratch.
     fixed_attributes = frozenset(("n", "mu", "p0", "r0", "theta0", "_prior_r", "_prior_rt", "lo", "hi", "theta"))
 
@@ -281,7 +281,7 @@ class IndirectEstimator:
     ``latency + delay + 1`` cycles ago (``history.sent``).
     """
 
-    # Never rebound after construction (see runtime.control.base.fuse; an unpickled estimator
+    # Never rebound after construction (see runtime.control.fuse; an unpickled estimator
     # makes its kernels before its controller fuses its step).
     fixed_attributes = frozenset((
         "ts", "a", "cd", "m_nominal", "ps", "pr", "a1", "a2", "g", "be", "g_be", "g3n", "_inv_g3n",
@@ -412,7 +412,7 @@ class IndirectEstimator:
 
         The least squares take φ as arguments (``update4``/``update2``), and
         the rig controller runs this written out in its fused step
-        (runtime.control.base.fuse): at 1 kHz in CPython a call and its
+        (runtime.control.fuse): at 1 kHz in CPython a call and its
         tuples cost as much as the arithmetic they carry.
         """
         # The acting command through the spool twin.

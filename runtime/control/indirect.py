@@ -14,7 +14,7 @@ Per sample:
    valve inversion ``u = (N/g3 − Ŵᵀh)/θ̂5``.
 
 What runs is :meth:`IndirectArcnn.step` fused at construction
-(:func:`runtime.control.base.fuse`): the same program with its helpers'
+(:func:`runtime.control.fuse.fuse`): the same program with its helpers'
 bodies written in place of their calls and the attributes listed in
 ``fixed_attributes`` read as values (``fused_step_source`` shows it).
 """
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from runtime.control.base import fuse, fused_assumptions_hold
+from runtime.control.fuse import fuse, fused_assumptions_hold
 from runtime.control.estimation import LEAKAGE_UNIT, IndirectEstimator
 from runtime.control.shaping import loop_gain_scale
 from runtime.control.model import SF_SLOPE0, TWO_OVER_PI, NominalModel, assign_geometry
@@ -41,7 +41,7 @@ class IndirectArcnn:
     signal_names = ("z1", "z2", "z3", "theta1", "theta2", "theta3", "theta4", "valve_gain_hat",
                     "disturbance_estimate", "mass_hat")
     # Set at construction and never rebound (lists are changed in place only): the fused step
-    # takes their values (runtime.control.base.fuse), as the generated kernels take constants.
+    # takes their values (runtime.control.fuse), as the generated kernels take constants.
     fixed_attributes = frozenset((
         "k1", "k2", "k3", "a1", "a2", "v01", "v02", "be", "ps", "pr", "g", "ts", "_geometry", "estimator",
         "spool", "reference", "history", "net", "w_hat", "theta_hat", "_estimate_mass", "_m_nominal",
@@ -88,7 +88,7 @@ class IndirectArcnn:
         self._fuse_step()
 
     def _fuse_step(self) -> None:
-        """Bind :meth:`step` with its helpers written out (:func:`runtime.control.base.fuse`) as
+        """Bind :meth:`step` with its helpers written out (:func:`runtime.control.fuse.fuse`) as
         this controller's ``step``; ``fused_step_source`` is what runs (None: the plain step)."""
         fused, self.fused_step_source = fuse(type(self).step, self)
         if fused is not None:
@@ -96,7 +96,7 @@ class IndirectArcnn:
 
     def fused_step_holds(self) -> bool:
         """False if the fused step no longer matches this controller (a ``fixed_attributes``
-        entry was rebound since it was built; :func:`runtime.control.base.fused_assumptions_hold`)."""
+        entry was rebound since it was built; :func:`runtime.control.fuse.fused_assumptions_hold`)."""
         step = self.__dict__.get("step")
         return step is None or fused_assumptions_hold(step)
 

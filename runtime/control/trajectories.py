@@ -131,7 +131,7 @@ class TrajectoryConfig:
 class PaperSine:
     """``A sin(ωt)(1 - exp(-a t³))``, the paper's ``x1d`` by default."""
 
-    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    # Never rebound after construction: the rig step takes their values (runtime.control.fuse).
     fixed_attributes = frozenset(("amplitude", "omega", "ramp", "_aw", "_naww", "_nawww", "_nr", "_3r", "_6r",
                                   "_9rr", "_54rr", "_27rrr"))
 
@@ -168,7 +168,7 @@ class PaperSine:
 class SumOfSines:
     """``Σ aᵢ sin(ωᵢ t + φᵢ)`` under the soft start window."""
 
-    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    # Never rebound after construction: the rig step takes their values (runtime.control.fuse).
     fixed_attributes = frozenset(("terms", "ramp"))
 
     def __init__(self, amplitudes, omegas, phases, ramp: float = 0.01):
@@ -189,7 +189,7 @@ class SumOfSines:
 class PointToPoint:
     """Back-and-forth C³ moves of ``distance`` with dwells, starting with a dwell."""
 
-    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    # Never rebound after construction: the rig step takes their values (runtime.control.fuse).
     fixed_attributes = frozenset(("distance", "move_time", "dwell"))
 
     def __init__(self, distance: float, move_time: float, dwell: float):
@@ -225,7 +225,7 @@ class PointToPoint:
 class RampIn:
     """``s(t/T)·x(t)`` for ``t < T`` (C³ smoothstep ``s``), ``x(t)`` after: any trajectory from rest."""
 
-    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    # Never rebound after construction: the rig step takes their values (runtime.control.fuse).
     fixed_attributes = frozenset(("inner", "ramp_s", "inv"))
 
     def __init__(self, trajectory, ramp_s: float):
@@ -306,7 +306,7 @@ class Reference:
     __slots__ = ("trajectory", "origin_s", "offset_m")
 
     # ``trajectory`` is never rebound (``restart`` moves the origin and the offset): the rig step
-    # takes it as fixed (runtime.control.base.fuse).
+    # takes it as fixed (runtime.control.fuse).
     fixed_attributes = frozenset(("trajectory",))
 
     def __init__(self, trajectory, origin_s: float = 0.0, offset_m: float = 0.0):

@@ -62,7 +62,7 @@ class SpoolModel:
     ``order == "none"`` the position is the command itself.
     """
 
-    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    # Never rebound after construction: the rig step takes their values (runtime.control.fuse).
     fixed_attributes = frozenset(("order", "omega", "damping", "_phi", "_gam", "coefficients"))
 
     def __init__(self, order: str, bandwidth_hz: float, damping: float, period_s: float):
@@ -134,7 +134,7 @@ class CommandHistory:
     A ring buffer of fixed length; :meth:`push` is real-time safe.
     """
 
-    # Never rebound after construction: the rig step takes their values (runtime.control.base.fuse).
+    # Never rebound after construction: the rig step takes their values (runtime.control.fuse).
     fixed_attributes = frozenset(("buf", "size"))  # the list (its entries and ``head`` change)
 
     def __init__(self, length: int):

@@ -363,6 +363,19 @@ def enforce_retention(base: str | os.PathLike, max_total_bytes: int | None,
     return removed
 
 
+def read_summary(rec: str | os.PathLike) -> tuple[dict, dict]:
+    """A record folder's ``summary.json`` and its ``record`` section; ``({}, {})`` when it is missing,
+    unreadable or not a JSON object (a record being made, or a damaged one)."""
+    try:
+        summary = json.loads((Path(rec) / SUMMARY_NAME).read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # UnicodeDecodeError is a ValueError
+        return {}, {}
+    if not isinstance(summary, dict):
+        return {}, {}
+    meta = summary.get("record")
+    return summary, (meta if isinstance(meta, dict) else {})
+
+
 def being_written(rec: str | os.PathLike, me: Mapping[str, Any] | None = None) -> bool:
     """True if ``rec`` may still be written: not closed, not recovered, and its writer
     (``record.owner``) alive or impossible to tell (another machine, another pid namespace).
@@ -372,12 +385,8 @@ def being_written(rec: str | os.PathLike, me: Mapping[str, Any] | None = None) -
     Records without an owner (written before it was recorded) and damaged
     summaries read as not being written, as before.
     """
-    try:
-        with open(Path(rec) / SUMMARY_NAME, encoding="utf-8") as fh:
-            meta = json.load(fh).get("record")
-    except (OSError, ValueError, AttributeError):
-        return False
-    if not isinstance(meta, dict) or "closed_unix" in meta or meta.get("recovered"):
+    _, meta = read_summary(rec)
+    if not meta or "closed_unix" in meta or meta.get("recovered"):
         return False
     owner = meta.get("owner")
     if not isinstance(owner, dict):

@@ -30,6 +30,7 @@ import sys
 from drivers import BusLoadError, BusOpenError
 from drivers.bus import check_bus_load, open_link
 from runtime.app import EXIT_BUS, EXIT_FAULT, EXIT_OK, load
+from runtime.control.fuse import fused_step_held
 from runtime.control.supervisor import Fault, State, Supervisor
 from runtime.frames import controller_rx_ids, frame_rates, layout_for
 from runtime.node.control_side import ControlSide
@@ -132,11 +133,8 @@ class ControlLoop:
         }
 
     def _fused_step_held(self) -> bool | None:
-        holds = getattr(self.control.controller, "fused_step_holds", None)
-        if holds is None:
-            return None
-        held = bool(holds())
-        if not held:
+        held = fused_step_held(self.control.controller)
+        if held is False:
             log.error("controller: a fixed attribute changed after its fused step was built: the loop ran "
                       "with the old value (a defect: fixed_attributes promises it never changes)")
         return held

@@ -8,12 +8,12 @@ import time
 
 from drivers import BusLoadError, BusOpenError
 from plant_emulator.node import build_emulator, run_realtime
-from runtime.rt.plantcost import check_plant_budget
 from runtime.app import EXIT_BUS, EXIT_OK, load
 from runtime.frames import emulator_rx_ids
 from runtime.record import jsonsafe
 from runtime.rt.daemon import open_configured, setup_logging
 from runtime.rt.housekeeping import Housekeeping
+from runtime.rt.plantcost import check_plant_budget
 from runtime.rt.recording import check_record_target, open_recording
 from runtime.rt import signals
 from runtime.rt.rtsetup import apply_realtime, format_items, realtime_section

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -32,7 +33,6 @@ def parse_list(text: str, allowed: tuple, kind: type = str) -> list:
 
 def check_out_dir(out: Path) -> None:
     """Create ``out`` (parents too) and prove it writable; :class:`ConfigError` on ``--out`` otherwise."""
-    import os
     import tempfile
 
     from runtime.sim.record import is_record
@@ -60,8 +60,6 @@ def check_out_dir(out: Path) -> None:
 def check_run_places(out: Path, controllers, cases) -> None:
     """Each run's record goes to ``DIR/<controller>_case<k>`` (the listing and ``report`` find it
     there): something else by that name is refused before the runs, not written beside."""
-    import os
-
     from runtime.sim.record import is_record, sim_record_name
 
     for c in controllers:

@@ -114,11 +114,12 @@ def finish(result: RunResult, cfg, wall0: float, controller=None) -> RunResult:
     """Metrics and wall time of a finished run (shared by both transports).
 
     ``controller``: checked to still be what its fused step was built from
-    (runtime.control.base.fuse): a code change that rebinds a ``fixed_attributes``
+    (runtime.control.fuse): a code change that rebinds a ``fixed_attributes``
     entry fails every simulation instead of computing with stale constants.
     """
-    holds = getattr(controller, "fused_step_holds", None)
-    if holds is not None and not holds():
+    from runtime.control.fuse import fused_step_held
+
+    if fused_step_held(controller) is False:
         raise RuntimeError(f"{type(controller).__name__}: a fixed attribute changed after its fused step was "
                            "built (fixed_attributes promises it never does): the run computed with the old value")
     result.metrics = compute_metrics(result, cfg)

@@ -429,18 +429,6 @@ def invocation_info(argv=None) -> dict:
             "argv": list(sys.argv[1:] if argv is None else argv)}
 
 
-def _record_meta(path: Path) -> tuple[dict, dict]:
-    """A record's summary and its ``record`` section ({} when unreadable)."""
-    try:
-        summary = json.loads((path / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError, UnicodeDecodeError):
-        return {}, {}
-    if not isinstance(summary, dict):
-        return {}, {}
-    meta = summary.get("record")
-    return summary, (meta if isinstance(meta, dict) else {})
-
-
 def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict | None = None
                    ) -> tuple[list[dict], list[str]]:
     """What ``DIR/summary.json`` lists after a `sim --out DIR` of ``entries`` (``json_records`` of its runs).
@@ -462,6 +450,7 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
     line each.
     """
     from runtime.control.registry import CONTROLLERS
+    from runtime.record.dirs import read_summary
 
     out = Path(out)
     invocation = invocation_info() if invocation is None else invocation
@@ -469,7 +458,7 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
     new: dict[str, dict] = {}
     for e in entries:
         name = sim_record_name(e.get("controller"), e.get("case"))
-        _, meta = _record_meta(records[name]) if name in records else ({}, {})
+        _, meta = read_summary(records[name]) if name in records else ({}, {})
         new[name] = dict(e, record=name, record_session=meta.get("session"), record_created=meta.get("created"),
                          invocation=invocation)
     old: dict[str, dict] = {}
@@ -490,7 +479,7 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
     left_out: list[str] = []
 
     def earlier(name: str) -> dict | None:
-        summary, meta = _record_meta(records[name])
+        summary, meta = read_summary(records[name])
         if meta.get("role") != "sim":
             return None  # not a sim run's record
         e = old.get(name)

@@ -66,7 +66,8 @@ from runtime.config.yamlsafe import (ConfigFileError, NotASection, apply_sets, e
                                      set_in)
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
-from runtime.record.jsonsafe import json_safe
+from runtime.record import jsonsafe
+from runtime.record.jsonsafe import json_safe  # noqa: F401 - runtime.sim.sweep.json_safe, as before
 
 CASES = (1, 2, 3, 4)
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform", "choice")
@@ -927,7 +928,7 @@ def cmd_sweep(args) -> int:
         return exc.exit_code
     recs, summary, timing = out["runs"], out["summary"], out["timing"]
     if args.json:
-        json.dump(json_safe(out), sys.stdout, indent=1, default=str, allow_nan=False)
+        jsonsafe.dump(out, sys.stdout, indent=1, default=str)
         sys.stdout.write("\n")
     elif args.csv:
         write_csv(recs, sys.stdout)
@@ -947,10 +948,9 @@ def cmd_sweep(args) -> int:
         buf = io.StringIO()
         write_csv(recs, buf)
         (out_dir / "runs.csv").write_text(buf.getvalue())
-        (out_dir / "runs.json").write_text(json.dumps(json_safe(recs), indent=1, default=str, allow_nan=False) + "\n")
-        (out_dir / "summary.json").write_text(json.dumps(
-            json_safe({k: out[k] for k in ("spec", "summary", "timing", "base_config")}),
-            indent=1, default=str, allow_nan=False) + "\n")
+        (out_dir / "runs.json").write_text(jsonsafe.dumps(recs, indent=1, default=str) + "\n")
+        (out_dir / "summary.json").write_text(jsonsafe.dumps(
+            {k: out[k] for k in ("spec", "summary", "timing", "base_config")}, indent=1, default=str) + "\n")
         write_figure(spec, recs, out_dir / "sweep.png")
         if not args.quiet:
             print(f"wrote runs.csv, runs.json, summary.json, sweep.png to {out_dir}", file=sys.stderr)
