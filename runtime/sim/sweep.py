@@ -566,13 +566,14 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
     try:
         results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress)
     except BaseException as exc:
-        for fut in futures:
-            fut.cancel()
         # No public API ends the running workers (Python 3.14's terminate_workers); the
-        # executor's process table has been there since 3.2.
+        # executor's process table has been there since 3.2.  Its manager thread then fails
+        # every pending future as broken; a future cancelled here first made that thread
+        # raise InvalidStateError (a traceback on stderr after Ctrl-C, now and then), so
+        # none is cancelled.
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
             proc.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=True)
         if isinstance(exc, BrokenProcessPool):
             raise EngineError("a worker process died (killed, or out of memory): the sweep is incomplete",
                               EXIT_FAULT) from None
