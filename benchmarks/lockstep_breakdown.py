@@ -1,6 +1,7 @@
 """Where a lockstep cycle's CPU goes, by part, from a statistical profile (a plain script, not a test).
 
     python3 benchmarks/lockstep_breakdown.py [--controller pid] [--case 4] [--runs 15]
+    python3 benchmarks/lockstep_breakdown.py --step-time [--controller C] | --interference
 
 Runs ``arcnn-hil sim`` over the bus (20 s, 20 000 cycles) ``--runs`` times
 in this process with a ``SIGPROF`` interval timer (0.5 ms of CPU) and files
@@ -26,6 +27,14 @@ direct run and in a bus run of the same controller and case (median µs a
 step, the timer's own cost included in both); then the inputs each run gave
 the step, replayed into a fresh controller in a loop of nothing else.  The
 same code on the same inputs: what differs is what runs between two steps.
+
+``--interference``: what in a bus cycle slows the step.  A direct ARCNN loop
+(case 4) with the step timed in place, and between two steps one of: nothing;
+a tight loop; direct PID cycles of another plant (1 and 3 of them); a PID
+lockstep cycle on :class:`drivers.link.FakeLink` (no python-can); a PID
+lockstep cycle on the bus.  For each: the instructions it runs and how many
+distinct ones (code object and offset) there are among them, from an opcode
+trace, and the step's median in each sitting.
 """
 from __future__ import annotations
 
@@ -122,6 +131,100 @@ def step_time(controller: str, case: int) -> int:
     return 0
 
 
+def _instructions(fn, calls: int = 50) -> tuple[float, int]:
+    """``(instructions a call, distinct instructions)`` of ``fn()``, from an opcode trace of ``calls`` calls."""
+    executed = 0
+    distinct: set = set()
+
+    def opcode(frame, event, arg):
+        nonlocal executed
+        if event == "opcode":
+            executed += 1
+            distinct.add((frame.f_code, frame.f_lasti))
+        return opcode
+
+    def call(frame, event, arg):
+        frame.f_trace_opcodes = True
+        return opcode
+
+    sys.settrace(call)
+    try:
+        for _ in range(calls):
+            fn()
+    finally:
+        sys.settrace(None)
+    return executed / calls, len(distinct)
+
+
+def interference(repeats: int = 2, steps: int = 8000) -> int:
+    """``--interference`` (see the module doc)."""
+    import statistics
+
+    from plant_emulator.side import PlantSide
+    from runtime.node.control_side import ControlSide
+    from runtime.sim.lockstep import LockstepRig
+
+    cfg = load_config()
+    ts = cfg.loop.period_s
+
+    def tight(n=600):
+        s = 0.0
+        for i in range(n):
+            s += i * 0.5
+        return s
+
+    other_plant = PlantSide(cfg, 2)
+    other_ctrl = ControlSide(cfg, "pid")
+    other_ctrl.reset(0.0, other_plant.sample()[0])
+
+    def pid_direct():
+        other_plant.advance(other_ctrl.step(0.0, *other_plant.sample()))
+
+    def pid_direct3():
+        pid_direct()
+        pid_direct()
+        pid_direct()
+
+    fake = LockstepRig(cfg, "pid", 4, fake_links=True)
+    bus = LockstepRig(cfg, "pid", 4)
+    between = [("nothing", lambda: None), ("a tight loop (600 iterations)", tight),
+               ("a direct PID cycle", pid_direct), ("3 direct PID cycles", pid_direct3),
+               ("a PID lockstep cycle on FakeLinks", fake.step), ("a PID lockstep cycle on the bus", bus.step)]
+    for _ in range(500):  # warm: specialised bytecode, the rigs past their start
+        for _, fn in between:
+            fn()
+    counts = {label: _instructions(fn) for label, fn in between}
+    medians: dict = {label: [] for label, _ in between}
+    clock = time.perf_counter_ns
+    for _ in range(repeats):
+        for label, fn in between:
+            plant = PlantSide(cfg, 4)
+            ctrl = ControlSide(cfg, "arcnn")
+            ctrl.reset(0.0, plant.sample()[0])
+            step, sample, advance = ctrl.step, plant.sample, plant.advance
+            ns = [0] * steps
+            held = 0.0
+            for k in range(steps):
+                s = sample()
+                t0 = clock()
+                u = step(k * ts, *s)
+                ns[k] = clock() - t0
+                advance(held)  # the rig's one cycle of command delay
+                held = u
+                fn()
+            medians[label].append(statistics.median(ns[1000:]) / 1000.0)
+    fake.close()
+    bus.close()
+    print("arcnn, case 4, direct: the step timed in place (median µs, the timer included), with something "
+          f"run between two steps; {repeats} sittings, the rows alternated\n")
+    print("| between two steps | instructions | distinct instructions | step median µs |")
+    print("|---|---:|---:|---|")
+    for label, _ in between:
+        n, d = counts[label]
+        print(f"| {label} | {n:.0f} | {d} | " + " / ".join(f"{m:.2f}" for m in medians[label]) + " |")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--controller", default="pid")
@@ -130,7 +233,11 @@ def main() -> int:
     ap.add_argument("--direct", action="store_true", help="profile the direct path instead")
     ap.add_argument("--step-time", action="store_true",
                     help="only: the controller step timed in place, direct against bus, and replayed alone")
+    ap.add_argument("--interference", action="store_true",
+                    help="only: the step's slowdown against what runs between two steps")
     args = ap.parse_args()
+    if args.interference:
+        return interference()
     if args.step_time:
         return step_time(args.controller, args.case)
     cfg = load_config()

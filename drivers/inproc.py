@@ -450,6 +450,15 @@ class InProcessBus(BusABC):
                 rx.not_full.notify_all()
             return msg
 
+    def flush_tx_buffer(self) -> None:
+        """Nothing to discard: :meth:`send` hands each frame to its receivers before it returns.
+
+        (``BusABC`` and ``virtual`` raise ``NotImplementedError``; tools that flush
+        before a shutdown, as a rig's socketcan bus allows, work here too.)
+        """
+        if not self._open:
+            raise CanOperationError("Cannot operate on a closed bus")
+
     # -- life cycle ---------------------------------------------------------------------
 
     def shutdown(self) -> None:

@@ -523,6 +523,18 @@ def test_fd_argument_and_bad_arguments(open_bus):
     assert members(INPROC_INTERFACE, ch) == 2  # the refused ones did not join
 
 
+def test_flush_tx_buffer_has_nothing_to_discard_and_refuses_a_closed_bus(open_bus):
+    ch = unique_channel()
+    a, b = open_bus(INPROC_INTERFACE, ch), open_bus(INPROC_INTERFACE, ch)
+    a.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+    a.flush_tx_buffer()  # BusABC's (and virtual's) raise NotImplementedError
+    got = b.recv(SANITY_S)
+    assert got is not None and got.data == bytearray(b"\x01")  # the frame had left already
+    a.shutdown()
+    with pytest.raises(can.CanOperationError):
+        a.flush_tx_buffer()
+
+
 def test_detect_available_configs_lists_open_channels(open_bus):
     ch = unique_channel()
     open_bus(INPROC_INTERFACE, ch)
