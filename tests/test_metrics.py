@@ -61,6 +61,44 @@ def test_oscillation_that_stops_halfway_is_not_sustained():
     assert not m["limit_cycle"]
 
 
+def ring(t_hit, f_hz, amplitude, decay_s):
+    """A lightly damped mode excited once at ``t_hit``: what a PID's hydraulic mode does after a friction reversal."""
+    after = np.clip(T - t_hit, 0.0, None)
+    return np.where(T >= t_hit, amplitude * np.exp(-after / decay_s) * np.sin(2 * np.pi * f_hz * after), 0.0)
+
+
+@pytest.mark.parametrize("signal", ["error", "command"])
+def test_a_ring_that_dies_out_within_the_window_is_not_a_limit_cycle(signal):
+    """Excited a quarter into the steady window, it shows in both halves at one frequency above
+    the floor (which the halves alone called a cycle: `sim --controller pid --case 1
+    --duration-s 4`, a 7 Hz ring of 128 then 83 µm on 1.6 mm of error, was `diverged`), and by
+    the window's last quarter it has decayed below the floor."""
+    e, u = clean_run()
+    if signal == "error":  # 1 mm of tracking error: the floor is 5 % of it
+        e = 1e-3 * np.sin(T) + 1e-6 * RNG.standard_normal(len(T)) + ring(12.5, 7.0, 4e-4, 3.0)
+    else:  # the floor: 0.5 V (5 % of 10 V)
+        u = u + ring(12.5, 7.0, 5.0, 2.5)
+    m = steady_window_checks(T, e, u, TS, STEADY, 10.0)
+    assert not m["limit_cycle"], m
+    # both halves do show it above the floor: the old rule's verdict was a cycle
+    floor = 0.05 * np.max(np.abs(e[T >= STEADY])) if signal == "error" else 0.5
+    assert (m["oscillation_error_m"] if signal == "error" else m["oscillation_command_v"]) > floor
+
+
+@pytest.mark.parametrize("envelope", ["growing", "following the trajectory", "fading but there"])
+def test_a_line_still_there_at_the_end_is_a_limit_cycle(envelope):
+    """An instability building up (the paper's ARC in its own loop: 0.02 → 3 V over its window),
+    a cycle whose size follows the motion, one that weakens but lasts: all cycles."""
+    e, u = clean_run()
+    s = (T - STEADY) / (T[-1] - STEADY)
+    # (above the 0.5 V floor at the end: a line that has faded below it by then is not judged a cycle)
+    amp = {"growing": 0.3 + 3.0 * s * s, "following the trajectory": 1.5 + 0.9 * np.cos(0.5 * T),
+           "fading but there": 3.0 - 2.0 * s}[envelope]
+    m = steady_window_checks(T, e, u + amp * np.sin(2 * np.pi * 210.0 * T), TS, STEADY, 10.0)
+    assert m["limit_cycle"], m
+    assert m["oscillation_frequency_hz"] == pytest.approx(210.0, abs=0.5)
+
+
 def test_error_oscillation_well_above_noise():
     """A 6 Hz, 50 µm error oscillation with a quiet command (a low-frequency mode) is a cycle."""
     e, u = clean_run()

@@ -130,6 +130,20 @@ def test_sim_cli_short_pid_run_is_not_diverged(capsys):
     assert m["diverged"] is False and m["limit_cycle"] is False
 
 
+@pytest.mark.parametrize("case", [1, 3])
+def test_sim_cli_4_s_pid_run_with_a_dying_ring_is_not_diverged(capsys, case):
+    """The command that showed the defect: a 7 Hz ring excited in the [2, 4] s window, 128 then
+    83 µm in its halves and dying, was judged a limit cycle (and the run `diverged`)."""
+    from runtime.cli import main
+
+    rc = main(["sim", "--controller", "pid", "--case", str(case), "--json", "--quiet", "--no-report",
+               "--duration-s", "4"])
+    assert rc == 0
+    (m,) = json.loads(capsys.readouterr().out)
+    assert m["diverged"] is False and m["limit_cycle"] is False, m
+    assert m["oscillation_error_m"] > 5e-5  # the ring is there and measured, only not a cycle
+
+
 # -- closed loop: genuinely diverging short runs still are ------------------------------------
 
 @pytest.mark.parametrize("kp, duration_s", [(1e5, 0.15), (1e5, 0.2), (1e5, 0.3), (1e4, 0.5), (1e4, 0.8),

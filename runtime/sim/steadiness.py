@@ -14,7 +14,9 @@ the error and reports
 - ``oscillation_*``: the strongest spectral line of the command and of the
   error above ``min_frequency_hz``, with its ratio to the median of the band
   (the noise floor), measured in both halves of the window.  "Sustained"
-  means both halves show the same line.  Only lines of at least
+  means both halves show the same line and it is still above its floor in
+  the window's last quarter (a ring that dies out within the window is not a
+  cycle; one that grows is).  Only lines of at least
   ``MIN_LINE_PERIODS`` periods per half are judged: the band starts at
   max(``min_frequency_hz``, 3 / half-window), so a short window judges only
   the frequencies it can resolve (40 Hz and up for a 0.15 s window).
@@ -95,14 +97,44 @@ def judged_min_frequency_hz(n: int, ts: float, f_lo: float = MIN_FREQUENCY_HZ) -
     return max(f_lo, MIN_LINE_PERIODS / half_s * (1.0 - 1e-9))
 
 
+def _amplitude_at(x: np.ndarray, ts: float, f_hz: float, spread_hz: float) -> float:
+    """Amplitude of ``x``'s component near ``f_hz`` (Hann-windowed projection, the largest of
+    ``f_hz`` and ``f_hz ± spread_hz``: the halves give the frequency to within half their bin)."""
+    x = x - np.mean(x)
+    w = np.hanning(len(x))
+    t = np.arange(len(x)) * ts
+    wx = w * x
+    return max(2.0 * abs(np.sum(wx * np.exp(-2j * np.pi * f * t))) / np.sum(w)
+               for f in (f_hz - spread_hz, f_hz, f_hz + spread_hz))
+
+
+def _still_there_at_the_end(x: np.ndarray, ts: float, f_hz: float, floor: float) -> bool:
+    """The line is above its floor in the window's last quarter (at least 3 of its periods).
+
+    Both halves showing a line does not make it sustained: a ring excited once
+    in the window (a PID's hydraulic mode after a friction reversal) shows in
+    both and has died out by the end.  A limit cycle is still there, whether
+    its amplitude follows the trajectory or grows (an instability building).
+    """
+    n = len(x)
+    half = n // 2
+    tail = max(n // 4, int(math.ceil(MIN_LINE_PERIODS / (f_hz * ts))))
+    if tail >= half:
+        return True  # the second half is the last segment that holds 3 periods: judged already
+    spread = 0.25 / (half * ts)  # half of the halves' half-bin
+    return _amplitude_at(x[n - tail:], ts, f_hz, spread) >= floor
+
+
 def _sustained_line(x: np.ndarray, ts: float, f_lo: float, floor: float) -> tuple[bool, float, float]:
     half = len(x) // 2
     f_lo = judged_min_frequency_hz(len(x), ts, f_lo)
     a1, f1, r1 = _line(x[:half], ts, f_lo)
     a2, f2, r2 = _line(x[half:], ts, f_lo)
     same = f1 > 0.0 and abs(f1 - f2) <= 0.1 * max(f1, f2)
-    found = (same and min(r1, r2) >= LINE_TO_FLOOR_RATIO and min(a1, a2) >= floor)
-    return bool(found), min(a1, a2), 0.5 * (f1 + f2)
+    f = 0.5 * (f1 + f2)
+    found = (same and min(r1, r2) >= LINE_TO_FLOOR_RATIO and min(a1, a2) >= floor
+             and _still_there_at_the_end(x, ts, f, floor))
+    return bool(found), min(a1, a2), f
 
 
 def steady_window_checks(t: np.ndarray, error_m: np.ndarray, command_v: np.ndarray, period_s: float,
