@@ -101,10 +101,66 @@ def _replay(instance, reads) -> dict[tuple[str, ...], object] | None:
         if seen[0] == "same":
             if value is not at[seen[1]]:
                 return None
+        elif seen[0] == "finite float":  # a template's slot: any finite float of that sign
+            if type(value) is not float or not _is_literal(value) or _sign_bit(value) != seen[1]:
+                return None
         elif _describe(value, path, paths) != seen:
             return None
         at[path] = value
     return at
+
+
+def _sign_bit(value: float) -> bool:
+    return math.copysign(1.0, value) < 0.0
+
+
+#: Where a literal written from a fixed float attribute came from (an attribute of its node, kept
+#: by copies): its path from the instance.  Unless a decision read it (see _known), the fused
+#: source keeps a slot there, and an instance that differs only in such values (a gain sweep)
+#: reuses the rewrite and only compiles the source with its own values.
+_FIXED_PATH = "fused_fixed_path"
+_SLOT = "_fused_slot_{}_"
+_SLOT_RE = None  # compiled on first use
+
+
+def _slot_text(value: float) -> str:
+    """A finite float as an atom of source: ``repr`` is exact; a negative one in parentheses
+    (CPython folds ``(-2.0)`` to the constant, as it folds the parser's ``-2.0``)."""
+    return f"(-{-value!r})" if _sign_bit(value) else repr(value)
+
+
+def _fill(template: str, values) -> str:
+    global _SLOT_RE
+    if _SLOT_RE is None:
+        import re
+
+        _SLOT_RE = re.compile(r"\b_fused_slot_(\d+)_\b")
+    return _SLOT_RE.sub(lambda m: _slot_text(values[int(m.group(1))]), template)
+
+
+class _Slots(ast.NodeTransformer):
+    """The literals of fixed float attributes no decision read, as slot names (a template);
+    ``paths`` and ``values`` list the slots in order."""
+
+    def __init__(self, structural: set):
+        self.structural = structural
+        self.paths: list[tuple[str, ...]] = []
+        self.values: list[float] = []
+        self.index: dict[tuple[str, ...], int] = {}
+
+    def visit(self, node):
+        path = getattr(node, _FIXED_PATH, None)
+        if path is not None and path not in self.structural:
+            ok, value = _constant_of(node)
+            k = self.index.get(path)
+            if k is None:
+                k = self.index[path] = len(self.paths)
+                self.paths.append(path)
+                self.values.append(value)
+            if not (ok and type(value) is float and _value_key(value) == _value_key(self.values[k])):
+                raise _NotFusable(node)  # (one attribute, two values: cannot be; fuse stays plain)
+            return ast.copy_location(ast.Name(_SLOT.format(k), ast.Load()), node)
+        return super().visit(node)
 
 
 # Statements and expressions a written-out body may not contain: they open a scope, bind
@@ -216,17 +272,23 @@ def _constant_of(expr: ast.expr):
     return False, None
 
 
-def _known(expr: ast.expr, objects: dict, identity: bool = False):
+def _known(expr: ast.expr, objects: dict, identity: bool = False, note=None):
     """``(True, value)`` if ``expr`` has one value whatever the state (constants, comparisons of
     constants, the identity of a fixed object), else ``(False, None)``.
 
     A fixed object is known by its identity only (``identity``: an operand of ``is``): it is never
     rebound, but a list may change in place, so its truth, its length and its ``==`` are the
-    running code's to find (a fixed inf or NaN, a float, is known by its value)."""
+    running code's to find (a fixed inf or NaN, a float, is known by its value).
+
+    ``note(path)`` is told the path of each fixed float literal the answer read: the code
+    now depends on its value, not only on its place."""
     import operator
 
     ok, value = _constant_of(expr)
     if ok:
+        path = getattr(expr, _FIXED_PATH, None)
+        if path is not None and note is not None:
+            note(path)
         return True, value
     if isinstance(expr, ast.Name) and expr.id in objects and expr.id.endswith("_fixed"):
         value = objects[expr.id]
@@ -234,13 +296,13 @@ def _known(expr: ast.expr, objects: dict, identity: bool = False):
             return True, value
         return False, None
     if isinstance(expr, ast.UnaryOp) and isinstance(expr.op, ast.Not):
-        ok, v = _known(expr.operand, objects)
+        ok, v = _known(expr.operand, objects, note=note)
         return (True, not v) if ok else (False, None)
     if isinstance(expr, ast.Compare):
         ops = {ast.Lt: operator.lt, ast.LtE: operator.le, ast.Gt: operator.gt, ast.GtE: operator.ge,
                ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Is: operator.is_, ast.IsNot: operator.is_not}
         by_identity = all(type(op) in (ast.Is, ast.IsNot) for op in expr.ops)
-        values = [_known(e, objects, by_identity) for e in [expr.left, *expr.comparators]]
+        values = [_known(e, objects, by_identity, note) for e in [expr.left, *expr.comparators]]
         if all(ok for ok, _ in values) and all(type(op) in ops for op in expr.ops):
             vals = [v for _, v in values]
             try:
@@ -287,19 +349,21 @@ class _Fold(ast.NodeTransformer):
         value = self.fuser.get(obj, node.attr)
         if value is _MISSING:
             return node
-        return ast.copy_location(self.fuser.constant(node.attr, value), node)
+        base = self.fuser.paths.get(id(obj))
+        path = None if base is None else base + (node.attr,)
+        return ast.copy_location(self.fuser.constant(node.attr, value, path), node)
 
     def visit_If(self, node: ast.If):
         self.generic_visit(node)
         node.test = self.test(node.test)
-        ok, value = _known(node.test, self.fuser.objects)
+        ok, value = _known(node.test, self.fuser.objects, note=self.fuser.structural.add)
         if ok:
             return (node.body if value else node.orelse) or [ast.Pass()]
         return node
 
     def visit_IfExp(self, node: ast.IfExp):
         self.generic_visit(node)
-        ok, value = _known(node.test, self.fuser.objects)
+        ok, value = _known(node.test, self.fuser.objects, note=self.fuser.structural.add)
         if ok:
             return node.body if value else node.orelse
         return node
@@ -312,7 +376,7 @@ class _Fold(ast.NodeTransformer):
         neutral = isinstance(expr.op, ast.And)
         values = []
         for v in expr.values:
-            ok, value = _known(v, self.fuser.objects)
+            ok, value = _known(v, self.fuser.objects, note=self.fuser.structural.add)
             if not (ok and bool(value) == neutral):
                 values.append(v)
         if not values:
@@ -349,19 +413,19 @@ def _split_assignments(stmts: list[ast.stmt]) -> list[ast.stmt]:
 
 
 class _Substitute(ast.NodeTransformer):
-    def __init__(self, values: dict[str, object]):
-        self.values = values
+    def __init__(self, values: dict[str, ast.expr]):
+        self.values = values  # name -> its literal (a node, copied at each read: it keeps its path)
 
     def visit_Name(self, node: ast.Name):
         if isinstance(node.ctx, ast.Load) and node.id in self.values:
-            return ast.copy_location(_literal(self.values[node.id]), node)
+            return ast.copy_location(copy.deepcopy(self.values[node.id]), node)
         return node
 
 
 def _propagate(body: list[ast.stmt], bound: dict[str, int]) -> tuple[list[ast.stmt], bool]:
     """Locals bound once, by a statement of ``body`` itself, to a constant: their reads after it
     take the constant, and the assignment goes (``lp = 0.2`` … ``if lp < 1.0``)."""
-    values: dict[str, object] = {}
+    values: dict[str, ast.expr] = {}
     out: list[ast.stmt] = []
     changed = False
     for s in body:
@@ -381,7 +445,7 @@ def _propagate(body: list[ast.stmt], bound: dict[str, int]) -> tuple[list[ast.st
                 keep = []
                 for t, v in pairs:
                     if isinstance(t, ast.Name) and bound.get(t.id) == 1 and _constant_of(v)[0]:
-                        values[t.id] = _constant_of(v)[1]
+                        values[t.id] = v
                         changed = True
                     else:
                         keep.append((t, v))
@@ -407,8 +471,8 @@ class _Rename(ast.NodeTransformer):
         new = self.rename.get(node.id)
         if new is None:
             new = ast.Name(self.fuser.global_name(node.id, self.fn_globals), ast.Load())
-        if not isinstance(new, ast.Name):
-            return ast.copy_location(_literal(_constant_of(new)[1]), node)
+        if not isinstance(new, ast.Name):  # a literal argument (a node of _literal's form, with its path)
+            return ast.copy_location(copy.deepcopy(new), node)
         return ast.copy_location(ast.Name(new.id, node.ctx), node)
 
 
@@ -434,6 +498,8 @@ class _Fuser:
         # holds what they were, so a module global rebound since (a test's monkeypatch, a reload)
         # makes the code stale for the cache and for fused_assumptions_hold.
         self.globals_read: dict[tuple[int, str], tuple[dict, str, str]] = {}
+        self.structural: set[tuple[str, ...]] = set()  # fixed float attributes a decision read
+        self.marked: set[tuple[str, ...]] = set()  # fixed float attributes written as literals
 
     def get(self, obj, attr: str):
         """``getattr(obj, attr)`` (:data:`_MISSING` if absent), recorded if ``obj`` is reached from
@@ -479,11 +545,16 @@ class _Fuser:
         self.locals.add(local)
         return local
 
-    def constant(self, attr: str, value) -> ast.expr:
+    def constant(self, attr: str, value, path: tuple[str, ...] | None = None) -> ast.expr:
         """``value`` in the fused code: a literal for numbers and tuples of them (``repr`` of a
-        finite float is exact), else a global of the fused namespace (named ``…_fixed``)."""
+        finite float is exact), else a global of the fused namespace (named ``…_fixed``).
+        A float's literal read from the instance at ``path`` is marked with it (see _FIXED_PATH)."""
         if _is_literal(value):
-            return _literal(value)
+            node = _literal(value)
+            if path is not None and type(value) is float:
+                setattr(node, _FIXED_PATH, path)
+                self.marked.add(path)
+            return node
         name = self.fixed_names.get(id(value))
         if name is None:
             name = f"_{attr.lstrip('_')}_{next(self.fresh)}_fixed"
@@ -512,10 +583,18 @@ class _Fuser:
         for st in ast.walk(ast.Module(body=body, type_ignores=[])):
             if isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name) \
                     and bound.get(st.targets[0].id) == 1:
+                name = st.targets[0].id
+                before = len(self.reads)
                 try:
-                    self.objects[st.targets[0].id] = self.resolve(st.value)
+                    value = self.objects[name] = self.resolve(st.value)
                 except _NotFusable:
-                    pass
+                    continue
+                # A plain value (``mass = self.mass_hat``) is no object to write calls of out, and
+                # nothing decides on it (only ``…_fixed`` names are known by value): the code holds
+                # a load, whatever it is now, so its read is no part of the cache's key.
+                if len(self.reads) > before and self.reads[-1][1][0] == "value" and not name.endswith("_fixed") \
+                        and isinstance(st.value, ast.Attribute):
+                    del self.reads[-1]
 
     def resolve(self, expr: ast.expr):
         """The object an attribute chain from a known name is bound to now."""
@@ -632,22 +711,69 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     branch their values decide is taken at once.  Nothing else is rewritten: every operation
     keeps its operands and its place.
 
-    Built once per distinct instance: the attribute reads fuse makes are recorded with what
-    they gave, and an instance whose reads give the same gets the same code, bound to its
-    own objects.
+    Rewritten once per distinct instance: the attribute reads fuse makes are recorded with
+    what they gave, and an instance whose reads give the same reuses the rewrite, bound to its
+    own objects.  A fixed float whose literal no decision read (a gain, a filter factor) is a
+    slot of the rewrite: an instance that differs only there (a sweep over gains) reuses it
+    and only compiles it with its own values (about 1.5 ms, against some 35 ms for a rewrite).
+
+    The first time a rewrite is reused with other values it is checked once: written anew for
+    those values, it must be the same template with the same slots (a literal that lost its
+    path, or a decision the bookkeeping missed, would show there); if it is not, the old
+    rewrite serves only its own values from then on.
     """
     key = (method.__code__, type(instance), allowed_modules, max_depth)
-    for entry in _FUSED.get(key, ()):
+    for entry in list(_FUSED.get(key, ())):
         if not _globals_hold(entry["globals"], entry["ns"]):
             continue  # built from module globals since rebound
         at = _replay(instance, entry["reads"])
-        if at is not None:  # built before from what this instance holds: bind it to this one's objects
-            ns = dict(entry["ns"])
-            ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
-            fn = types.FunctionType(entry["code"], ns, method.__name__, method.__defaults__)
-            fn.__kwdefaults__ = method.__kwdefaults__
-            fn.fused_reads, fn.fused_objects, fn.fused_globals = entry["reads"], entry["ns_paths"], entry["globals"]
-            return types.MethodType(fn, instance), entry["source"]
+        if at is None:
+            continue
+        # Rewritten before from what this instance holds: bind it to this one's objects.
+        values = tuple(at[path] for path in entry["slots"])
+        if not entry["checked"] and _fill_key(values) not in entry["codes"]:
+            fresh = _rewrite(method, instance, allowed_modules, max_depth)
+            if fresh is None:
+                return None, None
+            same = (fresh["template"], fresh["slots"], fresh["reads"]) == \
+                (entry["template"], entry["slots"], entry["reads"])
+            if not same:  # the old rewrite serves its own values only; the new one is kept
+                entry["reads"] = entry["exact_reads"]
+                entry["checked"] = True
+                return _bind(fresh, instance, key, method, fresh["at"])
+            entry["checked"] = True
+            entry["codes"].setdefault(_fill_key(values), fresh["codes"][_fill_key(values)])
+        return _bind(entry, instance, None, method, at)
+    entry = _rewrite(method, instance, allowed_modules, max_depth)
+    if entry is None:
+        return None, None
+    return _bind(entry, instance, key, method, entry["at"])
+
+
+def _bind(entry: dict, instance, key, method, at: dict):
+    """``(bound method, source)`` of ``entry`` filled with ``instance``'s values and objects (found
+    by ``at``, its reads replayed on it); the entry is cached under ``key`` unless that is None."""
+    values = tuple(at[path] for path in entry["slots"])
+    code, source = _compiled(entry, values, method.__qualname__)
+    ns = dict(entry["ns"])
+    ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
+    fn = types.FunctionType(code, ns, method.__name__, method.__defaults__)
+    fn.__kwdefaults__ = method.__kwdefaults__
+    fn.fused_reads = [(path, ("value", _value_key(at[path])) if seen[0] == "finite float" else seen)
+                      for path, seen in entry["reads"]]
+    fn.fused_objects, fn.fused_globals = entry["ns_paths"], entry["globals"]
+    if key is not None:
+        entry.pop("at", None)  # (the instance's objects: not for the cache to hold)
+        with _SHOWN_LOCK:
+            entries = _FUSED.setdefault(key, [])
+            if len(entries) < 32:
+                entries.append(entry)
+    return types.MethodType(fn, instance), source
+
+
+def _rewrite(method, instance, allowed_modules, max_depth) -> dict | None:
+    """The rewrite of ``method`` for ``instance`` as a cache entry (its template compiled with the
+    instance's values, ``at``: its reads replayed on it), or None if it cannot be fused."""
     fuser = _Fuser(allowed_modules, max_depth)
     fuser.paths[id(instance)] = ()
     try:
@@ -666,7 +792,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
         fuser.locals.add(node.name)
         body = [_Rename(fuser, own, method.__globals__).visit(s) for s in node.body]
     except _NotFusable:
-        return None, None
+        return None
     try:
         fuser.note_objects(body, bound)
         body = _split_assignments(fuser.block(fuser.simplify(body, bound), 0))
@@ -677,27 +803,64 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
         node.args.kw_defaults = [None] * len(node.args.kwonlyargs)
         for a in every:
             a.annotation = None
-        source = ast.unparse(ast.fix_missing_locations(ast.Module(body=[node], type_ignores=[]))) + "\n"
-        # One name per source, so that tracebacks show the fused lines (and controllers built alike share it).
-        filename = f"<fused {method.__qualname__} {hash(source) & 0xFFFFFFFF:08x}>"
-        code = compile(source, filename, "exec")
+        slots = _Slots(fuser.structural)
+        module = slots.visit(ast.Module(body=[node], type_ignores=[]))
+        template = ast.unparse(ast.fix_missing_locations(module)) + "\n"
+        values = tuple(slots.values)
+        # Abstracted in the cache's key: the fixed floats written as literals that no decision
+        # read, in the template's slots or gone with a branch other values decided.
+        free = fuser.marked - fuser.structural
+        entry = {"template": template, "slots": slots.paths, "codes": {}, "name": node.name, "checked": False,
+                 "exact_reads": fuser.reads,
+                 "reads": [(path, ("finite float", _sign_bit(_float_of(seen))) if path in free else seen)
+                           for path, seen in fuser.reads]}
+        _compiled(entry, values, method.__qualname__)
+    except _NotFusable:
+        return None
     except (SyntaxError, RecursionError, MemoryError, ValueError, OverflowError):
         # What CPython will not compile (more than 100 levels of indentation: each early return
         # of a written-out body nests what follows it) or the rewrite could not walk: the plain
         # method runs, as it does for a function without source.
-        return None, None
+        return None
+    at = _replay(instance, fuser.reads)
+    if at is None:  # (its own reads always replay on it; if not, no cache for it)
+        return None
+    entry.update(ns_paths=fuser.ns_paths, globals=list(fuser.globals_read.values()), at=at,
+                 ns={k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name})
+    return entry
+
+
+def _float_of(seen: tuple) -> float:
+    """The float a read ``("value", (float, bits))`` gave."""
+    return struct.unpack("<d", seen[1][1])[0]
+
+
+def _fill_key(values: tuple) -> tuple:
+    return tuple(struct.pack("<d", v) for v in values)
+
+
+#: Compiled fills of one rewrite kept, by their values (a sweep revisits a few).
+MAX_FILLS_KEPT = 16
+
+
+def _compiled(entry: dict, values: tuple, qualname: str):
+    """``(function code, source)`` of a rewrite's template filled with ``values`` (compiled once per values)."""
+    vkey = _fill_key(values)
+    hit = entry["codes"].get(vkey)
+    if hit is not None:
+        return hit
+    source = _fill(entry["template"], values)
+    # One name per source, so that tracebacks show the fused lines (and controllers built alike share it).
+    filename = f"<fused {qualname} {hash(source) & 0xFFFFFFFF:08x}>"
+    module_code = compile(source, filename, "exec")
+    code = next(c for c in module_code.co_consts if isinstance(c, types.CodeType) and c.co_name == entry["name"])
     _show_in_tracebacks(filename, source)
-    exec(code, fuser.ns)
-    fn = fuser.ns[node.name]
-    fn.__defaults__, fn.__kwdefaults__ = method.__defaults__, method.__kwdefaults__
-    globals_read = list(fuser.globals_read.values())
-    entries = _FUSED.setdefault(key, [])
-    if len(entries) < 32:
-        entries.append({"reads": fuser.reads, "code": fn.__code__, "source": source, "ns_paths": fuser.ns_paths,
-                        "globals": globals_read,
-                        "ns": {k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name}})
-    fn.fused_reads, fn.fused_objects, fn.fused_globals = fuser.reads, fuser.ns_paths, globals_read
-    return types.MethodType(fn, instance), source
+    with _SHOWN_LOCK:
+        codes = entry["codes"]
+        codes[vkey] = (code, source)
+        while len(codes) > MAX_FILLS_KEPT:
+            del codes[next(iter(codes))]
+    return code, source
 
 
 #: Fused sources kept in ``linecache`` for tracebacks, newest last: a sweep over a controller's
