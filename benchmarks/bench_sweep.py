@@ -4,7 +4,8 @@
     python3 benchmarks/bench_sweep.py [--runs 200] [--duration-s 2] [--transport direct] [--workers 2]
 
 The sweep: ARCNN on case 4, ``--runs`` plants drawn at random (mass, Coulomb
-friction, bulk modulus), ``--duration-s`` each.  The same spec runs on
+friction, bulk modulus), ``--duration-s`` each; on the pool also with the
+controller's gains k1, k2, k3 drawn instead (a controller of its own every run).  The same spec runs on
 :func:`runtime.sim.sweep.run_local` (``--workers`` processes) and on a
 ``distributed.LocalCluster(n_workers=--workers, threads_per_worker=1)`` on
 127.0.0.1; the records are checked identical.  Per engine: wall time of the
@@ -26,16 +27,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from runtime.sim import sweep as sw  # noqa: E402
 
 
-def spec(runs: int, duration: float, transport: str):
+PLANTS = {
+    "plant.mass_kg": {"distribution": "uniform", "low": 35.0, "high": 45.0},
+    "plant.coulomb_friction_n": {"distribution": "normal", "mean": 10.0, "std": 2.0, "min": 0.0},
+    "plant.bulk_modulus_pa": {"distribution": "log-uniform", "low": 1.5e8, "high": 3e8},
+}
+GAINS = {
+    "controllers.arcnn.k1": {"distribution": "log-uniform", "low": 100.0, "high": 1000.0},
+    "controllers.arcnn.k2": {"distribution": "log-uniform", "low": 50.0, "high": 500.0},
+    "controllers.arcnn.k3": {"distribution": "log-uniform", "low": 10.0, "high": 1000.0},
+}
+
+
+def spec(runs: int, duration: float, transport: str, parameters=PLANTS):
     return sw.parse_spec({
         "controllers": ["arcnn"], "cases": [4], "transport": transport,
         "fixed": {"sim.duration_s": duration, "sim.steady_start_s": duration / 2},
         "bound": 1e-4,
-        "monte_carlo": {"samples": runs, "seed": 1, "parameters": {
-            "plant.mass_kg": {"distribution": "uniform", "low": 35.0, "high": 45.0},
-            "plant.coulomb_friction_n": {"distribution": "normal", "mean": 10.0, "std": 2.0, "min": 0.0},
-            "plant.bulk_modulus_pa": {"distribution": "log-uniform", "low": 1.5e8, "high": 3e8},
-        }},
+        "monte_carlo": {"samples": runs, "seed": 1, "parameters": parameters},
     }, "bench_sweep")
 
 
@@ -60,6 +69,10 @@ def main() -> int:
     print("|---|---:|---:|---:|---:|---:|---|")
     pool = sw.sweep(s, jobs=args.workers)
     row("process pool", pool["timing"])
+    # The controller's gains drawn instead: every run builds a controller of its own (its fused
+    # step compiled with its gains, runtime.control.fuse), where the plant sweep builds one alike.
+    gains = sw.sweep(spec(args.runs, args.duration_s, args.transport, GAINS), jobs=args.workers)
+    row("process pool, k1, k2, k3 drawn instead", gains["timing"])
     try:
         import distributed
     except ImportError:
