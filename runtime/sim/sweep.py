@@ -207,7 +207,7 @@ def _parse_distribution(source: str, key: str, name: str, d) -> Distribution:
             if k not in d:
                 _err(source, f"{path}.{k}", "is required")
         mean = _number(source, f"{path}.mean", d["mean"])
-        std = _number(source, f"{path}.std", d["std"], positive=True)
+        std = _number(source, f"{path}.std", d["std"], positive=True)  # std 0: a constant, which goes in fixed:
         lo = _number(source, f"{path}.min", d["min"]) if "min" in d else None
         hi = _number(source, f"{path}.max", d["max"]) if "max" in d else None
         if lo is not None and hi is not None and not lo < hi:
@@ -219,7 +219,10 @@ def _parse_distribution(source: str, key: str, name: str, d) -> Distribution:
     lo = _number(source, f"{path}.low", d["low"], positive=kind == "log-uniform")
     hi = _number(source, f"{path}.high", d["high"], positive=kind == "log-uniform")
     if not lo < hi:
-        _err(source, f"{path}.high", f"must be above low = {lo}")
+        _err(source, f"{path}.high", f"must be above low = {lo} (a constant value goes in fixed:)")
+    if not math.isfinite(hi - lo):  # rng.uniform draws low + (high - low) * u: inf, not a number
+        _err(source, f"{path}.high", f"the range [{lo:g}, {hi:g}] is wider than a float; allowed high - low "
+                                     f"at most {sys.float_info.max:g}")
     return Distribution(name, kind, (lo, hi))
 
 
@@ -291,6 +294,12 @@ def parse_spec(data: Any, source: str) -> SweepSpec:
         _err(source, "monte_carlo.samples" if mc is not None else "grid",
              f"{runs} runs (grid points x samples x controllers x cases); allowed at most {MAX_RUNS}")
     keys = [k for k, _ in grid] + [d.key for d in dists]
+    if transport is not None and "sim.transport" in keys:
+        # The spec's transport is every run's: the records would say bus for a run over no bus.
+        _err(source, "transport", "is given and sim.transport is also swept; leave one of them out")
+    if transport is not None and "sim.transport" in dict(fixed_items) and dict(fixed_items)["sim.transport"] != transport:
+        _err(source, "fixed.sim.transport", f"{excerpt(dict(fixed_items)['sim.transport'])} contradicts "
+                                             f"transport: {transport}; leave one of them out")
     for k in keys:
         if keys.count(k) > 1:
             _err(source, k, "swept twice (grid and monte_carlo)")
@@ -375,6 +384,9 @@ def field_type(key: str):
     """
     import typing
 
+    if key == "source_path":  # not a value of a file: the loader sets it (relative paths resolve beside it)
+        raise ConfigError(key, "is the configuration file's path, set by the loader; choose the file with "
+                               "config: or --config")
     tp = Config
     parts = key.split(".")
     for i, part in enumerate(parts):
@@ -448,10 +460,17 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
     rounded = {d.key for d in spec.distributions if d.kind != "choice" and declared[d.key] is int}
     samples = samples_of(spec)
     jobs = []
+    checked: dict = {}
     for i, sample in enumerate(samples):
+        def where() -> str:
+            return f"{spec.source}: sample {i} " + excerpt_sample(sample)
+
         data = base
         for key, value in sample.items():
             if key in rounded:
+                if not math.isfinite(value):  # a normal draw of a huge std, say: no integer is that
+                    raise ConfigFileError(where(), key, f"the draw {value!r} is not finite; allowed a finite "
+                                                        "number (narrow the distribution)")
                 value = sample[key] = int(round(value))
             data = set_path(data, key, value)
         try:
@@ -459,18 +478,48 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
         except ConfigError as exc:
             if not sample or exc.key_path not in sample:
                 build(Config, base)  # the file, fixed or --set alone is wrong: said without a sample
-            where = f"{spec.source}: sample {i} " + json.dumps(sample, default=str)
-            raise ConfigFileError(where, exc.key_path, exc.message) from None
+            raise ConfigFileError(where(), exc.key_path, exc.message) from None
         for key in sample:
             sample[key] = _as_recorded(_current(cfg, key))
         transport = spec.transport or cfg.sim.transport
-        if transport == "bus" and cfg.loop.command_delay_cycles < 1:
-            raise ConfigError("loop.command_delay_cycles", "is 0: no bus can close a loop without delay; "
-                              "use transport: direct")
+        try:
+            if transport == "bus" and cfg.loop.command_delay_cycles < 1:
+                raise ConfigError("loop.command_delay_cycles", "is 0: no bus can close a loop without delay; "
+                                  "use transport: direct")
+            _check_layout_and_bus(cfg, transport, checked)
+        except ConfigError as exc:
+            error = ConfigFileError(where(), exc.key_path, exc.message)
+            error.exit_code = getattr(exc, "exit_code", EXIT_CONFIG)  # a bus load over the limit: 3, as for sim
+            raise error from None
         for case in spec.cases:
             for name in spec.controllers:
                 jobs.append(Job(len(jobs), i, name, case, transport, cfg))
     return samples, jobs
+
+
+def excerpt_sample(sample: dict, limit: int = 200) -> str:
+    """A sample as an error message names it: JSON, cut to ``limit`` characters (a drawn integer may be huge)."""
+    try:
+        text = json.dumps(sample, default=str)
+    except ValueError:  # an int beyond Python's digit limit
+        text = json.dumps({k: excerpt(v) for k, v in sample.items()})
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _check_layout_and_bus(cfg, transport: str, checked: dict) -> None:
+    """What `sim` checks before its runs (runtime.app.check_layout_and_bus): the frame layout, and the bus
+    load when the runs use a bus.  Once for each distinct input of that check, not once a sample."""
+    import argparse
+
+    from runtime.app import check_layout_and_bus
+
+    # The inputs of check_layout_and_bus: the layout (resolved beside source_path), the bus, and the rates.
+    # By repr: the sections hold dicts (can_ids), which do not hash.
+    key = repr((cfg.layout, cfg.source_path, cfg.bus, cfg.loop.period_s, cfg.node.sync_master, transport))
+    if key not in checked:
+        check_layout_and_bus(cfg, argparse.Namespace(command="sim", direct=transport == "direct",
+                                                     bus=transport == "bus"))
+        checked[key] = True
 
 
 # --------------------------------------------------------------------------------------
@@ -855,7 +904,7 @@ def write_figure(spec: SweepSpec, recs: list[dict], path: Path) -> Path:
     fig.suptitle(f"{Path(spec.source).name}: {len(recs)} runs", fontsize=10)
     legend_rows = (len(labels) - 1) // per_row + 1
     fig.tight_layout(rect=(0, min(0.4, (0.05 + 0.035 * legend_rows) / rows), 1, 1))
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")  # the format said: --out writes to a temporary name first
     plt.close(fig)
     return path
 
@@ -910,6 +959,13 @@ def cmd_sweep(args) -> int:
             out_dir.mkdir(parents=True, exist_ok=True)
             if not os.access(out_dir, os.W_OK | os.X_OK):
                 raise PermissionError(f"{out_dir}: not writable")
+            for name in OUT_FILES:  # runs.csv a directory, say: found now, not after the runs
+                target = out_dir / name
+                if target.is_symlink() or target.exists():
+                    if not target.is_file():
+                        raise OSError(f"{target}: exists and is not a file")
+                    if not os.access(target, os.W_OK):
+                        raise OSError(f"{target}: not writable")
         except OSError as exc:
             raise ConfigError("--out", f"cannot write the results there: {exc.strerror or exc}") from None
     for item in args.sets or ():
@@ -946,13 +1002,45 @@ def cmd_sweep(args) -> int:
               f"{timing['wall_s']:.2f} s wall, {1e3 * timing['wall_per_run_s']:.1f} ms a run, "
               f"overhead {1e3 * timing['overhead_per_run_s']:.1f} ms a run", file=sys.stderr)
     if out_dir is not None:
-        buf = io.StringIO()
-        write_csv(recs, buf)
-        (out_dir / "runs.csv").write_text(buf.getvalue())
-        (out_dir / "runs.json").write_text(jsonsafe.dumps(recs, indent=1, default=str) + "\n")
-        (out_dir / "summary.json").write_text(jsonsafe.dumps(
-            {k: out[k] for k in ("spec", "summary", "timing", "base_config")}, indent=1, default=str) + "\n")
-        write_figure(spec, recs, out_dir / "sweep.png")
+        try:
+            write_out(out_dir, spec, out)
+        except OSError as exc:  # the disk full, the folder removed during the runs: one line, not a traceback
+            print(f"arcnn-hil sweep: --out {out_dir}: cannot write the results: {exc.strerror or exc} "
+                  f"({'the results are on stdout' if args.json or args.csv else 'nothing written there'})",
+                  file=sys.stderr)
+            return EXIT_FAULT
         if not args.quiet:
-            print(f"wrote runs.csv, runs.json, summary.json, sweep.png to {out_dir}", file=sys.stderr)
+            print(f"wrote {', '.join(OUT_FILES)} to {out_dir}", file=sys.stderr)
     return EXIT_OK
+
+
+#: What ``--out DIR`` writes.
+OUT_FILES = ("runs.csv", "runs.json", "summary.json", "sweep.png")
+
+
+def write_out(out_dir: Path, spec: SweepSpec, out: dict) -> None:
+    """The files of ``--out``, all or none: each written beside its name first, then renamed over it.
+
+    Files of an earlier sweep in ``out_dir`` are therefore never left half-written nor mixed with this
+    sweep's (an interrupt or a full disk while writing leaves them as they were).
+    """
+    recs = out["runs"]
+    buf = io.StringIO()
+    write_csv(recs, buf)
+    texts = {"runs.csv": buf.getvalue(),
+             "runs.json": jsonsafe.dumps(recs, indent=1, default=str) + "\n",
+             "summary.json": jsonsafe.dumps({k: out[k] for k in ("spec", "summary", "timing", "base_config")},
+                                            indent=1, default=str) + "\n"}
+    temps = {name: out_dir / f".{name}.{os.getpid()}.tmp" for name in OUT_FILES}
+    try:
+        for name, text in texts.items():
+            temps[name].write_text(text)
+        write_figure(spec, recs, temps["sweep.png"])
+        for name in OUT_FILES:
+            os.replace(temps[name], out_dir / name)
+    finally:
+        for path in temps.values():
+            try:
+                path.unlink()
+            except OSError:
+                pass
