@@ -154,3 +154,20 @@ def test_out_replaces_the_files_of_an_earlier_sweep(tmp_path, capsys):
     runs = json.loads((out / "runs.json").read_text(), parse_constant=lambda c: pytest.fail(c))
     assert [r["plant.mass_kg"] for r in runs] == [30.0, 40.0]
     assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_out_is_written_although_stdout_is_closed_early(tmp_path, monkeypatch):
+    # `sweep SPEC --json --out DIR | head -1` with 200 runs: DIR stayed empty, exit 0.
+    class ClosedPipe:
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    out = tmp_path / "out"
+    path = write_spec(tmp_path, tiny(grid={"plant.mass_kg": [30.0, 40.0]}))
+    monkeypatch.setattr("sys.stdout", ClosedPipe())
+    assert main(["sweep", str(path), "--jobs", "1", "--quiet", "--json", "--out", str(out)]) == EXIT_OK
+    runs = json.loads((out / "runs.json").read_text())
+    assert [r["plant.mass_kg"] for r in runs] == [30.0, 40.0]

@@ -984,6 +984,12 @@ def cmd_sweep(args) -> int:
         print(f"arcnn-hil sweep: {exc}", file=sys.stderr)
         return exc.exit_code
     recs, summary, timing = out["runs"], out["summary"], out["timing"]
+    write_error = None
+    if out_dir is not None:  # first: a reader of stdout that stops early (`| head`) must not cost the files
+        try:
+            write_out(out_dir, spec, out)
+        except OSError as exc:  # the disk full, the folder removed during the runs: one line, not a traceback
+            write_error = exc
     if args.json:
         jsonsafe.dump(out, sys.stdout, indent=1, default=str)
         sys.stdout.write("\n")
@@ -1001,16 +1007,12 @@ def cmd_sweep(args) -> int:
         print(f"  {len(recs)} run(s) on {timing['engine']} ({timing['workers']} worker(s)) in "
               f"{timing['wall_s']:.2f} s wall, {1e3 * timing['wall_per_run_s']:.1f} ms a run, "
               f"overhead {1e3 * timing['overhead_per_run_s']:.1f} ms a run", file=sys.stderr)
-    if out_dir is not None:
-        try:
-            write_out(out_dir, spec, out)
-        except OSError as exc:  # the disk full, the folder removed during the runs: one line, not a traceback
-            print(f"arcnn-hil sweep: --out {out_dir}: cannot write the results: {exc.strerror or exc} "
-                  f"({'the results are on stdout' if args.json or args.csv else 'nothing written there'})",
-                  file=sys.stderr)
-            return EXIT_FAULT
-        if not args.quiet:
-            print(f"wrote {', '.join(OUT_FILES)} to {out_dir}", file=sys.stderr)
+    if write_error is not None:
+        print(f"arcnn-hil sweep: --out {out_dir}: cannot write the results: "
+              f"{write_error.strerror or write_error} (the results are on stdout only)", file=sys.stderr)
+        return EXIT_FAULT
+    if out_dir is not None and not args.quiet:
+        print(f"wrote {', '.join(OUT_FILES)} to {out_dir}", file=sys.stderr)
     return EXIT_OK
 
 
