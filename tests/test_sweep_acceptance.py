@@ -171,3 +171,34 @@ def test_out_is_written_although_stdout_is_closed_early(tmp_path, monkeypatch):
     assert main(["sweep", str(path), "--jobs", "1", "--quiet", "--json", "--out", str(out)]) == EXIT_OK
     runs = json.loads((out / "runs.json").read_text())
     assert [r["plant.mass_kg"] for r in runs] == [30.0, 40.0]
+
+
+@pytest.mark.parametrize("values, bad", [
+    ([1, 2, 3, 2.0], "2.0"),  # a float for an integer key
+    ([1, 2, "three"], "'three'"),
+    ([1, 2, True], "True"),
+    ([1, 2, 5000], "5000"),  # out of range
+])
+def test_every_choice_value_is_checked_drawn_or_not(values, bad):
+    # With a seed that never drew the bad value the sweep ran; with another it was refused.
+    def spec(seed):
+        return sw.parse_spec(tiny(monte_carlo={"samples": 2, "seed": seed, "parameters": {
+            "plant.substeps": {"distribution": "choice", "values": values}}}), "s.yaml")
+
+    # A seed whose draws never pick the bad value (the draws hold the spec's own objects).
+    seed = next(s for s in range(1000) if all(x["plant.substeps"] is not values[-1] for x in sw.draw(spec(s))))
+    with pytest.raises(ConfigFileError) as e:
+        sw.plan(spec(seed))
+    assert e.value.key_path == "plant.substeps"
+    assert f"monte_carlo.parameters.plant.substeps.values[{len(values) - 1}] {bad}" in str(e.value)
+
+
+def test_a_choice_of_valid_mixed_values_runs_as_converted():
+    # '50' and 40 for a float key: the schema's numbers, and the records say so.
+    spec = sw.parse_spec(tiny(monte_carlo={"samples": 6, "seed": 3, "parameters": {
+        "plant.mass_kg": {"distribution": "choice", "values": [40, 45.5, "50"]},
+        "plant.spool_order": {"distribution": "choice", "values": ["first"]}}}), "s.yaml")
+    samples, jobs = sw.plan(spec)
+    assert {s["plant.mass_kg"] for s in samples} <= {40.0, 45.5, 50.0}
+    assert all(isinstance(s["plant.mass_kg"], float) for s in samples)
+    assert {s["plant.spool_order"] for s in samples} == {"first"} and len(jobs) == 6

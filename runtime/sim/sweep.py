@@ -461,6 +461,7 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
     samples = samples_of(spec)
     jobs = []
     checked: dict = {}
+    first_data = None
     for i, sample in enumerate(samples):
         def where() -> str:
             return f"{spec.source}: sample {i} " + excerpt_sample(sample)
@@ -479,6 +480,8 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
             if not sample or exc.key_path not in sample:
                 build(Config, base)  # the file, fixed or --set alone is wrong: said without a sample
             raise ConfigFileError(where(), exc.key_path, exc.message) from None
+        if first_data is None:
+            first_data = data
         for key in sample:
             sample[key] = _as_recorded(_current(cfg, key))
         transport = spec.transport or cfg.sim.transport
@@ -494,7 +497,26 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
         for case in spec.cases:
             for name in spec.controllers:
                 jobs.append(Job(len(jobs), i, name, case, transport, cfg))
+    _check_every_choice(spec, first_data)
     return samples, jobs
+
+
+def _check_every_choice(spec: SweepSpec, data: dict) -> None:
+    """Every value of a ``choice``, drawn by this seed or not, in the first sample's configuration.
+
+    A value the schema refuses (``2.0`` for an integer, a name out of its list) is then refused whatever
+    the seed, not only by the seeds that happen to draw it.
+    """
+    for d in spec.distributions:
+        if d.kind != "choice":
+            continue
+        for j, value in enumerate(d.args):
+            try:
+                build(Config, set_path(data, d.key, value))
+            except ConfigError as exc:
+                raise ConfigFileError(f"{spec.source}: monte_carlo.parameters.{d.key}.values[{j}] "
+                                      f"{excerpt(value)}", exc.key_path,
+                                      f"{exc.message} (every value of a choice is checked, drawn or not)") from None
 
 
 def excerpt_sample(sample: dict, limit: int = 200) -> str:
