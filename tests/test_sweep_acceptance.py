@@ -202,3 +202,37 @@ def test_a_choice_of_valid_mixed_values_runs_as_converted():
     assert {s["plant.mass_kg"] for s in samples} <= {40.0, 45.5, 50.0}
     assert all(isinstance(s["plant.mass_kg"], float) for s in samples)
     assert {s["plant.spool_order"] for s in samples} == {"first"} and len(jobs) == 6
+
+
+def test_ctrl_c_mid_sweep_keeps_nothing_and_leaves_an_earlier_out_whole(tmp_path, capsys, monkeypatch):
+    # docs/sweep.md: exit 130, nothing on stdout, --out not written (an earlier sweep's files whole).
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("runs.csv", "runs.json", "summary.json", "sweep.png"):
+        (out / name).write_text("earlier sweep")
+    plain, seen = sw.run_job, []
+
+    def run_job(job):
+        if seen:
+            raise KeyboardInterrupt  # Ctrl-C during the second run
+        seen.append(job)
+        return plain(job)
+
+    monkeypatch.setattr(sw, "run_job", run_job)
+    path = write_spec(tmp_path, tiny(grid={"plant.mass_kg": [30.0, 40.0, 50.0]}))
+    assert main(["sweep", str(path), "--jobs", "1", "--json", "--out", str(out)]) == 130
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.strip() == "arcnn-hil: interrupted" and len(seen) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["runs.csv", "runs.json", "summary.json", "sweep.png"]
+    assert all(p.read_text() == "earlier sweep" for p in out.iterdir())
+
+
+def test_a_long_validation_has_its_own_progress_bar(monkeypatch, capsys):
+    # 100 000 runs are allowed and took about 2 minutes of validation without a sign of life.
+    monkeypatch.setattr(sw, "PLAN_PROGRESS_SAMPLES", 3)
+    spec = sw.parse_spec(tiny(grid={"plant.mass_kg": [30.0, 40.0, 50.0]}), "s.yaml")
+    samples, jobs = sw.plan(spec, progress=True)
+    err = capsys.readouterr().err
+    assert "3/3 configurations checked" in err and err.endswith("\n") and len(jobs) == 3
+    sw.plan(sw.parse_spec(tiny(grid={"plant.mass_kg": [30.0, 40.0]}), "s.yaml"), progress=True)
+    assert capsys.readouterr().err == ""  # a short validation: no bar

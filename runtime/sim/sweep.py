@@ -434,7 +434,12 @@ class Job:
     cfg: Any
 
 
-def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tuple[list[dict], list[Job]]:
+#: From this many samples on, the validation before the runs has its own progress bar (about 1 ms a sample).
+PLAN_PROGRESS_SAMPLES = 1000
+
+
+def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=(),
+         progress: bool = False) -> tuple[list[dict], list[Job]]:
     """The samples and every run's validated configuration, in run order (sample, case, controller).
 
     Raises :class:`ConfigError` naming the key path (and the sample) when a
@@ -455,14 +460,24 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
             declared[key] = field_type(key)
         except ConfigError as exc:
             raise ConfigFileError(f"{spec.source}: {section[key]}", exc.key_path, exc.message) from None
+    samples = samples_of(spec)
+    bar = Progress(len(samples), progress and len(samples) >= PLAN_PROGRESS_SAMPLES,
+                   label="configurations checked")
+    try:
+        return _plan(spec, base, declared, samples, bar)
+    finally:
+        bar.close()
+
+
+def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar) -> tuple[list[dict], list[Job]]:
     # A draw of a number for an integer field is rounded (a uniform draw of substeps, say); grid
     # and choice values are given, not drawn, and go to the schema as they are.
     rounded = {d.key for d in spec.distributions if d.kind != "choice" and declared[d.key] is int}
-    samples = samples_of(spec)
     jobs = []
     checked: dict = {}
     first_data = None
     for i, sample in enumerate(samples):
+        bar.update(i)
         def where() -> str:
             return f"{spec.source}: sample {i} " + excerpt_sample(sample)
 
@@ -497,6 +512,7 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=()) -> tup
         for case in spec.cases:
             for name in spec.controllers:
                 jobs.append(Job(len(jobs), i, name, case, transport, cfg))
+    bar.update(len(samples))
     _check_every_choice(spec, first_data)
     return samples, jobs
 
@@ -934,7 +950,7 @@ def write_figure(spec: SweepSpec, recs: list[dict], path: Path) -> Path:
 def sweep(spec: SweepSpec, *, config_path=None, sets=(), dask=None, jobs: int | None = None,
           progress: bool = False) -> dict:
     """Plan, run and summarise ``spec``: ``{"spec", "runs", "summary", "timing"}`` (timing alone varies)."""
-    samples, work = plan(spec, config_path, sets)
+    samples, work = plan(spec, config_path, sets, progress=progress)
     bar = Progress(len(work), progress)
     wall0 = time.perf_counter()
     try:
