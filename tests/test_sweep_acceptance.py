@@ -236,3 +236,17 @@ def test_a_long_validation_has_its_own_progress_bar(monkeypatch, capsys):
     assert "3/3 configurations checked" in err and err.endswith("\n") and len(jobs) == 3
     sw.plan(sw.parse_spec(tiny(grid={"plant.mass_kg": [30.0, 40.0]}), "s.yaml"), progress=True)
     assert capsys.readouterr().err == ""  # a short validation: no bar
+
+
+def test_the_error_names_the_bad_value_not_a_swept_one_the_sample_overrides(tmp_path, capsys):
+    # --set plant.mass_kg=-1 (swept: the sample's 40 wins) and a bad plant.bulk_modulus_pa: the error
+    # named plant.mass_kg -1, a value no run uses.
+    path = write_spec(tmp_path, tiny(grid={"plant.mass_kg": [40.0]}))
+    assert main(["sweep", str(path), "--jobs", "1", "--quiet", "--set", "plant.mass_kg=-1",
+                 "--set", "plant.bulk_modulus_pa=-1"]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert "plant.bulk_modulus_pa: -1.0 is out of range" in err and "mass_kg: -1" not in err
+    # The base alone wrong (no swept key involved) is still said without a sample.
+    assert main(["sweep", str(path), "--jobs", "1", "--quiet", "--set", "plant.bulk_modulus_pa=-1"]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert err.startswith("arcnn-hil: configuration error: plant.bulk_modulus_pa: -1.0 is out of range")

@@ -493,7 +493,13 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar)
             cfg = build(Config, data)
         except ConfigError as exc:
             if not sample or exc.key_path not in sample:
-                build(Config, base)  # the file, fixed or --set alone is wrong: said without a sample
+                try:
+                    build(Config, base)
+                except ConfigError as base_error:
+                    # The file, fixed or --set alone is wrong: said without a sample.  Not another error
+                    # of the base, though: a --set of a swept key, which the sample overrides, say.
+                    if base_error.key_path == exc.key_path:
+                        raise base_error from None
             raise ConfigFileError(where(), exc.key_path, exc.message) from None
         if first_data is None:
             first_data = data
