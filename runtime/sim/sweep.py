@@ -297,9 +297,10 @@ def parse_spec(data: Any, source: str) -> SweepSpec:
     if transport is not None and "sim.transport" in keys:
         # The spec's transport is every run's: the records would say bus for a run over no bus.
         _err(source, "transport", "is given and sim.transport is also swept; leave one of them out")
-    if transport is not None and "sim.transport" in dict(fixed_items) and dict(fixed_items)["sim.transport"] != transport:
-        _err(source, "fixed.sim.transport", f"{excerpt(dict(fixed_items)['sim.transport'])} contradicts "
-                                             f"transport: {transport}; leave one of them out")
+    fixed_transport = dict(fixed_items).get("sim.transport", transport)
+    if transport is not None and fixed_transport != transport:
+        _err(source, "fixed.sim.transport", f"{excerpt(fixed_transport)} contradicts transport: {transport}; "
+                                             "leave one of them out")
     for k in keys:
         if keys.count(k) > 1:
             _err(source, k, "swept twice (grid and monte_carlo)")
