@@ -250,3 +250,27 @@ def test_the_error_names_the_bad_value_not_a_swept_one_the_sample_overrides(tmp_
     assert main(["sweep", str(path), "--jobs", "1", "--quiet", "--set", "plant.bulk_modulus_pa=-1"]) == EXIT_CONFIG
     err = capsys.readouterr().err
     assert err.startswith("arcnn-hil: configuration error: plant.bulk_modulus_pa: -1.0 is out of range")
+
+
+def test_the_choice_check_builds_each_undrawn_value_once(monkeypatch):
+    calls = []
+    plain = sw.build
+    monkeypatch.setattr(sw, "build", lambda cls, data: calls.append(1) or plain(cls, data))
+    values = [1, 2] * 50  # 100 values, 2 distinct
+    spec = sw.parse_spec(tiny(monte_carlo={"samples": 3, "parameters": {
+        "plant.substeps": {"distribution": "choice", "values": values}}}), "s.yaml")
+    samples, _ = sw.plan(spec)
+    assert len(samples) == 3 and len(calls) <= 3 + 2  # the samples, then at most one a distinct value
+
+
+def test_a_value_drawn_for_one_choice_is_still_checked_for_another():
+    # 500 is drawn (and valid) for plant.substeps; for emulator.case ([1, 4]) it is not valid.
+    def spec(seed):
+        return sw.parse_spec(tiny(monte_carlo={"samples": 1, "seed": seed, "parameters": {
+            "plant.substeps": {"distribution": "choice", "values": [500]},
+            "emulator.case": {"distribution": "choice", "values": [1, 500]}}}), "s.yaml")
+
+    seed = next(s for s in range(1000) if sw.draw(spec(s))[0]["emulator.case"] == 1)
+    with pytest.raises(ConfigFileError) as e:
+        sw.plan(spec(seed))
+    assert e.value.key_path == "emulator.case" and "values[1] 500" in str(e.value)

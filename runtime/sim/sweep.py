@@ -462,15 +462,19 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=(),
         except ConfigError as exc:
             raise ConfigFileError(f"{spec.source}: {section[key]}", exc.key_path, exc.message) from None
     samples = samples_of(spec)
+    # The choice values drawn (the spec's own objects, before the samples hold them converted): those are
+    # validated with their samples, the others after them.
+    drawn = {(d.key, id(sample[d.key])) for sample in samples for d in spec.distributions if d.kind == "choice"}
     bar = Progress(len(samples), progress and len(samples) >= PLAN_PROGRESS_SAMPLES,
                    label="configurations checked")
     try:
-        return _plan(spec, base, declared, samples, bar)
+        return _plan(spec, base, declared, samples, bar, drawn)
     finally:
         bar.close()
 
 
-def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar) -> tuple[list[dict], list[Job]]:
+def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
+          drawn: set) -> tuple[list[dict], list[Job]]:
     # A draw of a number for an integer field is rounded (a uniform draw of substeps, say); grid
     # and choice values are given, not drawn, and go to the schema as they are.
     rounded = {d.key for d in spec.distributions if d.kind != "choice" and declared[d.key] is int}
@@ -520,20 +524,25 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar)
             for name in spec.controllers:
                 jobs.append(Job(len(jobs), i, name, case, transport, cfg))
     bar.update(len(samples))
-    _check_every_choice(spec, first_data)
+    _check_every_choice(spec, first_data, drawn)
     return samples, jobs
 
 
-def _check_every_choice(spec: SweepSpec, data: dict) -> None:
-    """Every value of a ``choice``, drawn by this seed or not, in the first sample's configuration.
+def _check_every_choice(spec: SweepSpec, data: dict, drawn: set) -> None:
+    """Every value of a ``choice`` the seed did not draw, in the first sample's configuration.
 
     A value the schema refuses (``2.0`` for an integer, a name out of its list) is then refused whatever
-    the seed, not only by the seeds that happen to draw it.
+    the seed, not only by the seeds that happen to draw it.  Each distinct value once.
     """
     for d in spec.distributions:
         if d.kind != "choice":
             continue
+        seen = set()
         for j, value in enumerate(d.args):
+            same = (type(value), repr(value))
+            if (d.key, id(value)) in drawn or same in seen:
+                continue
+            seen.add(same)
             try:
                 build(Config, set_path(data, d.key, value))
             except ConfigError as exc:
