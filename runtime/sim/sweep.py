@@ -35,6 +35,8 @@ log-uniform) draw rounded; grid and choice values go to the schema as given.
 Every run's configuration is built like a file's (onto the configuration
 file's mapping: the spec's ``fixed``, then ``--set``, then the sample) and
 validated before anything runs: a bad key path or value exits 2 naming it.
+So is what ``sim`` checks (the frame layout; the bus load over the bus, exit
+3), and every value of a ``choice``, drawn by the seed or not.
 
 Engines: a local process pool (default; ``--jobs``), or an existing Dask
 distributed cluster (``--dask ADDRESS``; ``pip install 'arcnn-hil[dask]'``,
@@ -447,6 +449,11 @@ def plan(spec: SweepSpec, config_path: str | Path | None = None, sets=(),
     run's configuration is invalid: nothing has run yet.  Each sample holds
     the values as the runs use them (validated and converted: ``1.0e10``,
     which YAML reads as a string, is the number; a drawn integer is rounded).
+    Each configuration also passes runtime.app.check_layout_and_bus, as
+    ``sim``'s do (a bus load over the limit keeps its exit code 3), and every
+    choice value the seed did not draw is built into the first sample's.
+    ``progress`` shows a bar of the validation from
+    :data:`PLAN_PROGRESS_SAMPLES` samples on.
     """
     path = config_path_of(spec, config_path)
     base = read_config_mapping(path)
