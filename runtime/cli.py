@@ -8,10 +8,12 @@ what they need.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import sys
 
-from runtime.app import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_OK
+from runtime.app import EXIT_CONFIG, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from runtime.errors import ConfigError
 
 #: Subcommands whose signals are caught from the first line of main() (runtime.rt.signals).
@@ -201,6 +203,19 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
+    except OSError as exc:
+        # Output that cannot be written (stdout on a full disk, a closed descriptor, an I/O
+        # error): one line, not a traceback, and a failed exit.  Other OS errors are the
+        # command's to report; they still show where they came from.
+        if exc.errno not in (errno.ENOSPC, errno.EIO, errno.EBADF):
+            raise
+        where = f" {exc.filename}" if exc.filename else " the output"
+        print(_line(f"arcnn-hil: cannot write{where}: {exc.strerror}"), file=sys.stderr)
+        try:  # the interpreter flushes stdout at exit: let that not raise again
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return EXIT_FAULT
 
 
 if __name__ == "__main__":
