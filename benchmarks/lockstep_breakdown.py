@@ -1,7 +1,7 @@
 """Where a lockstep cycle's CPU goes, by part, from a statistical profile (a plain script, not a test).
 
     python3 benchmarks/lockstep_breakdown.py [--controller pid] [--case 4] [--runs 15]
-    python3 benchmarks/lockstep_breakdown.py --step-time [--controller C] | --interference
+    python3 benchmarks/lockstep_breakdown.py --step-time [--controller C] | --interference | --split
 
 Runs ``arcnn-hil sim`` over the bus (20 s, 20 000 cycles) ``--runs`` times
 in this process with a ``SIGPROF`` interval timer (0.5 ms of CPU) and files
@@ -35,6 +35,16 @@ lockstep cycle on :class:`drivers.link.FakeLink` (no python-can); a PID
 lockstep cycle on the bus.  For each: the instructions it runs and how many
 distinct ones (code object and offset) there are among them, from an opcode
 trace, and the step's median in each sitting.
+
+``--split``: the bus path's CPU a cycle split into its own work and the
+slowdown of the work it shares with the direct path.  The shared calls (the
+controller step, the plant model's advance and the sensor sample, the signal
+row) are timed in place with ``time.perf_counter_ns`` in a direct and a bus
+run of each controller (case 4); with the runs' CPU a cycle
+(``time.process_time``, the timers included in both): bus-only work = bus
+CPU - shared in the bus run; slowdown = shared in the bus run - shared in
+the direct run; and the ratio the bus path would have if the shared work ran
+as fast beside it as it does alone, (direct + bus-only) / direct.
 """
 from __future__ import annotations
 
@@ -225,6 +235,59 @@ def interference(repeats: int = 2, steps: int = 8000) -> int:
     return 0
 
 
+def split(controllers=("arcnn", "arc", "pid"), case: int = 4, runs: int = 3) -> int:
+    """``--split`` (see the module doc)."""
+    from plant_emulator.side import PlantSide
+    from runtime.node.control_side import ControlSide
+    from runtime.sim.direct import Recorder
+
+    cfg = load_config()
+    cycles = int(round(cfg.sim.duration_s / cfg.loop.period_s))
+    clock = time.perf_counter_ns
+    spent = [0]
+    wrapped = [(ControlSide, "step"), (PlantSide, "advance"), (PlantSide, "sample"), (Recorder, "record")]
+    plain = {(cls, name): getattr(cls, name) for cls, name in wrapped}
+
+    def timed(fn):
+        def call(*args):
+            t0 = clock()
+            r = fn(*args)
+            spent[0] += clock() - t0
+            return r
+        return call
+
+    simulate(cfg, "pid", 1, "bus")  # imports and first-call costs out of the figures
+    print(f"case {case}, {runs} runs of {cycles} cycles each per path, µs a cycle (means; the timers' "
+          "own cost included in both paths)\n")
+    print("| controller | direct CPU | bus CPU | shared, direct | shared, bus | bus-only work | "
+          "slowdown of the shared work | bus / direct | (direct + bus-only) / direct |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for name in controllers:
+        cpu, shared = {}, {}
+        for transport in ("direct", "bus"):
+            total_cpu = total_shared = 0.0
+            for _ in range(runs):
+                spent[0] = 0
+                for cls, attr in wrapped:
+                    setattr(cls, attr, timed(plain[(cls, attr)]))
+                try:
+                    t0 = time.process_time()
+                    simulate(cfg, name, case, transport)
+                    total_cpu += time.process_time() - t0
+                finally:
+                    for cls, attr in wrapped:
+                        setattr(cls, attr, plain[(cls, attr)])
+                total_shared += spent[0] * 1e-9
+            cpu[transport] = total_cpu / (runs * cycles) * 1e6
+            shared[transport] = total_shared / (runs * cycles) * 1e6
+        own = cpu["bus"] - shared["bus"]
+        slow = shared["bus"] - shared["direct"]
+        print(f"| {name} | {cpu['direct']:.1f} | {cpu['bus']:.1f} | {shared['direct']:.1f} | {shared['bus']:.1f} | "
+              f"{own:.1f} | {slow:.1f} | {cpu['bus'] / cpu['direct']:.2f} | "
+              f"{(cpu['direct'] + own) / cpu['direct']:.2f} |", flush=True)
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--controller", default="pid")
@@ -235,7 +298,11 @@ def main() -> int:
                     help="only: the controller step timed in place, direct against bus, and replayed alone")
     ap.add_argument("--interference", action="store_true",
                     help="only: the step's slowdown against what runs between two steps")
+    ap.add_argument("--split", action="store_true",
+                    help="only: the bus path's own work and the slowdown of the shared work, per controller")
     args = ap.parse_args()
+    if args.split:
+        return split()
     if args.interference:
         return interference()
     if args.step_time:
