@@ -129,13 +129,19 @@ def _slot_text(value: float) -> str:
     return f"(-{-value!r})" if _sign_bit(value) else repr(value)
 
 
-def _fill(template: str, values) -> str:
+def _slot_re():
     global _SLOT_RE
     if _SLOT_RE is None:
         import re
 
         _SLOT_RE = re.compile(r"\b_fused_slot_(\d+)_\b")
-    return _SLOT_RE.sub(lambda m: _slot_text(values[int(m.group(1))]), template)
+    return _SLOT_RE
+
+
+def _fill(template: str, values) -> str:
+    if not values:  # (a template without slots is the source: see _rewrite)
+        return template
+    return _slot_re().sub(lambda m: _slot_text(values[int(m.group(1))]), template)
 
 
 class _Slots(ast.NodeTransformer):
@@ -147,6 +153,7 @@ class _Slots(ast.NodeTransformer):
         self.paths: list[tuple[str, ...]] = []
         self.values: list[float] = []
         self.index: dict[tuple[str, ...], int] = {}
+        self.made: dict[int, ast.expr] = {}  # id of each slot name written -> the literal it replaced
 
     def visit(self, node):
         path = getattr(node, _FIXED_PATH, None)
@@ -159,8 +166,20 @@ class _Slots(ast.NodeTransformer):
                 self.values.append(value)
             if not (ok and type(value) is float and _value_key(value) == _value_key(self.values[k])):
                 raise _NotFusable(node)  # (one attribute, two values: cannot be; fuse stays plain)
-            return ast.copy_location(ast.Name(_SLOT.format(k), ast.Load()), node)
+            name = ast.copy_location(ast.Name(_SLOT.format(k), ast.Load()), node)
+            self.made[id(name)] = node
+            return name
         return super().visit(node)
+
+
+class _Unslot(ast.NodeTransformer):
+    """A template's slot names back as the literals they replaced."""
+
+    def __init__(self, made: dict[int, ast.expr]):
+        self.made = made
+
+    def visit_Name(self, node: ast.Name):
+        return self.made.get(id(node), node)
 
 
 # Statements and expressions a written-out body may not contain: they open a scope, bind
@@ -274,7 +293,9 @@ def _constant_of(expr: ast.expr):
 
 def _known(expr: ast.expr, objects: dict, identity: bool = False, note=None):
     """``(True, value)`` if ``expr`` has one value whatever the state (constants, comparisons of
-    constants, the identity of a fixed object), else ``(False, None)``.
+    constants, the identity of a fixed object), else ``(False, None)``.  ``objects``: the fused
+    namespace's ``…_fixed`` globals (a local of that name is the method's own: a plain value
+    bound to it, ``gain_fixed = self.gain``, is no fixed one).
 
     A fixed object is known by its identity only (``identity``: an operand of ``is``): it is never
     rebound, but a list may change in place, so its truth, its length and its ``==`` are the
@@ -286,11 +307,14 @@ def _known(expr: ast.expr, objects: dict, identity: bool = False, note=None):
 
     ok, value = _constant_of(expr)
     if ok:
-        path = getattr(expr, _FIXED_PATH, None)
-        if path is not None and note is not None:
-            note(path)
+        if note is not None:
+            # (``-self.k`` is ``-`` of k's literal: the path is the operand's)
+            for node in (expr, getattr(expr, "operand", None)):
+                path = getattr(node, _FIXED_PATH, None)
+                if path is not None:
+                    note(path)
         return True, value
-    if isinstance(expr, ast.Name) and expr.id in objects and expr.id.endswith("_fixed"):
+    if isinstance(expr, ast.Name) and expr.id in objects:
         value = objects[expr.id]
         if identity or type(value) is float:
             return True, value
@@ -305,6 +329,13 @@ def _known(expr: ast.expr, objects: dict, identity: bool = False, note=None):
         values = [_known(e, objects, by_identity, note) for e in [expr.left, *expr.comparators]]
         if all(ok for ok, _ in values) and all(type(op) in ops for op in expr.ops):
             vals = [v for _, v in values]
+            for op, a, b in zip(expr.ops, vals, vals[1:]):
+                # Two values (floats, ints, strings: what the cache compares by value) are the
+                # same object or not as the instance made them: ``self.lo is self.hi`` is the
+                # running code's to find.  None and the bools are one object each.
+                if type(op) in (ast.Is, ast.IsNot) and not any(v is None or type(v) is bool for v in (a, b)) \
+                        and _value_key(a) is not None and _value_key(b) is not None:
+                    return False, None
             try:
                 return True, all(ops[type(op)](a, b) for op, a, b in zip(expr.ops, vals, vals[1:]))
             except Exception:  # (a comparison that would raise is left to raise when it runs)
@@ -336,8 +367,31 @@ class _Fold(ast.NodeTransformer):
         node.keywords = [self.visit(k) for k in node.keywords]
         return node
 
-    def visit_Attribute(self, node: ast.Attribute):
-        self.generic_visit(node)
+    def visit_Compare(self, node: ast.Compare):
+        """An operand of ``is`` that is a fixed value other than None or a bool (a float, an int,
+        a string) stays a load: such a value is the object the instance holds, its literal would
+        be another (or one the compiler shares), and the cache compares values, not identities."""
+        operands = [node.left, *node.comparators]
+        by_identity = {i + d for i, op in enumerate(node.ops) if type(op) in (ast.Is, ast.IsNot) for d in (0, 1)}
+        for i, e in enumerate(operands):
+            if i in by_identity and isinstance(e, ast.Attribute):
+                self.generic_visit(e)
+                folded = self.visit_Attribute(e, visited=True)
+                value = _MISSING
+                if folded is not e:
+                    ok, value = _constant_of(folded)
+                    if not ok and isinstance(folded, ast.Name):
+                        value = self.fuser.fixed_values.get(folded.id, _MISSING)
+                operands[i] = e if value is not None and type(value) is not bool \
+                    and _value_key(value) is not None else folded
+            else:
+                operands[i] = self.visit(e)
+        node.left, node.comparators = operands[0], operands[1:]
+        return node
+
+    def visit_Attribute(self, node: ast.Attribute, visited: bool = False):
+        if not visited:
+            self.generic_visit(node)
         if not isinstance(node.ctx, ast.Load):
             return node
         try:
@@ -356,14 +410,14 @@ class _Fold(ast.NodeTransformer):
     def visit_If(self, node: ast.If):
         self.generic_visit(node)
         node.test = self.test(node.test)
-        ok, value = _known(node.test, self.fuser.objects, note=self.fuser.structural.add)
+        ok, value = _known(node.test, self.fuser.fixed_values, note=self.fuser.structural.add)
         if ok:
             return (node.body if value else node.orelse) or [ast.Pass()]
         return node
 
     def visit_IfExp(self, node: ast.IfExp):
         self.generic_visit(node)
-        ok, value = _known(node.test, self.fuser.objects, note=self.fuser.structural.add)
+        ok, value = _known(node.test, self.fuser.fixed_values, note=self.fuser.structural.add)
         if ok:
             return node.body if value else node.orelse
         return node
@@ -376,7 +430,7 @@ class _Fold(ast.NodeTransformer):
         neutral = isinstance(expr.op, ast.And)
         values = []
         for v in expr.values:
-            ok, value = _known(v, self.fuser.objects, note=self.fuser.structural.add)
+            ok, value = _known(v, self.fuser.fixed_values, note=self.fuser.structural.add)
             if not (ok and bool(value) == neutral):
                 values.append(v)
         if not values:
@@ -485,6 +539,7 @@ class _Fuser:
         self.top_locals: set[str] = set()  # the method's own
         self.live: set[str] = set()  # the locals of the calls being written out
         self.objects: dict[str, object] = {}  # local name -> what it is bound to (resolved now)
+        self.fixed_values: dict[str, object] = {}  # the ``…_fixed`` globals fuse made -> their values
         self.allowed, self.max_depth = allowed_modules, max_depth
         self.fresh = itertools.count()
         self.fixed_names: dict[int, str] = {}  # id of a fixed attribute's value -> its global
@@ -560,7 +615,7 @@ class _Fuser:
             name = f"_{attr.lstrip('_')}_{next(self.fresh)}_fixed"
             self.fixed_names[id(value)] = name
             self.ns[name] = value
-            self.objects[name] = value
+            self.objects[name] = self.fixed_values[name] = value
             if id(value) in self.paths:
                 self.ns_paths[name] = self.paths[id(value)]
         return ast.Name(name, ast.Load())
@@ -726,12 +781,16 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     for entry in list(_FUSED.get(key, ())):
         if not _globals_hold(entry["globals"], entry["ns"]):
             continue  # built from module globals since rebound
+        # Whether it was checked, seen before its reads: a check on another thread makes them
+        # exact before it marks the entry checked.
+        checked = entry["checked"]
         at = _replay(instance, entry["reads"])
         if at is None:
             continue
         # Rewritten before from what this instance holds: bind it to this one's objects.
         values = tuple(at[path] for path in entry["slots"])
-        if not entry["checked"] and _fill_key(values) not in entry["codes"]:
+        # Other values anywhere the key abstracts (a slot, or a literal a branch dropped): check.
+        if not checked and _fill_key(tuple(at[path] for path in entry["free"])) != entry["own"]:
             fresh = _rewrite(method, instance, allowed_modules, max_depth)
             if fresh is None:
                 return None, None
@@ -806,12 +865,17 @@ def _rewrite(method, instance, allowed_modules, max_depth) -> dict | None:
         slots = _Slots(fuser.structural)
         module = slots.visit(ast.Module(body=[node], type_ignores=[]))
         template = ast.unparse(ast.fix_missing_locations(module)) + "\n"
-        values = tuple(slots.values)
         # Abstracted in the cache's key: the fixed floats written as literals that no decision
         # read, in the template's slots or gone with a branch other values decided.
         free = fuser.marked - fuser.structural
+        if len(_slot_re().findall(template)) != len(slots.made):
+            # The slots' text is in the code already (a name, a string): no slots, the source as
+            # a rewrite before slots wrote it, every value exact in the key.
+            template = ast.unparse(ast.fix_missing_locations(_Unslot(slots.made).visit(module))) + "\n"
+            slots.paths, slots.values, free = [], [], set()
+        values = tuple(slots.values)
         entry = {"template": template, "slots": slots.paths, "codes": {}, "name": node.name, "checked": False,
-                 "exact_reads": fuser.reads,
+                 "exact_reads": fuser.reads, "free": sorted(free),
                  "reads": [(path, ("finite float", _sign_bit(_float_of(seen))) if path in free else seen)
                            for path, seen in fuser.reads]}
         _compiled(entry, values, method.__qualname__)
@@ -825,6 +889,7 @@ def _rewrite(method, instance, allowed_modules, max_depth) -> dict | None:
     at = _replay(instance, fuser.reads)
     if at is None:  # (its own reads always replay on it; if not, no cache for it)
         return None
+    entry["own"] = _fill_key(tuple(at[path] for path in entry["free"]))  # (each one a read: in at)
     entry.update(ns_paths=fuser.ns_paths, globals=list(fuser.globals_read.values()), at=at,
                  ns={k: v for k, v in fuser.ns.items() if k not in fuser.ns_paths and k != node.name})
     return entry
