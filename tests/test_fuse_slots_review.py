@@ -257,3 +257,24 @@ def test_a_check_finished_on_another_thread_during_a_replay_does_not_skip_this_o
     fused = fuse(_Decides.step, inst, allowed_modules=(__name__,))[0]
     assert other
     assert bits(fused(1.0)) == bits(types.MethodType(_Decides.step, inst)(1.0))
+
+
+class _IsNone:
+    fixed_attributes = frozenset(("k",))
+
+    def __init__(self, k):
+        self.k = k
+
+    def step(self, x):
+        if self.k is None:
+            return x
+        if self.k is not None and None is not self.k:
+            return x * self.k
+        return -x
+
+
+def test_is_none_of_a_fixed_float_is_still_decided_at_construction(fresh_cache):
+    for k in (3.0, 4.0):
+        fused, source = fuse(_IsNone.step, _IsNone(k), allowed_modules=(__name__,))
+        assert "None" not in source and "self.k" not in source, source
+        assert bits(fused(1.5)) == bits(types.MethodType(_IsNone.step, _IsNone(k))(1.5))

@@ -372,7 +372,12 @@ class _Fold(ast.NodeTransformer):
         a string) stays a load: such a value is the object the instance holds, its literal would
         be another (or one the compiler shares), and the cache compares values, not identities."""
         operands = [node.left, *node.comparators]
-        by_identity = {i + d for i, op in enumerate(node.ops) if type(op) in (ast.Is, ast.IsNot) for d in (0, 1)}
+
+        def singleton(e):  # (``x is None``: x's literal is as good as x)
+            return isinstance(e, ast.Constant) and (e.value is None or type(e.value) is bool)
+
+        by_identity = {i + d for i, op in enumerate(node.ops) if type(op) in (ast.Is, ast.IsNot)
+                       for d in (0, 1) if not singleton(operands[i + 1 - d])}
         for i, e in enumerate(operands):
             if i in by_identity and isinstance(e, ast.Attribute):
                 self.generic_visit(e)
