@@ -116,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run on an existing Dask distributed scheduler (e.g. tcp://10.0.0.5:8786); "
                          "needs the 'dask' extra, and this package on the workers")
     sw.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no timing line on stderr")
+    sw.add_argument("--resume", action="store_true",
+                    help="go on with the runs an interrupted sweep kept in --out DIR (runs.partial.jsonl)")
     sw.set_defaults(func=_handler("runtime.sim.sweep:cmd_sweep"))
 
     rp = sub.add_parser("report", help="figures and one HTML page from a run record or a `sim --out` directory")

@@ -139,8 +139,10 @@ def test_out_that_fails_while_writing_keeps_the_earlier_files(tmp_path, capsys, 
     cap = capsys.readouterr()
     json.loads(cap.out)  # the results are on stdout
     assert "Traceback" not in cap.err and "No space left on device" in cap.err
-    assert sorted(p.name for p in out.iterdir()) == sorted(sw.OUT_FILES)  # no temporary left
+    # No temporary left; the journal kept (--resume writes the files without running the runs again).
+    assert sorted(p.name for p in out.iterdir()) == sorted([*sw.OUT_FILES, sw.JOURNAL_NAME])
     assert all((out / name).read_text() == "earlier sweep" for name in sw.OUT_FILES)  # none half-replaced
+    assert "1 of 1 run(s) are kept" in cap.err
 
 
 def test_out_replaces_the_files_of_an_earlier_sweep(tmp_path, capsys):
@@ -204,8 +206,9 @@ def test_a_choice_of_valid_mixed_values_runs_as_converted():
     assert {s["plant.spool_order"] for s in samples} == {"first"} and len(jobs) == 6
 
 
-def test_ctrl_c_mid_sweep_keeps_nothing_and_leaves_an_earlier_out_whole(tmp_path, capsys, monkeypatch):
-    # docs/sweep.md: exit 130, nothing on stdout, --out not written (an earlier sweep's files whole).
+def test_ctrl_c_mid_sweep_keeps_the_journal_and_leaves_an_earlier_out_whole(tmp_path, capsys, monkeypatch):
+    # docs/sweep.md: exit 130, nothing on stdout, the four files of --out not written (an earlier sweep's
+    # files whole); the runs done are kept in the journal beside them, for --resume.
     out = tmp_path / "out"
     out.mkdir()
     for name in ("runs.csv", "runs.json", "summary.json", "sweep.png"):
@@ -222,9 +225,14 @@ def test_ctrl_c_mid_sweep_keeps_nothing_and_leaves_an_earlier_out_whole(tmp_path
     path = write_spec(tmp_path, tiny(grid={"plant.mass_kg": [30.0, 40.0, 50.0]}))
     assert main(["sweep", str(path), "--jobs", "1", "--json", "--out", str(out)]) == 130
     cap = capsys.readouterr()
-    assert cap.out == "" and cap.err.strip() == "arcnn-hil: interrupted" and len(seen) == 1
-    assert sorted(p.name for p in out.iterdir()) == ["runs.csv", "runs.json", "summary.json", "sweep.png"]
-    assert all(p.read_text() == "earlier sweep" for p in out.iterdir())
+    assert cap.out == "" and len(seen) == 1
+    assert cap.err.splitlines() == [
+        f"arcnn-hil sweep: 1 of 3 run(s) are kept in {out / sw.JOURNAL_NAME}; resume with: "
+        f"arcnn-hil sweep {path} --out {out} --jobs 1 --resume", "arcnn-hil: interrupted"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(["runs.csv", "runs.json", "summary.json", "sweep.png",
+                                                            sw.JOURNAL_NAME])
+    assert all((out / name).read_text() == "earlier sweep" for name in sw.OUT_FILES)
+    assert [json.loads(line).get("run") for line in (out / sw.JOURNAL_NAME).read_text().splitlines()] == [None, 0]
 
 
 def test_a_long_validation_has_its_own_progress_bar(monkeypatch, capsys):

@@ -648,24 +648,36 @@ class Progress:
             self.stream.flush()
 
 
-def _in_job_order(outcomes, n_jobs: int, progress: Progress) -> list:
-    """``run_job``'s ``(index, metrics, wall)`` outcomes, taken as they finish, placed in job order."""
-    results: list = [None] * n_jobs
-    for n, outcome in enumerate(outcomes, 1):
+def _in_job_order(outcomes, n_jobs: int, progress: Progress, results: list | None = None,
+                  on_result=None) -> list:
+    """``run_job``'s ``(index, metrics, wall)`` outcomes, taken as they finish, placed in job order.
+
+    ``results`` (``n_jobs`` slots) may hold the outcomes of a resumed sweep's earlier runs already;
+    ``on_result`` is called with each new outcome as it arrives, in this process (the journal).
+    """
+    if results is None:
+        results = [None] * n_jobs
+    done = sum(r is not None for r in results)
+    for n, outcome in enumerate(outcomes, done + 1):
         results[outcome[0]] = outcome
+        if on_result is not None:
+            on_result(outcome)
         progress.update(n)
     return results
 
 
-def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple[list, int]:
+def run_local(jobs: list[Job], workers: int | None, progress: Progress, results: list | None = None,
+              on_result=None) -> tuple[list, int]:
     """Every job on a process pool of ``workers`` (in this process for 1); results in job order.
 
     On Ctrl-C the worker processes are killed, not awaited: the executor's own
-    shutdown would wait for the runs in progress (minutes for long runs).
+    shutdown would wait for the runs in progress (minutes for long runs).  ``results`` and
+    ``on_result``: as :func:`_in_job_order` takes them (``jobs`` then those not done yet).
     """
+    n_jobs = len(jobs) if results is None else len(results)
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if workers == 1:
-        return _in_job_order((run_job(job) for job in jobs), len(jobs), progress), workers
+        return _in_job_order((run_job(job) for job in jobs), n_jobs, progress, results, on_result), workers
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -674,7 +686,8 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress) -> tuple
     pool = ProcessPoolExecutor(workers, initializer=worker_init, initargs=(os.getpid(),))
     futures = [pool.submit(run_job, job) for job in jobs]
     try:
-        results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress)
+        results = _in_job_order((fut.result() for fut in as_completed(futures)), n_jobs, progress, results,
+                                on_result)
     except BaseException as exc:
         # No public API ends the running workers (Python 3.14's terminate_workers); the
         # executor's process table has been there since 3.2.  Its manager thread then fails
@@ -734,16 +747,23 @@ def _dask_client(address: str):
     return client
 
 
-def run_dask(jobs: list[Job], address, progress: Progress) -> tuple[list, int]:
-    """Every job on the Dask cluster at ``address`` (a scheduler address or a ``distributed.Client``)."""
+def run_dask(jobs: list[Job], address, progress: Progress, results: list | None = None,
+             on_result=None) -> tuple[list, int]:
+    """Every job on the Dask cluster at ``address`` (a scheduler address or a ``distributed.Client``).
+
+    ``results`` and ``on_result``: as :func:`_in_job_order` takes them; the results are taken, and
+    the journal written, in this process, not on the workers.
+    """
     from distributed import Client, as_completed
 
+    n_jobs = len(jobs) if results is None else len(results)
     client = address if isinstance(address, Client) else _dask_client(address)
     try:
         workers = sum(client.nthreads().values()) or 1
         futures = client.map(run_job, jobs, pure=False)
         try:
-            results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress)
+            results = _in_job_order((fut.result() for fut in as_completed(futures)), n_jobs, progress, results,
+                                    on_result)
         except BaseException as exc:
             client.cancel(futures)
             if isinstance(exc, Exception):  # KilledWorker, a lost scheduler: not a traceback
@@ -971,30 +991,272 @@ def write_figure(spec: SweepSpec, recs: list[dict], path: Path) -> Path:
 
 
 def sweep(spec: SweepSpec, *, config_path=None, sets=(), dask=None, jobs: int | None = None,
-          progress: bool = False) -> dict:
-    """Plan, run and summarise ``spec``: ``{"spec", "runs", "summary", "timing"}`` (timing alone varies)."""
+          progress: bool = False, journal: Journal | None = None) -> dict:
+    """Plan, run and summarise ``spec``: ``{"spec", "runs", "summary", "timing"}`` (timing alone varies).
+
+    With a :class:`Journal`, the runs it holds already are not run again, and each new run's
+    outcome is appended to it as it arrives.
+    """
     samples, work = plan(spec, config_path, sets, progress=progress)
+    results: list = [None] * len(work)
+    on_result = None
+    if journal is not None:
+        for index, outcome in journal.begin(len(work)).items():
+            results[index] = outcome
+        on_result = journal.write
+    todo = [job for job in work if results[job.index] is None]
+    resumed = len(work) - len(todo)
     bar = Progress(len(work), progress)
+    if resumed:
+        bar.update(resumed)
     wall0 = time.perf_counter()
     try:
-        if dask is not None:
-            results, workers = run_dask(work, dask, bar)
+        if not todo:  # every run is in the journal: no engine to start (nor a cluster to reach)
+            engine, workers = ("dask" if dask is not None else "process pool"), 0
+        elif dask is not None:
+            results, workers = run_dask(todo, dask, bar, results, on_result)
             engine = "dask"
         else:
-            results, workers = run_local(work, jobs, bar)
+            results, workers = run_local(todo, jobs, bar, results, on_result)
             engine = "process pool"
     finally:
         bar.close()
     wall = time.perf_counter() - wall0
     recs = records(spec, samples, work, results)
-    run_sum = sum(r[2] for r in results)
+    # The runs of this invocation: a resumed sweep's earlier runs took their time in another.
+    run_sum = sum(results[job.index][2] for job in todo)
+    ran = len(todo)
     timing = {"engine": engine, "workers": workers, "wall_s": wall, "run_time_sum_s": run_sum,
-              "wall_per_run_s": wall / len(work),
+              "wall_per_run_s": wall / ran if ran else None,
               # Worker time beyond the runs themselves, per run: dispatch, pickling, start-up.
-              "overhead_per_run_s": (wall * workers - run_sum) / len(work)}
+              "overhead_per_run_s": (wall * workers - run_sum) / ran if ran else None,
+              # Runs taken from the journal of an interrupted sweep (--resume), not run here.
+              "resumed_runs": resumed}
     return {"spec": spec.as_dict(), "runs": recs, "summary": summarize(spec, recs), "timing": timing,
             # What the spec alone does not say: the file the runs start from and the --set items.
             "base_config": {"path": str(config_path_of(spec, config_path)), "sets": list(sets)}}
+
+
+# --------------------------------------------------------------------------------------
+# The journal of --out: the runs done so far, for --resume
+
+#: In ``--out DIR``: one JSON line of header, then one line per finished run, in the order they finish.
+JOURNAL_NAME = "runs.partial.jsonl"
+JOURNAL_FORMAT = 1
+#: The header's keys that must match for a journal to be resumed (the others only inform).
+JOURNAL_IDENTITY = ("format", "version", "spec_sha256", "config", "config_sha256", "sets")
+
+
+class JournalError(Exception):
+    """A journal that cannot be used (another sweep's, damaged, or there without --resume): one line, exit 2."""
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("arcnn-hil")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _sha256(data: bytes) -> str:
+    import hashlib
+
+    return hashlib.sha256(data).hexdigest()
+
+
+def spec_digest(spec: SweepSpec) -> str:
+    """A hash of the spec as parsed (its order included: it orders the grid and the draws), not of its path."""
+    d = spec.as_dict()
+    d.pop("source")
+    try:
+        text = json.dumps(d, default=repr)
+    except (TypeError, ValueError):  # keys JSON cannot hold
+        text = repr(d)
+    return _sha256(text.encode())
+
+
+def run_count(spec: SweepSpec) -> int:
+    """The number of runs of ``spec`` (grid points x samples x controllers x cases), without planning them."""
+    return math.prod(len(v) for _, v in spec.grid) * spec.samples * len(spec.controllers) * len(spec.cases)
+
+
+def journal_header(spec: SweepSpec, config_path=None, sets=()) -> dict:
+    """What a journal's sweep is: the spec's hash, the base configuration file and its hash, --set, version."""
+    path = config_path_of(spec, config_path).resolve()
+    try:
+        digest = _sha256(path.read_bytes())
+    except OSError:
+        digest = None  # the planning says why it cannot read it, before a run
+    return {"journal": "arcnn-hil sweep", "format": JOURNAL_FORMAT, "version": _version(), "spec": spec.source,
+            "spec_sha256": spec_digest(spec), "config": str(path), "config_sha256": digest, "sets": list(sets),
+            "runs": run_count(spec)}
+
+
+def _short(value, limit: int = 120) -> str:
+    """A header value as a message shows it: a string as it is, a hash by its first digits, others as JSON."""
+    if isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdef" for c in value):
+        return value[:12]
+    try:
+        text = value if isinstance(value, str) else json.dumps(value)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+class Journal:
+    """The runs of a sweep with ``--out`` done so far, in ``DIR/runs.partial.jsonl``.
+
+    Written by the calling process as results arrive (append, flush per run: a killed process loses at
+    most the run it was writing, and the kernel keeps what was flushed), never by workers.  Each run's
+    line holds its index, its wall time and its metrics, strictly JSON (a non-finite number ``null``,
+    with ``nonfinite`` saying what it stood for), so that a resumed sweep rebuilds the very records.
+    """
+
+    def __init__(self, path: Path, header: dict):
+        self.path, self.header = path, header
+        self.done: dict[int, tuple] = {}  # run index -> (index, metrics, wall time)
+        self.notes: list[str] = []
+        self.written = 0  # runs appended by this invocation
+        self.created = False  # this invocation wrote the header (a fresh journal)
+        self._keep: int | None = None  # bytes of an existing journal to keep (up to its last whole line)
+        self._newline = False  # the last kept line lacks its newline
+        self._fh = None
+
+    @property
+    def runs(self) -> int:
+        """The runs the journal holds now."""
+        return len(self.done) + self.written
+
+    @classmethod
+    def load(cls, out_dir: Path, header: dict, resume: bool) -> Journal:
+        """The journal of ``out_dir`` for the sweep ``header`` names; :class:`JournalError` if unusable."""
+        path = Path(out_dir) / JOURNAL_NAME
+        journal = cls(path, header)
+        exists = path.is_symlink() or path.exists()
+        if exists and not path.is_file():
+            raise JournalError(f"--out {out_dir}: {path.name} exists and is not a file")
+        if not resume:
+            if exists:
+                raise JournalError(f"--out {out_dir}: {path.name} holds the runs of an unfinished sweep; "
+                                   "add --resume to go on with them, or remove it to start again")
+            return journal
+        if not exists:
+            journal.notes.append(f"--resume: no journal ({path.name}) in {out_dir}: the sweep starts from "
+                                 "its first run")
+            return journal
+        journal._read()
+        return journal
+
+    def _damaged(self, number: int, why: str) -> JournalError:
+        return JournalError(f"--resume: {self.path}: line {number} is damaged ({why}); the sweep cannot be "
+                            "resumed from it (remove it to start again)")
+
+    def _read(self) -> None:
+        try:
+            data = self.path.read_bytes()
+        except OSError as exc:
+            raise JournalError(f"--resume: cannot read {self.path}: {exc.strerror or exc}") from None
+        lines = data.splitlines(keepends=True)
+        offset = 0
+        for number, raw in enumerate(lines, 1):
+            last_torn = number == len(lines) and not raw.endswith(b"\n")
+            try:
+                item = json.loads(raw.decode("utf-8"))
+                if number == 1:
+                    self._check_header(item)
+                else:
+                    self._take(item)
+            except JournalError:
+                raise
+            except (ValueError, TypeError, KeyError, AttributeError) as exc:
+                if not last_torn:
+                    raise self._damaged(number, excerpt(str(exc), 120)) from None
+                # Killed while writing this line: what it held is run again.
+                self.notes.append(f"--resume: {self.path}: ignored its last line ({number}), cut off when the "
+                                  "sweep was stopped" + ("; that run is run again" if number > 1 else ""))
+                break
+            offset += len(raw)
+            self._newline = not raw.endswith(b"\n")
+        if offset == 0:  # not even the header whole: a journal of nothing
+            self.done.clear()
+            return
+        self._keep = offset
+
+    def _check_header(self, item) -> None:
+        if not isinstance(item, dict) or item.get("journal") != "arcnn-hil sweep":
+            raise ValueError("not the header of a sweep's journal")
+        names = {"format": "the journal format", "version": "the package version", "spec_sha256": "the spec",
+                 "config": "the configuration file", "config_sha256": "the configuration file's content",
+                 "sets": "the --set items"}
+        differ = [f"{names[k]} ({_short(item.get(k))} there, {_short(self.header.get(k))} here)"
+                  for k in JOURNAL_IDENTITY if item.get(k) != self.header.get(k)]
+        if differ:
+            raise JournalError(f"--resume: {self.path} is the journal of another sweep: " + "; ".join(differ)
+                               + "; remove it, or use another --out")
+
+    def _take(self, item) -> None:
+        if not isinstance(item, dict):
+            raise ValueError("not a run's record")
+        index, metrics, wall = item["run"], item["metrics"], item["wall_s"]
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < self.header["runs"]:
+            raise ValueError(f"run {index!r} is not a run of this sweep")
+        if not isinstance(metrics, dict) or isinstance(wall, bool) or not isinstance(wall, (int, float)):
+            raise ValueError("not a run's record")
+        if index in self.done:
+            raise ValueError(f"run {index} is there twice")
+        for key, text in (item.get("nonfinite") or {}).items():
+            if metrics.get(key) is not None or text not in ("nan", "inf", "-inf"):
+                raise ValueError(f"nonfinite {key!r}: {text!r}")
+            metrics[key] = float(text)
+        self.done[index] = (index, metrics, float(wall))
+
+    def begin(self, n_jobs: int) -> dict[int, tuple]:
+        """Open the journal to append to (a fresh one gets its header); the runs it holds, by index."""
+        if self._keep is None:
+            self._fh = self.path.open("w", encoding="utf-8", newline="\n")
+            self.created = True
+            self._fh.write(jsonsafe.dumps(self.header) + "\n")
+        else:
+            os.truncate(self.path, self._keep)  # a cut-off last line goes: the next run's starts clean
+            self._fh = self.path.open("a", encoding="utf-8", newline="\n")
+            if self._newline:
+                self._fh.write("\n")
+        self._fh.flush()
+        assert all(i < n_jobs for i in self.done)  # the header's run count is the spec's
+        return dict(self.done)
+
+    def write(self, outcome: tuple) -> None:
+        """Append one run's outcome ``(index, metrics, wall time)`` and flush it."""
+        index, metrics, wall = outcome
+        line = {"run": index, "wall_s": wall, "metrics": metrics}
+        nonfinite = {k: t for k, v in metrics.items() if (t := jsonsafe.nonfinite_text(v)) is not None}
+        if nonfinite:
+            line["nonfinite"] = nonfinite
+        self._fh.write(jsonsafe.dumps(line, default=str) + "\n")
+        self._fh.flush()
+        self.written += 1
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def remove(self) -> None:
+        self.close()
+        try:
+            self.path.unlink()
+        except FileNotFoundError:
+            pass
+
+    def discard_if_empty(self) -> bool:
+        """Remove a journal this invocation made and no run reached (a cluster not there, say)."""
+        if self.created and self.runs == 0:
+            self.remove()
+            return True
+        self.close()
+        return False
 
 
 # --------------------------------------------------------------------------------------
@@ -1014,6 +1276,9 @@ def cmd_sweep(args) -> int:
                   file=sys.stderr)
             return EXIT_CONFIG
     out_dir = None
+    resume = getattr(args, "resume", False)
+    if resume and not args.out:
+        raise ConfigError("--resume", "needs --out DIR: the journal of the runs done is kept there")
     if args.out:  # before the runs: a sweep of an hour must not end in "cannot write there"
         out_dir = Path(args.out)
         try:
@@ -1029,6 +1294,15 @@ def cmd_sweep(args) -> int:
                         raise OSError(f"{target}: not writable")
         except OSError as exc:
             raise ConfigError("--out", f"cannot write the results there: {exc.strerror or exc}") from None
+    journal = None
+    if out_dir is not None:  # before the planning too: another sweep's journal is said at once
+        try:
+            journal = Journal.load(out_dir, journal_header(spec, args.config, args.sets or ()), resume)
+        except JournalError as exc:
+            print(f"arcnn-hil sweep: {exc}", file=sys.stderr)
+            return EXIT_CONFIG
+        for note in journal.notes:
+            print(f"arcnn-hil sweep: {note}", file=sys.stderr)
     for item in args.sets or ():
         # The documented order puts the sample last: a --set of a swept key changes nothing, say so.
         key = ".".join(parse_set(item)[0])
@@ -1038,19 +1312,31 @@ def cmd_sweep(args) -> int:
             print(f"arcnn-hil sweep: --set {excerpt(item)}: the sweep sets {hit} in every run (the sample wins)",
                   file=sys.stderr)
     show = not args.quiet and sys.stderr.isatty()
-    try:
-        out = sweep(spec, config_path=args.config, sets=args.sets or (), dask=args.dask, jobs=args.jobs,
-                    progress=show)
-    except EngineError as exc:
-        print(f"arcnn-hil sweep: {exc}", file=sys.stderr)
-        return exc.exit_code
-    recs, summary, timing = out["runs"], out["summary"], out["timing"]
     write_error = None
-    if out_dir is not None:  # first: a reader of stdout that stops early (`| head`) must not cost the files
+    try:
         try:
-            write_out(out_dir, spec, out)
-        except OSError as exc:  # the disk full, the folder removed during the runs: one line, not a traceback
-            write_error = exc
+            out = sweep(spec, config_path=args.config, sets=args.sets or (), dask=args.dask, jobs=args.jobs,
+                        progress=show, journal=journal)
+        except EngineError as exc:
+            print(f"arcnn-hil sweep: {exc}", file=sys.stderr)
+            if journal is not None and not journal.discard_if_empty():
+                print(f"arcnn-hil sweep: {_journal_kept(journal, args)}", file=sys.stderr)
+            return exc.exit_code
+        if out_dir is not None:  # first: a reader of stdout that stops early (`| head`) must not cost the files
+            try:
+                write_out(out_dir, spec, out)
+            except OSError as exc:  # the disk full, the folder removed during the runs: one line, not a traceback
+                write_error = exc
+            else:
+                journal.remove()  # the four files hold every run now
+    except KeyboardInterrupt:
+        if journal is not None and not journal.discard_if_empty() and journal.path.exists():
+            print(f"arcnn-hil sweep: {_journal_kept(journal, args)}", file=sys.stderr)
+        raise
+    finally:
+        if journal is not None:
+            journal.close()
+    recs, summary, timing = out["runs"], out["summary"], out["timing"]
     if args.json:
         jsonsafe.dump(out, sys.stdout, indent=1, default=str)
         sys.stdout.write("\n")
@@ -1065,16 +1351,39 @@ def cmd_sweep(args) -> int:
         print(f"arcnn-hil sweep: {len(failed)} run(s) failed with an error (recorded as diverged); first: "
               f"run {failed[0]['run']}: {failed[0]['error']}", file=sys.stderr)
     if not args.quiet:
-        print(f"  {len(recs)} run(s) on {timing['engine']} ({timing['workers']} worker(s)) in "
-              f"{timing['wall_s']:.2f} s wall, {1e3 * timing['wall_per_run_s']:.1f} ms a run, "
-              f"overhead {1e3 * timing['overhead_per_run_s']:.1f} ms a run", file=sys.stderr)
+        ran = len(recs) - timing["resumed_runs"]
+        resumed = f", {timing['resumed_runs']} more from the journal" if timing["resumed_runs"] else ""
+        per_run = (f", {1e3 * timing['wall_per_run_s']:.1f} ms a run, overhead "
+                   f"{1e3 * timing['overhead_per_run_s']:.1f} ms a run" if ran else "")
+        print(f"  {ran} run(s) on {timing['engine']} ({timing['workers']} worker(s)) in "
+              f"{timing['wall_s']:.2f} s wall{per_run}{resumed}", file=sys.stderr)
     if write_error is not None:
         print(f"arcnn-hil sweep: --out {out_dir}: cannot write the results: "
-              f"{write_error.strerror or write_error} (the results are on stdout only)", file=sys.stderr)
+              f"{write_error.strerror or write_error} (the results are on stdout only; "
+              f"{_journal_kept(journal, args)})", file=sys.stderr)
         return EXIT_FAULT
     if out_dir is not None and not args.quiet:
         print(f"wrote {', '.join(OUT_FILES)} to {out_dir}", file=sys.stderr)
     return EXIT_OK
+
+
+def _journal_kept(journal: Journal, args) -> str:
+    """Where the runs done are kept, and the command that goes on with them."""
+    import shlex
+
+    cmd = ["arcnn-hil", "sweep", str(args.spec)]
+    if args.config:
+        cmd += ["--config", str(args.config)]
+    for item in args.sets or ():
+        cmd += ["--set", item]
+    cmd += ["--out", str(args.out)]
+    if args.dask is not None:
+        cmd += ["--dask", str(args.dask)]
+    if args.jobs is not None:
+        cmd += ["--jobs", str(args.jobs)]
+    total = journal.header["runs"]
+    return (f"{journal.runs} of {total} run(s) are kept in {journal.path}; resume with: "
+            f"{shlex.join([*cmd, '--resume'])}")
 
 
 #: What ``--out DIR`` writes.
