@@ -388,3 +388,37 @@ def test_a_sweep_that_fails_before_any_run_leaves_no_journal(tmp_path, monkeypat
     interrupt_after(monkeypatch, 0)  # Ctrl-C in the first run
     assert main(["sweep", str(path), "--jobs", "1", "--out", str(out)]) == 130
     assert "kept" not in capsys.readouterr().err and not (out / sw.JOURNAL_NAME).exists()
+
+
+def test_a_journal_that_cannot_be_written_does_not_stop_the_sweep(tmp_path, monkeypatch, capsys, reference):
+    class FullDisk:
+        def __init__(self, fh):
+            self.fh, self.lines = fh, 0
+
+        def write(self, text):
+            if self.lines == 3:
+                raise OSError(28, "No space left on device")
+            self.lines += 1
+            return self.fh.write(text)
+
+        def flush(self):
+            self.fh.flush()
+
+        def close(self):
+            self.fh.close()
+
+    plain = sw.Journal.begin
+
+    def begin(self, n_jobs):
+        done = plain(self, n_jobs)
+        self._fh = FullDisk(self._fh)
+        return done
+
+    monkeypatch.setattr(sw.Journal, "begin", begin)
+    path = write_spec(tmp_path)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--jobs", "1", "--quiet", "--out", str(out)]) == EXIT_OK
+    err = capsys.readouterr().err
+    assert err == (f"arcnn-hil sweep: cannot write the journal {out / sw.JOURNAL_NAME}: No space left on device; "
+                   "the sweep goes on without it (it keeps the 3 run(s) written before)\n")
+    assert outputs(out) == outputs(reference)

@@ -45,6 +45,11 @@ GIL).  The samples are drawn in this process, every run is a pure function of
 its configuration, and results are put back in run order: the records are
 identical whichever engine ran them (tests/test_sweep.py).  Only the timing
 section of the summary differs.
+
+With ``--out DIR`` this process keeps a journal of the runs done,
+``DIR/runs.partial.jsonl`` (:class:`Journal`); after Ctrl-C or a lost worker,
+``--resume`` runs only the others and writes what an uninterrupted sweep
+writes (docs/sweep.md, "Resuming"; tests/test_sweep_resume.py).
 """
 from __future__ import annotations
 
@@ -1123,6 +1128,7 @@ class Journal:
         self._keep: int | None = None  # bytes of an existing journal to keep (up to its last whole line)
         self._newline = False  # the last kept line lacks its newline
         self._fh = None
+        self.failed: OSError | None = None  # why appending stopped
 
     @property
     def runs(self) -> int:
@@ -1228,20 +1234,35 @@ class Journal:
         return dict(self.done)
 
     def write(self, outcome: tuple) -> None:
-        """Append one run's outcome ``(index, metrics, wall time)`` and flush it."""
+        """Append one run's outcome ``(index, metrics, wall time)`` and flush it.
+
+        A journal that cannot be written (the disk full) is given up with one line on stderr: the
+        sweep goes on, as it would without ``--out``'s journal; only its safety net is gone.
+        """
+        if self.failed is not None:
+            return
         index, metrics, wall = outcome
         line = {"run": index, "wall_s": wall, "metrics": metrics}
         nonfinite = {k: t for k, v in metrics.items() if (t := jsonsafe.nonfinite_text(v)) is not None}
         if nonfinite:
             line["nonfinite"] = nonfinite
-        self._fh.write(jsonsafe.dumps(line, default=str) + "\n")
-        self._fh.flush()
+        try:
+            self._fh.write(jsonsafe.dumps(line, default=str) + "\n")
+            self._fh.flush()
+        except OSError as exc:
+            self.failed = exc
+            print(f"arcnn-hil sweep: cannot write the journal {self.path}: {exc.strerror or exc}; the sweep "
+                  f"goes on without it (it keeps the {self.runs} run(s) written before)", file=sys.stderr)
+            return
         self.written += 1
 
     def close(self) -> None:
         if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+            fh, self._fh = self._fh, None
+            try:
+                fh.close()
+            except OSError:  # what a full disk did not take: said by write() already
+                pass
 
     def remove(self) -> None:
         self.close()
