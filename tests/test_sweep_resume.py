@@ -126,7 +126,7 @@ def test_sigint_to_a_pool_sweep_then_resume_gives_the_uninterrupted_records(tmp_
     import time
 
     data = json.loads(json.dumps(SPEC))
-    data["monte_carlo"]["samples"] = 15  # 60 runs: the sweep is still running when the signal comes
+    data["monte_carlo"]["samples"] = 25  # 100 runs: the sweep is still running when the signal comes
     path = write_spec(tmp_path, data)
     out = tmp_path / "out"
     journal = out / sw.JOURNAL_NAME
@@ -137,7 +137,7 @@ def test_sigint_to_a_pool_sweep_then_resume_gives_the_uninterrupted_records(tmp_
     try:
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and p.poll() is None:
-            if journal.exists() and journal.read_bytes().count(b"\n") >= 1 + 4:  # the header and 4 runs
+            if journal.exists() and journal.read_bytes().count(b"\n") >= 1 + 2:  # the header and 2 runs
                 break
             time.sleep(0.005)
         os.kill(p.pid, signal.SIGINT)
@@ -151,7 +151,7 @@ def test_sigint_to_a_pool_sweep_then_resume_gives_the_uninterrupted_records(tmp_
     err = err_path.read_text()
     assert rc == 130, err
     kept = len(journal.read_text().splitlines()) - 1
-    assert 4 <= kept < 60 and f"{kept} of 60 run(s) are kept" in err and "--resume" in err
+    assert 2 <= kept < 100 and f"{kept} of 100 run(s) are kept" in err and "--resume" in err
     assert not (out / "runs.json").exists()
     assert main(["sweep", str(path), "--jobs", "2", "--quiet", "--out", str(out), "--resume"]) == EXIT_OK
     ref = tmp_path / "ref"
