@@ -473,3 +473,13 @@ def test_cli_set_of_a_swept_key_is_said_to_change_nothing(tmp_path, capsys):
     assert json.loads(cap.out)["runs"][0]["plant.mass_kg"] != 45.0  # the documented order: the sample wins
     assert cap.err == ("arcnn-hil sweep: --set 'plant.mass_kg=45': the sweep sets plant.mass_kg in every run "
                        "(the sample wins)\n")
+
+
+def test_jobs_with_dask_is_said_to_do_nothing(tmp_path, capsys, environment_restored):
+    """`--jobs` means local worker processes: with `--dask` it was ignored without a word."""
+    pytest.importorskip("distributed", reason="the 'dask' extra is not installed")
+    address = f"tcp://127.0.0.1:{_free_loopback_port()}"  # nothing listens: refused at once
+    assert main(["sweep", str(write_spec(tmp_path, SMALL)), "--dask", address, "--jobs", "3", "--quiet"]) \
+        == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert "--jobs 3 does nothing with --dask" in err

@@ -1296,6 +1296,9 @@ def cmd_sweep(args) -> int:
             print("arcnn-hil sweep: --dask needs the optional extra: pip install 'arcnn-hil[dask]'",
                   file=sys.stderr)
             return EXIT_CONFIG
+        if args.jobs is not None:  # the cluster's workers run the sweep: say so, rather than ignore it
+            print(f"arcnn-hil sweep: --jobs {args.jobs} does nothing with --dask (the cluster's workers run "
+                  "the runs)", file=sys.stderr)
     out_dir = None
     resume = getattr(args, "resume", False)
     if resume and not args.out:
