@@ -608,6 +608,9 @@ def set_in(mapping: Mapping, parts: Sequence[str], value: Any) -> dict:
 
     Missing or null sections on the way are created; :class:`NotASection` when
     one of them is something else.  The callers (``--set``, sweeps) word the error.
+    A mapping set on a section merges into it key by key, as an overlay does
+    (:func:`deep_merge`): ``plant={mass_kg: 50}`` changes the mass, and keeps the
+    rest of the file's plant rather than putting the schema's defaults in its place.
     """
     out = dict(mapping)
     node = out
@@ -620,7 +623,8 @@ def set_in(mapping: Mapping, parts: Sequence[str], value: Any) -> dict:
         child = dict(child)
         node[head] = child
         node = child
-    node[parts[-1]] = value
+    old = node.get(parts[-1])
+    node[parts[-1]] = deep_merge(old, value) if isinstance(old, dict) and isinstance(value, dict) else value
     return out
 
 
