@@ -99,6 +99,38 @@ def test_a_line_still_there_at_the_end_is_a_limit_cycle(envelope):
     assert m["oscillation_frequency_hz"] == pytest.approx(210.0, abs=0.5)
 
 
+def _wander(seed: int, t):
+    """A loop's noise-driven wander: white noise through a 2 Hz first-order low-pass."""
+    w = np.random.default_rng(seed).standard_normal(len(t))
+    a = np.exp(-2 * np.pi * 2.0 * TS)
+    y = np.zeros_like(w)
+    for i in range(1, len(w)):
+        y[i] = a * y[i - 1] + (1 - a) * w[i]
+    return y
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_wander_falling_through_the_bands_edge_is_not_a_line(seed):
+    """A 2 s run judges lines from 6 Hz up; a spectrum still falling there has its largest bin at
+    the edge, 10x above the band's median, in both halves: it was called a 6 Hz cycle (ARCNN and
+    ARC of configs/robustness/sensor-noise.yaml and realistic-rig.yaml, 2 s runs, every case)."""
+    t = np.arange(0.0, 2.0, TS)
+    rng = np.random.default_rng(100 + seed)
+    e = 1e-4 * np.sin(0.5 * t) + 2e-4 * _wander(seed, t) + 1e-7 * rng.standard_normal(len(t))
+    u = 0.5 * np.cos(0.5 * t) + 0.01 * rng.standard_normal(len(t))
+    m = steady_window_checks(t, e, u, TS, 1.0, 10.0)
+    assert not m["limit_cycle"], m
+
+
+def test_a_line_at_the_bands_first_bin_is_still_a_line():
+    t = np.arange(0.0, 2.0, TS)
+    rng = np.random.default_rng(11)
+    e = 1e-4 * np.sin(0.5 * t) + 3e-5 * np.sin(2 * np.pi * 6.0 * t) + 1e-7 * rng.standard_normal(len(t))
+    u = 0.5 * np.cos(0.5 * t) + 0.01 * rng.standard_normal(len(t))
+    m = steady_window_checks(t, e, u, TS, 1.0, 10.0)
+    assert m["limit_cycle"] and m["oscillation_frequency_hz"] == pytest.approx(6.0), m
+
+
 def test_error_oscillation_well_above_noise():
     """A 6 Hz, 50 µm error oscillation with a quiet command (a low-frequency mode) is a cycle."""
     e, u = clean_run()

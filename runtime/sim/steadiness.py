@@ -16,7 +16,9 @@ the error and reports
   (the noise floor), measured in both halves of the window.  "Sustained"
   means both halves show the same line and it is still above its floor in
   the window's last quarter (a ring that dies out within the window is not a
-  cycle; one that grows is).  Only lines of at least
+  cycle; one that grows is), and a half's largest bin is no line if it is the
+  band's first and the spectrum still falls into it (the slow error's tail
+  cut by the band's edge).  Only lines of at least
   ``MIN_LINE_PERIODS`` periods per half are judged: the band starts at
   max(``min_frequency_hz``, 3 / half-window), so a short window judges only
   the frequencies it can resolve (40 Hz and up for a 0.15 s window).
@@ -80,6 +82,12 @@ def _line(x: np.ndarray, ts: float, f_lo: float) -> tuple[float, float, float]:
         return 0.0, 0.0, 0.0
     a = amp[band]
     k = int(np.argmax(a))
+    edge = int(np.argmax(band))
+    if k == 0 and edge > 0 and amp[edge - 1] > a[0]:
+        # The largest bin is the band's first, and the spectrum is still falling into it: the
+        # tail of the slow error (a loop's noise-driven wander, the trajectory's leakage) cut
+        # by the band's edge, not a line.
+        return 0.0, 0.0, 0.0
     floor = float(np.median(a))
     # Hann spreads a line over ~3 bins: sum them in power for the amplitude.
     peak = float(np.sqrt(np.sum(a[max(0, k - 1): k + 2] ** 2) / 1.5))
