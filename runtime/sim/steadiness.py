@@ -68,30 +68,30 @@ MIN_LINE_PERIODS = 3.0
 MIN_HALF_SAMPLES = 32
 
 
-def _line(x: np.ndarray, ts: float, f_lo: float) -> tuple[float, float, float]:
-    """(amplitude, frequency, ratio to the band median) of the strongest line above ``f_lo``."""
+def _line(x: np.ndarray, ts: float, f_lo: float) -> tuple[float, float, float, bool]:
+    """(amplitude, frequency, ratio to the band median, whether it is a peak) of the strongest
+    bin above ``f_lo``."""
     n = len(x)
     if n < MIN_HALF_SAMPLES:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, False
     x = x - np.mean(x)
     w = np.hanning(n)
     amp = 2.0 * np.abs(np.fft.rfft(x * w)) / np.sum(w)  # a sine of amplitude A peaks near A
     f = np.fft.rfftfreq(n, ts)
     band = f >= f_lo
     if np.count_nonzero(band) < 8:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, False
     a = amp[band]
     k = int(np.argmax(a))
     edge = int(np.argmax(band))
-    if k == 0 and edge > 0 and amp[edge - 1] > a[0]:
-        # The largest bin is the band's first, and the spectrum is still falling into it: the
-        # tail of the slow error (a loop's noise-driven wander, the trajectory's leakage) cut
-        # by the band's edge, not a line.
-        return 0.0, 0.0, 0.0
+    # The largest bin the band's first, the spectrum still falling into it: the tail of the slow
+    # error (a loop's noise-driven wander, the trajectory's leakage) cut by the band's edge, no
+    # peak.  (Its amplitude is still what the metrics report: only its verdict changes.)
+    is_peak = not (k == 0 and edge > 0 and amp[edge - 1] > a[0])
     floor = float(np.median(a))
     # Hann spreads a line over ~3 bins: sum them in power for the amplitude.
     peak = float(np.sqrt(np.sum(a[max(0, k - 1): k + 2] ** 2) / 1.5))
-    return peak, float(f[band][k]), (peak / floor if floor > 0.0 else np.inf)
+    return peak, float(f[band][k]), (peak / floor if floor > 0.0 else np.inf), is_peak
 
 
 def judged_min_frequency_hz(n: int, ts: float, f_lo: float = MIN_FREQUENCY_HZ) -> float:
@@ -136,11 +136,11 @@ def _still_there_at_the_end(x: np.ndarray, ts: float, f_hz: float, floor: float)
 def _sustained_line(x: np.ndarray, ts: float, f_lo: float, floor: float) -> tuple[bool, float, float]:
     half = len(x) // 2
     f_lo = judged_min_frequency_hz(len(x), ts, f_lo)
-    a1, f1, r1 = _line(x[:half], ts, f_lo)
-    a2, f2, r2 = _line(x[half:], ts, f_lo)
+    a1, f1, r1, peak1 = _line(x[:half], ts, f_lo)
+    a2, f2, r2, peak2 = _line(x[half:], ts, f_lo)
     same = f1 > 0.0 and abs(f1 - f2) <= 0.1 * max(f1, f2)
     f = 0.5 * (f1 + f2)
-    found = (same and min(r1, r2) >= LINE_TO_FLOOR_RATIO and min(a1, a2) >= floor
+    found = (same and peak1 and peak2 and min(r1, r2) >= LINE_TO_FLOOR_RATIO and min(a1, a2) >= floor
              and _still_there_at_the_end(x, ts, f, floor))
     return bool(found), min(a1, a2), f
 
