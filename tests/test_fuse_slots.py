@@ -217,3 +217,21 @@ def test_a_gain_sweep_of_the_rig_arcnn_rewrites_its_step_twice(fresh_cache, keys
         sets = [f"{k}={r.uniform(*_SWEPT[k])!r}" for k in keys]
         make_controller(load_config(sets=sets), "arcnn")
     assert len(fresh_cache) == 2
+
+
+def test_a_fill_that_cannot_be_compiled_leaves_the_plain_method(fresh_cache, monkeypatch):
+    """A reuse compiles its fill outside the rewrite: what the rewrite falls back from (CPython
+    refusing the code) must leave the plain method there too, not fail the construction."""
+    fuse(_Gains.step, _Gains(3.0), allowed_modules=(__name__,))  # the template
+    fuse(_Gains.step, _Gains(4.0), allowed_modules=(__name__,))  # checked once: a rewrite of its own
+
+    real = compile
+
+    def refusing(source, filename, mode, *a, **kw):
+        if filename.startswith("<fused "):
+            raise RecursionError("maximum recursion depth exceeded during compilation")
+        return real(source, filename, mode, *a, **kw)
+
+    monkeypatch.setattr(fuse_module, "compile", refusing, raising=False)
+    fused, source = fuse(_Gains.step, _Gains(5.0), allowed_modules=(__name__,))
+    assert fused is None and source is None

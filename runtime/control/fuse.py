@@ -818,7 +818,11 @@ def _bind(entry: dict, instance, key, method, at: dict):
     """``(bound method, source)`` of ``entry`` filled with ``instance``'s values and objects (found
     by ``at``, its reads replayed on it); the entry is cached under ``key`` unless that is None."""
     values = tuple(at[path] for path in entry["slots"])
-    code, source = _compiled(entry, values, method.__qualname__)
+    try:
+        code, source = _compiled(entry, values, method.__qualname__)
+    except (SyntaxError, RecursionError, MemoryError, ValueError, OverflowError):
+        # What _rewrite falls back from, met by a fill with other values: the plain method runs.
+        return None, None
     ns = dict(entry["ns"])
     ns.update((name, at[path]) for name, path in entry["ns_paths"].items())
     fn = types.FunctionType(code, ns, method.__name__, method.__defaults__)
