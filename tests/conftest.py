@@ -1,4 +1,7 @@
+import contextlib
 import dataclasses
+import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -90,26 +93,38 @@ def rt_run(tmp_path_factory):
     return path, json.loads(proc.stdout)
 
 
+@contextlib.contextmanager
+def reaped(proc, group: bool = False):
+    """``proc`` (a Popen) is gone when the block is left, however: SIGKILLed if still running (with
+    ``group``, its whole session, workers included: one started with ``start_new_session``), and
+    waited for."""
+    try:
+        yield proc
+    finally:
+        if group:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        elif proc.poll() is None:
+            proc.kill()
+        proc.wait()
+
+
 def sigkill_writer_child(script: str, arg, after_s: float = 2.2) -> tuple[int, float]:
     """Run ``python -c script arg`` (it prints ``ready``, then ``count wall_time`` lines as it
     puts), SIGKILL it ``after_s`` later; ``(count put more than 1 s before the kill, kill time)``."""
-    import os
-    import signal
     import subprocess
     import sys
     import time
 
     child = subprocess.Popen([sys.executable, "-c", script, str(arg)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    try:
+    with reaped(child):
         assert child.stdout.readline().strip() == "ready"
         time.sleep(after_s)
         t_kill = time.time()
         os.kill(child.pid, signal.SIGKILL)
         progress, _ = child.communicate(timeout=10)
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
     must = max((int(n) for n, t in (line.split() for line in progress.splitlines()) if float(t) < t_kill - 1.0),
                default=0)
     return must, t_kill

@@ -20,7 +20,7 @@ import pytest
 
 import runtime.app
 import runtime.sim.commands as commands
-from conftest import CONFIGS, ROOT
+from conftest import CONFIGS, ROOT, reaped
 from runtime.app import EXIT_CONFIG, EXIT_INTERRUPTED
 from runtime.cli import EPILOG, main
 
@@ -84,7 +84,7 @@ def test_sigterm_to_a_pooled_sim_takes_its_workers_with_it(tmp_path):
     cmd = _sim_cmd(tmp_path, "--jobs", "2", "--case", "1,2", "--set", "sim.duration_s=600")
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
                          start_new_session=True)
-    try:
+    with reaped(p, group=True):
         deadline = time.monotonic() + 30.0
         while len(_processes_with("marker-sigint.yaml")) < 3 and time.monotonic() < deadline:
             time.sleep(0.05)  # the parent and two workers
@@ -96,12 +96,6 @@ def test_sigterm_to_a_pooled_sim_takes_its_workers_with_it(tmp_path):
         while _processes_with("marker-sigint.yaml") and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not _processes_with("marker-sigint.yaml"), "worker processes outlived the terminated sim"
-    finally:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
 
 @pytest.mark.slow
 def test_sigint_stops_a_sequential_sim_with_one_line_and_130(tmp_path):

@@ -7,7 +7,6 @@ rig controllers.  Floats are compared by their bits (0.0 and -0.0 differ).
 """
 import math
 import random
-import struct
 import types
 
 import pytest
@@ -15,15 +14,7 @@ import pytest
 from runtime.control import fuse as fuse_module
 from runtime.control.fuse import fuse, fused_assumptions_hold
 
-
-def bits(x: float) -> bytes:
-    return struct.pack("<d", x)
-
-
-def code_key(code: types.CodeType) -> tuple:
-    """What a code object computes with: its bytecode, names and constants (floats by their bits)."""
-    consts = tuple(("f", bits(c)) if type(c) is float else ("c", repr(c)) for c in code.co_consts)
-    return code.co_code, code.co_names, code.co_varnames, consts
+from fuse_helpers import bits, code_key, rewritten_alone
 
 
 @pytest.fixture()
@@ -39,16 +30,6 @@ def fresh_cache(monkeypatch):
 
     monkeypatch.setattr(fuse_module, "_rewrite", counted)
     return calls
-
-
-def rewritten_alone(method, instance, **kw):
-    """What fuse makes of ``instance`` with nothing cached."""
-    saved = fuse_module._FUSED
-    fuse_module._FUSED = {}
-    try:
-        return fuse(method, instance, **kw)
-    finally:
-        fuse_module._FUSED = saved
 
 
 class _Gains:
@@ -181,12 +162,7 @@ def test_a_sweep_of_the_rig_controller_gets_a_rewrites_code_at_every_point(name,
             continue
         ctrl = make_controller(cfg, name)
         alone = make_controller(cfg, name)
-        saved = fuse_module._FUSED
-        fuse_module._FUSED = {}
-        try:
-            alone_step, _ = fuse(IndirectArcnn.step, alone)
-        finally:
-            fuse_module._FUSED = saved
+        alone_step, _ = rewritten_alone(IndirectArcnn.step, alone)
         assert code_key(ctrl.step.__func__.__code__) == code_key(alone_step.__func__.__code__), sets
         plain = make_controller(cfg, name)
         plain_step = types.MethodType(IndirectArcnn.step, plain)

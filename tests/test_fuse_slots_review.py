@@ -4,8 +4,6 @@ instance's own, or other results than the plain method; and the check-once mecha
 
 Floats are compared by their bits.
 """
-import math
-import struct
 import types
 
 import pytest
@@ -13,14 +11,7 @@ import pytest
 from runtime.control import fuse as fuse_module
 from runtime.control.fuse import fuse
 
-
-def bits(x: float) -> bytes:
-    return struct.pack("<d", x)
-
-
-def code_key(code: types.CodeType) -> tuple:
-    consts = tuple(("f", bits(c)) if type(c) is float else ("c", repr(c)) for c in code.co_consts)
-    return code.co_code, code.co_names, code.co_varnames, consts
+from fuse_helpers import bits, code_key, rewritten_alone
 
 
 @pytest.fixture()
@@ -28,19 +19,12 @@ def fresh_cache(monkeypatch):
     monkeypatch.setattr(fuse_module, "_FUSED", {})
 
 
-def rewritten_alone(method, instance):
-    saved = fuse_module._FUSED
-    fuse_module._FUSED = {}
-    try:
-        return fuse(method, instance, allowed_modules=(__name__,))
-    finally:
-        fuse_module._FUSED = saved
 
 
 def assert_as_alone_and_plain(cls, args, xs=(1.0, -2.0, 0.5)):
     """The fused step of ``cls(*args)`` (from the cache) is a rewrite's own code and the plain bits."""
     fused, source = fuse(cls.step, cls(*args), allowed_modules=(__name__,))
-    alone, alone_source = rewritten_alone(cls.step, cls(*args))
+    alone, alone_source = rewritten_alone(cls.step, cls(*args), allowed_modules=(__name__,))
     assert fused is not None and alone is not None, args
     assert code_key(fused.__func__.__code__) == code_key(alone.__func__.__code__), (args, source, alone_source)
     for x in xs:

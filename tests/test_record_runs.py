@@ -24,7 +24,7 @@ from runtime.record.reader import read_records
 from runtime.rt.recording import LoopRecording, records_base
 from runtime.sim.record import Record, find_records
 
-from conftest import CONFIGS, ROOT, replace_path
+from conftest import CONFIGS, ROOT, replace_path, reaped
 
 CLI = [sys.executable, "-m", "runtime.cli"]
 
@@ -120,7 +120,7 @@ def test_sigkill_leaves_a_record_that_reads_back_up_to_the_last_second(tmp_path)
     base = tmp_path / "runs"
     child = subprocess.Popen([sys.executable, "-c", _KILL_CHILD, str(base)], cwd=ROOT, stderr=subprocess.PIPE,
                              text=True)
-    try:
+    with reaped(child):
         deadline = time.monotonic() + 30
         while not find_records(base) and time.monotonic() < deadline:  # the folder and its writers exist
             time.sleep(0.1)
@@ -129,10 +129,6 @@ def test_sigkill_leaves_a_record_that_reads_back_up_to_the_last_second(tmp_path)
         kill_mono_ns, kill_wall = time.monotonic_ns(), time.time()
         os.kill(child.pid, signal.SIGKILL)
         child.communicate(timeout=10)
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
     path = only_record(base)
     sig = read_records(path / "signals.npy.xz")
     rows = sig.records

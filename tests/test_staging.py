@@ -29,7 +29,7 @@ from runtime.record.dirs import (OWNER_NAME, STAGED_CONFIG_NAME, owner_state, pr
 from runtime.rt.recording import LoopRecording
 from runtime.sim.record import Record, find_records
 
-from conftest import CONFIGS, ROOT
+from conftest import CONFIGS, ROOT, reaped
 
 CLI = [sys.executable, "-m", "runtime.cli"]
 
@@ -175,17 +175,13 @@ def test_a_killed_daemons_staging_folder_is_recovered_or_removed_at_the_next_sta
     base = tmp_path / "records"
     child = subprocess.Popen([sys.executable, "-c", _CHILD, str(base), str(CONFIGS / "emulated-rig.yaml")],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with reaped(child):
         line = child.stdout.readline()
         assert line, child.stderr.read()[-3000:]
         staged, idle_spare, k_flushed = line.split()
         staged, idle_spare, k_flushed = Path(staged), Path(idle_spare), int(k_flushed)
         os.kill(child.pid, signal.SIGKILL)
         child.communicate(timeout=10)
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
     assert child.returncode == -signal.SIGKILL
     # What the old code left behind for ever: two staging folders, one with the live segment's rows.
     assert staged.is_dir() and staged.parent == base and (staged / OWNER_NAME).is_file()
@@ -249,17 +245,13 @@ sys.exit(main(["run", "--record", sys.argv[1]]))
 def test_a_sigkilled_run_daemon_leaves_no_staging_folder_after_the_next_start(tmp_path):
     base = tmp_path / "runs"
     child = subprocess.Popen([sys.executable, "-c", _KILL_RUN, str(base)], cwd=ROOT, stderr=subprocess.DEVNULL)
-    try:
+    with reaped(child):
         deadline = time.monotonic() + 30
         while not (find_records(base) and staging_dirs(base)) and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(1.0)
         os.kill(child.pid, signal.SIGKILL)
         child.wait(timeout=10)
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
     (left,) = staging_dirs(base)  # the spare segment, opened ahead, never switched to
     killed = find_records(base)
     assert len(killed) == 1

@@ -11,6 +11,7 @@ from runtime.app import EXIT_CONFIG, EXIT_OK
 from runtime.cli import main
 from runtime.config.yamlsafe import ConfigFileError
 from runtime.errors import ConfigError
+from conftest import reaped
 from runtime.sim import sweep as sw
 
 SMALL = {  # 2 controllers x 1 case x 3 samples = 6 runs of 2 s, direct
@@ -419,7 +420,7 @@ def test_a_signal_ends_the_workers_at_once(tmp_path, signame, code, err):
             return False
 
     workers = []
-    try:
+    with reaped(p, group=True):  # the session the test made: the command and whatever of its workers is left
         deadline = time.monotonic() + 30.0
         while len(children()) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -437,12 +438,6 @@ def test_a_signal_ends_the_workers_at_once(tmp_path, signame, code, err):
             time.sleep(0.05)
         assert not any(alive(w) for w in workers), f"workers left running after {signame}"
         assert err_path.read_text().strip() == err
-    finally:  # the session the test made: the command and whatever of its workers is left
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
 
 
 def test_the_configuration_without_the_swept_values_need_not_be_valid():

@@ -9,6 +9,7 @@ import yaml
 
 from runtime.app import EXIT_CONFIG, EXIT_FAULT, EXIT_OK
 from runtime.cli import main
+from conftest import reaped
 from runtime.sim import sweep as sw
 
 SHORT = {"sim.duration_s": 0.3, "sim.steady_start_s": 0.1}
@@ -134,7 +135,7 @@ def test_sigint_to_a_pool_sweep_then_resume_gives_the_uninterrupted_records(tmp_
     p = subprocess.Popen([sys.executable, "-m", "runtime.cli", "sweep", str(path), "--jobs", "2", "--quiet",
                           "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err_path.open("w"),
                          start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
+    with reaped(p, group=True):
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and p.poll() is None:
             if journal.exists() and journal.read_bytes().count(b"\n") >= 1 + 2:  # the header and 2 runs
@@ -142,12 +143,6 @@ def test_sigint_to_a_pool_sweep_then_resume_gives_the_uninterrupted_records(tmp_
             time.sleep(0.005)
         os.kill(p.pid, signal.SIGINT)
         rc = p.wait(timeout=30.0)
-    finally:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait()
     err = err_path.read_text()
     assert rc == 130, err
     kept = len(journal.read_text().splitlines()) - 1

@@ -24,6 +24,7 @@ import inspect
 import itertools
 import linecache
 import math
+import re
 import struct
 import textwrap
 import threading
@@ -120,7 +121,7 @@ def _sign_bit(value: float) -> bool:
 #: reuses the rewrite and only compiles the source with its own values.
 _FIXED_PATH = "fused_fixed_path"
 _SLOT = "_fused_slot_{}_"
-_SLOT_RE = None  # compiled on first use
+_SLOT_RE = re.compile(r"\b_fused_slot_(\d+)_\b")
 
 
 def _slot_text(value: float) -> str:
@@ -129,19 +130,10 @@ def _slot_text(value: float) -> str:
     return f"(-{-value!r})" if _sign_bit(value) else repr(value)
 
 
-def _slot_re():
-    global _SLOT_RE
-    if _SLOT_RE is None:
-        import re
-
-        _SLOT_RE = re.compile(r"\b_fused_slot_(\d+)_\b")
-    return _SLOT_RE
-
-
 def _fill(template: str, values) -> str:
     if not values:  # (a template without slots is the source: see _rewrite)
         return template
-    return _slot_re().sub(lambda m: _slot_text(values[int(m.group(1))]), template)
+    return _SLOT_RE.sub(lambda m: _slot_text(values[int(m.group(1))]), template)
 
 
 class _Slots(ast.NodeTransformer):
@@ -276,7 +268,7 @@ def _lower_returns(stmts: list[ast.stmt], target) -> list[ast.stmt]:
 def _literal(value) -> ast.expr:
     """``value`` as the parser would give it: a negative number (or -0.0) is ``-`` of a positive
     one, so that unparsing respects precedence (``(-2.0) ** x``); CPython folds it back."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.copysign(1.0, value) < 0.0:
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and _sign_bit(value):
         return ast.UnaryOp(ast.USub(), ast.Constant(-value))
     return ast.Constant(value)
 
@@ -646,11 +638,11 @@ class _Fuser:
                 name = st.targets[0].id
                 before = len(self.reads)
                 try:
-                    value = self.objects[name] = self.resolve(st.value)
+                    self.objects[name] = self.resolve(st.value)
                 except _NotFusable:
                     continue
                 # A plain value (``mass = self.mass_hat``) is no object to write calls of out, and
-                # nothing decides on it (only ``…_fixed`` names are known by value): the code holds
+                # nothing decides on it (only fuse's own ``…_fixed`` globals are known by value): the code holds
                 # a load, whatever it is now, so its read is no part of the cache's key.
                 if len(self.reads) > before and self.reads[-1][1][0] == "value" and not name.endswith("_fixed") \
                         and isinstance(st.value, ast.Attribute):
@@ -775,7 +767,7 @@ def fuse(method, instance, allowed_modules: tuple[str, ...] = ("runtime.control.
     what they gave, and an instance whose reads give the same reuses the rewrite, bound to its
     own objects.  A fixed float whose literal no decision read (a gain, a filter factor) is a
     slot of the rewrite: an instance that differs only there (a sweep over gains) reuses it
-    and only compiles it with its own values (about 1.5 ms, against some 35 ms for a rewrite).
+    and only compiles it with its own values (a compile, not a rewrite: benchmarks/bench_sweep.py).
 
     The first time a rewrite is reused with other values it is checked once: written anew for
     those values, it must be the same template with the same slots (a literal that lost its
@@ -832,7 +824,7 @@ def _bind(entry: dict, instance, key, method, at: dict):
     fn.fused_objects, fn.fused_globals = entry["ns_paths"], entry["globals"]
     if key is not None:
         entry.pop("at", None)  # (the instance's objects: not for the cache to hold)
-        with _SHOWN_LOCK:
+        with _LOCK:
             entries = _FUSED.setdefault(key, [])
             if len(entries) < 32:
                 entries.append(entry)
@@ -877,7 +869,7 @@ def _rewrite(method, instance, allowed_modules, max_depth) -> dict | None:
         # Abstracted in the cache's key: the fixed floats written as literals that no decision
         # read, in the template's slots or gone with a branch other values decided.
         free = fuser.marked - fuser.structural
-        if len(_slot_re().findall(template)) != len(slots.made):
+        if len(_SLOT_RE.findall(template)) != len(slots.made):
             # The slots' text is in the code already (a name, a string): no slots, the source as
             # a rewrite before slots wrote it, every value exact in the key.
             template = ast.unparse(ast.fix_missing_locations(_Unslot(slots.made).visit(module))) + "\n"
@@ -929,7 +921,7 @@ def _compiled(entry: dict, values: tuple, qualname: str):
     module_code = compile(source, filename, "exec")
     code = next(c for c in module_code.co_consts if isinstance(c, types.CodeType) and c.co_name == entry["name"])
     _show_in_tracebacks(filename, source)
-    with _SHOWN_LOCK:
+    with _LOCK:
         codes = entry["codes"]
         codes[vkey] = (code, source)
         while len(codes) > MAX_FILLS_KEPT:
@@ -943,11 +935,11 @@ _SHOWN: dict[str, None] = {}
 MAX_SOURCES_SHOWN = 64
 
 
-_SHOWN_LOCK = threading.Lock()  # controllers may be built on two threads at once
+_LOCK = threading.Lock()  # the caches and the traceback sources: controllers may be built on two threads at once
 
 
 def _show_in_tracebacks(filename: str, source: str) -> None:
-    with _SHOWN_LOCK:
+    with _LOCK:
         linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
         _SHOWN.pop(filename, None)
         _SHOWN[filename] = None
