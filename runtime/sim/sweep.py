@@ -657,7 +657,8 @@ def _in_job_order(outcomes, n_jobs: int, progress: Progress, results: list | Non
                   on_result=None) -> list:
     """``run_job``'s ``(index, metrics, wall)`` outcomes, taken as they finish, placed in job order.
 
-    ``results`` (``n_jobs`` slots) may hold the outcomes of a resumed sweep's earlier runs already;
+    ``n_jobs`` sizes a fresh list; ``results`` (a slot for every run of the sweep, when ``outcomes``
+    are only the runs not done yet) may hold the outcomes of a resumed sweep's earlier runs already;
     ``on_result`` is called with each new outcome as it arrives, in this process (the journal).
     """
     if results is None:
@@ -679,10 +680,9 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress, results:
     shutdown would wait for the runs in progress (minutes for long runs).  ``results`` and
     ``on_result``: as :func:`_in_job_order` takes them (``jobs`` then those not done yet).
     """
-    n_jobs = len(jobs) if results is None else len(results)
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if workers == 1:
-        return _in_job_order((run_job(job) for job in jobs), n_jobs, progress, results, on_result), workers
+        return _in_job_order((run_job(job) for job in jobs), len(jobs), progress, results, on_result), workers
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -691,7 +691,7 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress, results:
     pool = ProcessPoolExecutor(workers, initializer=worker_init, initargs=(os.getpid(),))
     futures = [pool.submit(run_job, job) for job in jobs]
     try:
-        results = _in_job_order((fut.result() for fut in as_completed(futures)), n_jobs, progress, results,
+        results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress, results,
                                 on_result)
     except BaseException as exc:
         # No public API ends the running workers (Python 3.14's terminate_workers); the
@@ -761,13 +761,12 @@ def run_dask(jobs: list[Job], address, progress: Progress, results: list | None 
     """
     from distributed import Client, as_completed
 
-    n_jobs = len(jobs) if results is None else len(results)
     client = address if isinstance(address, Client) else _dask_client(address)
     try:
         workers = sum(client.nthreads().values()) or 1
         futures = client.map(run_job, jobs, pure=False)
         try:
-            results = _in_job_order((fut.result() for fut in as_completed(futures)), n_jobs, progress, results,
+            results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress, results,
                                     on_result)
         except BaseException as exc:
             client.cancel(futures)
