@@ -144,6 +144,11 @@ def _distribution_dict(d: Distribution) -> dict:
     return {"distribution": d.kind, "low": d.args[0], "high": d.args[1]}
 
 
+def run_count(spec: SweepSpec) -> int:
+    """The number of runs of ``spec`` (grid points x samples x controllers x cases), without planning them."""
+    return math.prod(len(v) for _, v in spec.grid) * spec.samples * len(spec.controllers) * len(spec.cases)
+
+
 def _err(source: str, key: str, message: str):
     raise ConfigFileError(source, key, message)
 
@@ -296,25 +301,27 @@ def parse_spec(data: Any, source: str) -> SweepSpec:
         for name, d in params.items():
             _dotted(source, "monte_carlo.parameters", name)
             dists.append(_parse_distribution(source, "monte_carlo.parameters", name, d))
-    runs = math.prod(len(v) for _, v in grid) * samples * len(controllers) * len(cases)
+    spec = SweepSpec(source, config, controllers, cases, transport, fixed_items, metric, bound,
+                     tuple(grid), samples, seed, tuple(dists))
+    runs = run_count(spec)
     if runs > MAX_RUNS:
         _err(source, "monte_carlo.samples" if mc is not None else "grid",
              f"{runs} runs (grid points x samples x controllers x cases); allowed at most {MAX_RUNS}")
-    keys = [k for k, _ in grid] + [d.key for d in dists]
+    keys = list(spec.parameters)
+    fixed_map = dict(fixed_items)
     if transport is not None and "sim.transport" in keys:
         # The spec's transport is every run's: the records would say bus for a run over no bus.
         _err(source, "transport", "is given and sim.transport is also swept; leave one of them out")
-    fixed_transport = dict(fixed_items).get("sim.transport", transport)
+    fixed_transport = fixed_map.get("sim.transport", transport)
     if transport is not None and fixed_transport != transport:
         _err(source, "fixed.sim.transport", f"{excerpt(fixed_transport)} contradicts transport: {transport}; "
                                              "leave one of them out")
     for k in keys:
         if keys.count(k) > 1:
             _err(source, k, "swept twice (grid and monte_carlo)")
-        if k in dict(fixed_items):
+        if k in fixed_map:
             _err(source, f"fixed.{k}", "is also swept")
-    return SweepSpec(source, config, controllers, cases, transport, fixed_items, metric, bound,
-                     tuple(grid), samples, seed, tuple(dists))
+    return spec
 
 
 def read_spec(path: str | Path) -> SweepSpec:
@@ -1079,11 +1086,6 @@ def spec_digest(spec: SweepSpec) -> str:
     except (TypeError, ValueError):  # keys JSON cannot hold
         text = repr(d)
     return _sha256(text.encode())
-
-
-def run_count(spec: SweepSpec) -> int:
-    """The number of runs of ``spec`` (grid points x samples x controllers x cases), without planning them."""
-    return math.prod(len(v) for _, v in spec.grid) * spec.samples * len(spec.controllers) * len(spec.cases)
 
 
 def journal_header(spec: SweepSpec, config_path=None, sets=()) -> dict:
