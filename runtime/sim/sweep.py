@@ -74,7 +74,6 @@ from runtime.config.yamlsafe import (ConfigFileError, NotASection, apply_sets, e
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
 from runtime.record import jsonsafe
-from runtime.record.jsonsafe import json_safe  # noqa: F401 - runtime.sim.sweep.json_safe, as before
 
 CASES = (1, 2, 3, 4)
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform", "choice")
@@ -86,6 +85,9 @@ SPEC_KEYS = ("config", "controllers", "cases", "transport", "fixed", "metric", "
 # At most this many runs in one sweep (samples x controllers x cases), refused before anything is
 # drawn: a typo of a few zeros in `samples:` or a grid of many axes must not hang the planning.
 MAX_RUNS = 100_000
+#: runtime.sim.sweep.json_safe, as before the one of runtime.record.jsonsafe replaced it (a name, not an
+#: import that nothing here uses).
+json_safe = jsonsafe.json_safe
 
 
 # --------------------------------------------------------------------------------------
