@@ -578,6 +578,11 @@ def excerpt_sample(sample: dict, limit: int = 200) -> str:
         text = json.dumps(sample, default=str)
     except ValueError:  # an int beyond Python's digit limit
         text = json.dumps({k: excerpt(v) for k, v in sample.items()})
+    return _cut(text, limit)
+
+
+def _cut(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, an ellipsis last when it was longer."""
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
@@ -1110,7 +1115,7 @@ def _short(value, limit: int = 120) -> str:
         text = value if isinstance(value, str) else json.dumps(value)
     except (TypeError, ValueError):
         text = repr(value)
-    return text if len(text) <= limit else text[: limit - 1] + "…"
+    return _cut(text, limit)
 
 
 class Journal:
