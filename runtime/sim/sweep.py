@@ -500,7 +500,7 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
     # and choice values are given, not drawn, and go to the schema as they are.
     rounded = {d.key for d in spec.distributions if d.kind != "choice" and declared[d.key] is int}
     jobs = []
-    checked: dict = {}
+    checked: set = set()  # the inputs of check_layout_and_bus checked already
     first_data = None
     for i, sample in enumerate(samples):
         bar.update(i)
@@ -586,7 +586,7 @@ def _cut(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def _check_layout_and_bus(cfg, transport: str, checked: dict) -> None:
+def _check_layout_and_bus(cfg, transport: str, checked: set) -> None:
     """What `sim` checks before its runs (runtime.app.check_layout_and_bus): the frame layout, and the bus
     load when the runs use a bus.  Once for each distinct input of that check, not once a sample."""
     import argparse
@@ -599,7 +599,7 @@ def _check_layout_and_bus(cfg, transport: str, checked: dict) -> None:
     if key not in checked:
         check_layout_and_bus(cfg, argparse.Namespace(command="sim", direct=transport == "direct",
                                                      bus=transport == "bus"))
-        checked[key] = True
+        checked.add(key)
 
 
 # --------------------------------------------------------------------------------------
