@@ -504,15 +504,12 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
     first_data = None
     for i, sample in enumerate(samples):
         bar.update(i)
-        def where() -> str:
-            return f"{spec.source}: sample {i} " + excerpt_sample(sample)
-
         data = base
         for key, value in sample.items():
             if key in rounded:
                 if not math.isfinite(value):  # a normal draw of a huge std, say: no integer is that
-                    raise ConfigFileError(where(), key, f"the draw {value!r} is not finite; allowed a finite "
-                                                        "number (narrow the distribution)")
+                    raise ConfigFileError(_sample_where(spec, i, sample), key, f"the draw {value!r} is not "
+                                          "finite; allowed a finite number (narrow the distribution)")
                 value = sample[key] = int(round(value))
             data = set_path(data, key, value)
         try:
@@ -526,7 +523,7 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
                     # of the base, though: a --set of a swept key, which the sample overrides, say.
                     if base_error.key_path == exc.key_path:
                         raise base_error from None
-            raise ConfigFileError(where(), exc.key_path, exc.message) from None
+            raise ConfigFileError(_sample_where(spec, i, sample), exc.key_path, exc.message) from None
         if first_data is None:
             first_data = data
         for key in sample:
@@ -538,7 +535,7 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
                                   "use transport: direct")
             _check_layout_and_bus(cfg, transport, checked)
         except ConfigError as exc:
-            error = ConfigFileError(where(), exc.key_path, exc.message)
+            error = ConfigFileError(_sample_where(spec, i, sample), exc.key_path, exc.message)
             error.exit_code = getattr(exc, "exit_code", EXIT_CONFIG)  # a bus load over the limit: 3, as for sim
             raise error from None
         for case in spec.cases:
@@ -570,6 +567,11 @@ def _check_every_choice(spec: SweepSpec, data: dict, drawn: set) -> None:
                 raise ConfigFileError(f"{spec.source}: monte_carlo.parameters.{d.key}.values[{j}] "
                                       f"{excerpt(value)}", exc.key_path,
                                       f"{exc.message} (every value of a choice is checked, drawn or not)") from None
+
+
+def _sample_where(spec: SweepSpec, i: int, sample: dict) -> str:
+    """Where an error of sample ``i`` is: the spec, the sample's number and its values as they are now."""
+    return f"{spec.source}: sample {i} " + excerpt_sample(sample)
 
 
 def excerpt_sample(sample: dict, limit: int = 200) -> str:
