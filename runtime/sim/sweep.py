@@ -1195,8 +1195,7 @@ class Journal:
                 break
             offset += len(raw)
             self._newline = not raw.endswith(b"\n")
-        if offset == 0:  # not even the header whole: a journal of nothing
-            self.done.clear()
+        if offset == 0:  # not even the header whole: a journal of nothing (begin() writes it anew)
             return
         self._keep = offset
 
