@@ -74,7 +74,6 @@ from runtime.config.yamlsafe import (ConfigFileError, NotASection, apply_sets, e
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
 from runtime.record import jsonsafe
-from runtime.record.jsonsafe import json_safe  # noqa: F401 - runtime.sim.sweep.json_safe, as before
 
 CASES = (1, 2, 3, 4)
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform", "choice")
@@ -86,6 +85,9 @@ SPEC_KEYS = ("config", "controllers", "cases", "transport", "fixed", "metric", "
 # At most this many runs in one sweep (samples x controllers x cases), refused before anything is
 # drawn: a typo of a few zeros in `samples:` or a grid of many axes must not hang the planning.
 MAX_RUNS = 100_000
+#: runtime.sim.sweep.json_safe, as before the one of runtime.record.jsonsafe replaced it (a name, not an
+#: import that nothing here uses).
+json_safe = jsonsafe.json_safe
 
 
 # --------------------------------------------------------------------------------------
@@ -142,6 +144,11 @@ def _distribution_dict(d: Distribution) -> dict:
             out["max"] = hi
         return out
     return {"distribution": d.kind, "low": d.args[0], "high": d.args[1]}
+
+
+def run_count(spec: SweepSpec) -> int:
+    """The number of runs of ``spec`` (grid points x samples x controllers x cases), without planning them."""
+    return math.prod(len(v) for _, v in spec.grid) * spec.samples * len(spec.controllers) * len(spec.cases)
 
 
 def _err(source: str, key: str, message: str):
@@ -296,25 +303,27 @@ def parse_spec(data: Any, source: str) -> SweepSpec:
         for name, d in params.items():
             _dotted(source, "monte_carlo.parameters", name)
             dists.append(_parse_distribution(source, "monte_carlo.parameters", name, d))
-    runs = math.prod(len(v) for _, v in grid) * samples * len(controllers) * len(cases)
+    spec = SweepSpec(source, config, controllers, cases, transport, fixed_items, metric, bound,
+                     tuple(grid), samples, seed, tuple(dists))
+    runs = run_count(spec)
     if runs > MAX_RUNS:
         _err(source, "monte_carlo.samples" if mc is not None else "grid",
              f"{runs} runs (grid points x samples x controllers x cases); allowed at most {MAX_RUNS}")
-    keys = [k for k, _ in grid] + [d.key for d in dists]
+    keys = list(spec.parameters)
+    fixed_map = dict(fixed_items)
     if transport is not None and "sim.transport" in keys:
         # The spec's transport is every run's: the records would say bus for a run over no bus.
         _err(source, "transport", "is given and sim.transport is also swept; leave one of them out")
-    fixed_transport = dict(fixed_items).get("sim.transport", transport)
+    fixed_transport = fixed_map.get("sim.transport", transport)
     if transport is not None and fixed_transport != transport:
         _err(source, "fixed.sim.transport", f"{excerpt(fixed_transport)} contradicts transport: {transport}; "
                                              "leave one of them out")
     for k in keys:
         if keys.count(k) > 1:
             _err(source, k, "swept twice (grid and monte_carlo)")
-        if k in dict(fixed_items):
+        if k in fixed_map:
             _err(source, f"fixed.{k}", "is also swept")
-    return SweepSpec(source, config, controllers, cases, transport, fixed_items, metric, bound,
-                     tuple(grid), samples, seed, tuple(dists))
+    return spec
 
 
 def read_spec(path: str | Path) -> SweepSpec:
@@ -491,19 +500,16 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
     # and choice values are given, not drawn, and go to the schema as they are.
     rounded = {d.key for d in spec.distributions if d.kind != "choice" and declared[d.key] is int}
     jobs = []
-    checked: dict = {}
+    checked: set = set()  # the inputs of check_layout_and_bus checked already
     first_data = None
     for i, sample in enumerate(samples):
         bar.update(i)
-        def where() -> str:
-            return f"{spec.source}: sample {i} " + excerpt_sample(sample)
-
         data = base
         for key, value in sample.items():
             if key in rounded:
                 if not math.isfinite(value):  # a normal draw of a huge std, say: no integer is that
-                    raise ConfigFileError(where(), key, f"the draw {value!r} is not finite; allowed a finite "
-                                                        "number (narrow the distribution)")
+                    raise ConfigFileError(_sample_where(spec, i, sample), key, f"the draw {value!r} is not "
+                                          "finite; allowed a finite number (narrow the distribution)")
                 value = sample[key] = int(round(value))
             data = set_path(data, key, value)
         try:
@@ -517,7 +523,7 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
                     # of the base, though: a --set of a swept key, which the sample overrides, say.
                     if base_error.key_path == exc.key_path:
                         raise base_error from None
-            raise ConfigFileError(where(), exc.key_path, exc.message) from None
+            raise ConfigFileError(_sample_where(spec, i, sample), exc.key_path, exc.message) from None
         if first_data is None:
             first_data = data
         for key in sample:
@@ -529,7 +535,7 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
                                   "use transport: direct")
             _check_layout_and_bus(cfg, transport, checked)
         except ConfigError as exc:
-            error = ConfigFileError(where(), exc.key_path, exc.message)
+            error = ConfigFileError(_sample_where(spec, i, sample), exc.key_path, exc.message)
             error.exit_code = getattr(exc, "exit_code", EXIT_CONFIG)  # a bus load over the limit: 3, as for sim
             raise error from None
         for case in spec.cases:
@@ -563,16 +569,26 @@ def _check_every_choice(spec: SweepSpec, data: dict, drawn: set) -> None:
                                       f"{exc.message} (every value of a choice is checked, drawn or not)") from None
 
 
+def _sample_where(spec: SweepSpec, i: int, sample: dict) -> str:
+    """Where an error of sample ``i`` is: the spec, the sample's number and its values as they are now."""
+    return f"{spec.source}: sample {i} " + excerpt_sample(sample)
+
+
 def excerpt_sample(sample: dict, limit: int = 200) -> str:
     """A sample as an error message names it: JSON, cut to ``limit`` characters (a drawn integer may be huge)."""
     try:
         text = json.dumps(sample, default=str)
     except ValueError:  # an int beyond Python's digit limit
         text = json.dumps({k: excerpt(v) for k, v in sample.items()})
+    return _cut(text, limit)
+
+
+def _cut(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, an ellipsis last when it was longer."""
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def _check_layout_and_bus(cfg, transport: str, checked: dict) -> None:
+def _check_layout_and_bus(cfg, transport: str, checked: set) -> None:
     """What `sim` checks before its runs (runtime.app.check_layout_and_bus): the frame layout, and the bus
     load when the runs use a bus.  Once for each distinct input of that check, not once a sample."""
     import argparse
@@ -585,7 +601,7 @@ def _check_layout_and_bus(cfg, transport: str, checked: dict) -> None:
     if key not in checked:
         check_layout_and_bus(cfg, argparse.Namespace(command="sim", direct=transport == "direct",
                                                      bus=transport == "bus"))
-        checked[key] = True
+        checked.add(key)
 
 
 # --------------------------------------------------------------------------------------
@@ -657,7 +673,8 @@ def _in_job_order(outcomes, n_jobs: int, progress: Progress, results: list | Non
                   on_result=None) -> list:
     """``run_job``'s ``(index, metrics, wall)`` outcomes, taken as they finish, placed in job order.
 
-    ``results`` (``n_jobs`` slots) may hold the outcomes of a resumed sweep's earlier runs already;
+    ``n_jobs`` sizes a fresh list; ``results`` (a slot for every run of the sweep, when ``outcomes``
+    are only the runs not done yet) may hold the outcomes of a resumed sweep's earlier runs already;
     ``on_result`` is called with each new outcome as it arrives, in this process (the journal).
     """
     if results is None:
@@ -679,10 +696,9 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress, results:
     shutdown would wait for the runs in progress (minutes for long runs).  ``results`` and
     ``on_result``: as :func:`_in_job_order` takes them (``jobs`` then those not done yet).
     """
-    n_jobs = len(jobs) if results is None else len(results)
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if workers == 1:
-        return _in_job_order((run_job(job) for job in jobs), n_jobs, progress, results, on_result), workers
+        return _in_job_order((run_job(job) for job in jobs), len(jobs), progress, results, on_result), workers
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -691,7 +707,7 @@ def run_local(jobs: list[Job], workers: int | None, progress: Progress, results:
     pool = ProcessPoolExecutor(workers, initializer=worker_init, initargs=(os.getpid(),))
     futures = [pool.submit(run_job, job) for job in jobs]
     try:
-        results = _in_job_order((fut.result() for fut in as_completed(futures)), n_jobs, progress, results,
+        results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress, results,
                                 on_result)
     except BaseException as exc:
         # No public API ends the running workers (Python 3.14's terminate_workers); the
@@ -761,13 +777,12 @@ def run_dask(jobs: list[Job], address, progress: Progress, results: list | None 
     """
     from distributed import Client, as_completed
 
-    n_jobs = len(jobs) if results is None else len(results)
     client = address if isinstance(address, Client) else _dask_client(address)
     try:
         workers = sum(client.nthreads().values()) or 1
         futures = client.map(run_job, jobs, pure=False)
         try:
-            results = _in_job_order((fut.result() for fut in as_completed(futures)), n_jobs, progress, results,
+            results = _in_job_order((fut.result() for fut in as_completed(futures)), len(jobs), progress, results,
                                     on_result)
         except BaseException as exc:
             client.cancel(futures)
@@ -1082,11 +1097,6 @@ def spec_digest(spec: SweepSpec) -> str:
     return _sha256(text.encode())
 
 
-def run_count(spec: SweepSpec) -> int:
-    """The number of runs of ``spec`` (grid points x samples x controllers x cases), without planning them."""
-    return math.prod(len(v) for _, v in spec.grid) * spec.samples * len(spec.controllers) * len(spec.cases)
-
-
 def journal_header(spec: SweepSpec, config_path=None, sets=()) -> dict:
     """What a journal's sweep is: the spec's hash, the base configuration file and its hash, --set, version."""
     path = config_path_of(spec, config_path).resolve()
@@ -1107,7 +1117,7 @@ def _short(value, limit: int = 120) -> str:
         text = value if isinstance(value, str) else json.dumps(value)
     except (TypeError, ValueError):
         text = repr(value)
-    return text if len(text) <= limit else text[: limit - 1] + "…"
+    return _cut(text, limit)
 
 
 class Journal:
@@ -1185,8 +1195,7 @@ class Journal:
                 break
             offset += len(raw)
             self._newline = not raw.endswith(b"\n")
-        if offset == 0:  # not even the header whole: a journal of nothing
-            self.done.clear()
+        if offset == 0:  # not even the header whole: a journal of nothing (begin() writes it anew)
             return
         self._keep = offset
 
