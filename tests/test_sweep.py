@@ -478,3 +478,17 @@ def test_jobs_with_dask_is_said_to_do_nothing(tmp_path, capsys, environment_rest
         == EXIT_CONFIG
     err = capsys.readouterr().err
     assert "--jobs 3 does nothing with --dask" in err
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("controllers.pid.valve_limit_v", 0.0, "means no valve limit"),
+    ("trajectory.velocity_limit_m_s", 1e-6, "the 'paper' reference reaches up to"),
+])
+def test_a_run_configuration_is_refused_where_sim_refuses_it(tmp_path, capsys, key, value, words):
+    """The sweep built each run's configuration by the schema alone: what load_config checks of a
+    whole configuration (a valve limit, the reference within its bounds) was skipped, and such runs ran."""
+    d = json.loads(json.dumps(SMALL))
+    d["fixed"] = {**d.get("fixed", {}), key: value}
+    assert main(["sweep", str(write_spec(tmp_path, d)), "--quiet"]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert key in err and words in err and "Traceback" not in err, err

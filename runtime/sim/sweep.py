@@ -68,7 +68,7 @@ from typing import Any
 
 from runtime.app import EXIT_CONFIG, EXIT_FAULT, EXIT_OK
 from runtime.config.schema import build
-from runtime.config.tree import DEFAULT_CONFIG, Config
+from runtime.config.tree import DEFAULT_CONFIG, Config, validate_whole
 from runtime.config.yamlsafe import (ConfigFileError, NotASection, apply_sets, excerpt, parse_set, read_config_mapping,
                                      set_in)
 from runtime.control.registry import CONTROLLERS
@@ -513,11 +513,11 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
                 value = sample[key] = int(round(value))
             data = set_path(data, key, value)
         try:
-            cfg = build(Config, data)
+            cfg = _built(data)
         except ConfigError as exc:
             if not sample or exc.key_path not in sample:
                 try:
-                    build(Config, base)
+                    _built(base)
                 except ConfigError as base_error:
                     # The file, fixed or --set alone is wrong: said without a sample.  Not another error
                     # of the base, though: a --set of a swept key, which the sample overrides, say.
@@ -546,6 +546,12 @@ def _plan(spec: SweepSpec, base: dict, declared: dict, samples: list[dict], bar,
     return samples, jobs
 
 
+def _built(data: dict) -> Config:
+    """A run's configuration from its mapping, validated as :func:`runtime.config.tree.load_config`
+    validates a file's (the schema, then what the whole must say: valve limits, reference bounds)."""
+    return validate_whole(build(Config, data))
+
+
 def _check_every_choice(spec: SweepSpec, data: dict, drawn: set) -> None:
     """Every value of a ``choice`` the seed did not draw, in the first sample's configuration.
 
@@ -562,7 +568,7 @@ def _check_every_choice(spec: SweepSpec, data: dict, drawn: set) -> None:
                 continue
             seen.add(same)
             try:
-                build(Config, set_path(data, d.key, value))
+                _built(set_path(data, d.key, value))
             except ConfigError as exc:
                 raise ConfigFileError(f"{spec.source}: monte_carlo.parameters.{d.key}.values[{j}] "
                                       f"{excerpt(value)}", exc.key_path,
