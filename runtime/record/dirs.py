@@ -411,12 +411,17 @@ def _read_text(path: str) -> str | None:
         return None
 
 
-def _stat_fields(pid: int, proc: str = "/proc") -> list[bytes] | None:
-    """``/proc/PID/stat`` from field 3 (state) on; None when there is no such process."""
+def _stat_fields(pid: int, proc: str = "/proc") -> list[bytes]:
+    """``/proc/PID/stat`` from field 3 (state) on (FileNotFoundError: no such process)."""
     with open(f"{proc}/{pid}/stat", "rb") as fh:  # FileNotFoundError: no such process
         raw = fh.read()
     # Field 2, the command name, is in parentheses and may itself hold spaces and ')'.
     return raw[raw.rindex(b")") + 2:].split()
+
+
+def _start_time(fields: list[bytes]) -> int:
+    """Field 22 of ``/proc/PID/stat`` (the process's start, clock ticks after boot) of :func:`_stat_fields`."""
+    return int(fields[19])
 
 
 def process_identity(pid: int | None = None, proc: str = "/proc") -> dict:
@@ -430,7 +435,7 @@ def process_identity(pid: int | None = None, proc: str = "/proc") -> dict:
     """
     pid = os.getpid() if pid is None else int(pid)
     try:
-        start = int(_stat_fields(pid, proc)[19])
+        start = _start_time(_stat_fields(pid, proc))
     except (OSError, ValueError, IndexError):
         start = None
     try:
@@ -481,7 +486,7 @@ def owner_state(owner: Mapping[str, Any], me: Mapping[str, Any] | None = None,
     except (OSError, ValueError) as exc:
         return "unknown", f"{proc}/{pid}/stat: {exc}"
     try:
-        state, now_start = fields[0], int(fields[19])
+        state, now_start = fields[0], _start_time(fields)
     except (IndexError, ValueError):
         return "unknown", f"{proc}/{pid}/stat cannot be parsed"
     if now_start != start:
@@ -515,6 +520,11 @@ def staging_dirs(base: str | os.PathLike) -> list[Path]:
                   if e.name.startswith(STAGING_PREFIX) and e.is_dir(follow_symlinks=False))
 
 
+def _can_logs(folder: Path) -> list[Path]:
+    """Where a folder's CAN log may be, one path a format (:data:`CAN_FORMATS`)."""
+    return [folder / f"{CAN_STEM}.{fmt}" for fmt in CAN_FORMATS]
+
+
 def _signal_rows_present(path: Path) -> bool:
     """Anything after the signal log's stream 0 (the NPY header): rows, or a torn part of them."""
     try:
@@ -542,8 +552,7 @@ def staging_holds_data(folder: str | os.PathLike) -> bool:
     folder = Path(folder)
     if _signal_rows_present(folder / SIGNALS_NAME):
         return True
-    for fmt in CAN_FORMATS:
-        p = folder / f"{CAN_STEM}.{fmt}"
+    for p in _can_logs(folder):
         try:
             if p.is_file() and p.stat().st_size > 0:
                 return True
@@ -611,8 +620,10 @@ def sweep_staging(base: str | os.PathLike, me: Mapping[str, Any] | None = None,
                 out.append(Swept(d, "recovered", why, rec, size))
             else:
                 shutil.rmtree(d, ignore_errors=True)
-                out.append(Swept(d, "removed" if not d.exists() else "left",
-                                 why if not d.exists() else f"{why}; could not be removed", None, size))
+                if d.exists():
+                    out.append(Swept(d, "left", f"{why}; could not be removed", None, size))
+                else:
+                    out.append(Swept(d, "removed", why, None, size))
         finally:
             os.close(fd)
     return out
@@ -621,7 +632,7 @@ def sweep_staging(base: str | os.PathLike, me: Mapping[str, Any] | None = None,
 def _recover(folder: Path, doc: Mapping[str, Any]) -> Path:
     """Make a dead owner's staging folder with data a record folder (see the module doc)."""
     meta = doc.get("record") if isinstance(doc.get("record"), dict) else {}
-    data = [p for p in (folder / SIGNALS_NAME, *(folder / f"{CAN_STEM}.{f}" for f in CAN_FORMATS)) if p.is_file()]
+    data = [p for p in (folder / SIGNALS_NAME, *_can_logs(folder)) if p.is_file()]
     # Stamped with the last write to its logs: about when its owner died, after the segment before it.
     last = max((p.stat().st_mtime for p in data), default=time.time())
     name = meta.get("name") if isinstance(meta.get("name"), str) and _NAME_RE.match(meta["name"]) else "recovered"
@@ -650,11 +661,10 @@ def _recover(folder: Path, doc: Mapping[str, Any]) -> Path:
         os.rename(p, rec.path / (CONFIG_NAME if p.name == STAGED_CONFIG_NAME else p.name))
     shutil.rmtree(folder, ignore_errors=True)
     if previous:  # the segment before it names it, as a rotation would have
-        prev = folder.parent / previous / SUMMARY_NAME
-        try:
-            s = Summary(prev, Summary.read(prev))
-            if isinstance(s.data.get("record"), dict) and not s.data["record"].get("next"):
-                s.write(record={"next": rec.path.name})
-        except (OSError, ValueError):
-            pass
+        summary, prev_meta = read_summary(folder.parent / previous)
+        if isinstance(summary.get("record"), dict) and not prev_meta.get("next"):
+            try:
+                Summary(folder.parent / previous / SUMMARY_NAME, summary).write(record={"next": rec.path.name})
+            except (OSError, ValueError):
+                pass
     return rec.path

@@ -37,13 +37,7 @@ def json_safe(x: Any) -> Any:
         return x
     # Other real numbers (numpy.float32, ...): a non-finite one is None, a finite one is left to
     # the writer's ``default``.
-    if isinstance(x, numbers.Real) and not isinstance(x, numbers.Integral):
-        try:
-            if not math.isfinite(float(x)):
-                return None
-        except (TypeError, ValueError, OverflowError):
-            pass
-    return x
+    return None if nonfinite_text(x) is not None else x
 
 
 def nonfinite_text(x: Any) -> str | None:
