@@ -42,8 +42,8 @@ from drivers.canlog import CanRecorder
 from runtime.config.snapshot import copy_layout_files, program_version, record_config
 from runtime.control.supervisor import State
 from runtime.errors import ConfigError
-from runtime.record.dirs import (CONFIG_NAME, STAGED_CONFIG_NAME, RecordDir, dir_size, enforce_retention,
-                                 process_identity, sweep_staging, write_staging_owner)
+from runtime.record.dirs import (CONFIG_NAME, STAGED_CONFIG_NAME, STAGING_PREFIX, RecordDir, dir_size,
+                                 enforce_retention, process_identity, sweep_staging, write_staging_owner)
 from runtime.record.signals import SignalWriter
 
 log = logging.getLogger("arcnn-hil")
@@ -231,16 +231,22 @@ class LoopRecording:
                 log.warning("record: staging folder %s left alone: %s", s.path, s.why)
         return swept
 
-    def _staging_meta(self) -> dict:
+    def _segment_meta(self, seg: _Segment | None = None) -> dict:
+        """What a segment's ``record`` section says of it: role, columns, ``info``, its CAN log's time base."""
+        meta = {"role": self.role, "columns": list(self.columns), **self.info}
+        if seg is not None and seg.can is not None:
+            meta["can_epoch_offset_ns"] = seg.can.epoch_offset_ns
+        return meta
+
+    def _staging_meta(self, seg: _Segment | None = None) -> dict:
         """What the spare segment's record will be, for a recovery after a kill (runtime.record.dirs)."""
         rec = self.active.rec
         return {"session": rec.session, "segment": rec.segment + 1, "name": rec.name, "previous": rec.path.name,
-                "can_format": rec.can_format, "version": self.version, "role": self.role,
-                "columns": list(self.columns), **self.info}
+                "can_format": rec.can_format, "version": self.version, **self._segment_meta(seg)}
 
     def _staging(self) -> Path:
         """A staging folder with its owner file, the configuration (hidden name) and the layout files."""
-        d = self.base / f".staging-{self.active.rec.session}-{next(_staging_ids)}"
+        d = self.base / f"{STAGING_PREFIX}{self.active.rec.session}-{next(_staging_ids)}"
         d.mkdir(parents=True, exist_ok=False)
         write_staging_owner(d, self._staging_meta(), self.identity)  # first: the folder is never ownerless for long
         shutil.copyfile(self.active.rec.path / CONFIG_NAME, d / STAGED_CONFIG_NAME)
@@ -251,16 +257,12 @@ class LoopRecording:
         if self.spare is None and self.segments:
             d = self._staging()
             seg = _Segment(self.cfg, d, self.columns, self.dtypes, self.link, self.cfg.record.can_format)
-            if seg.can is not None:  # the CAN log's time base, as _note_segment writes it once named
-                write_staging_owner(d, dict(self._staging_meta(), can_epoch_offset_ns=seg.can.epoch_offset_ns),
-                                    self.identity)
+            if seg.can is not None:  # the CAN log's time base, known once its writer is open
+                write_staging_owner(d, self._staging_meta(seg), self.identity)
             self.spare = seg
 
     def _note_segment(self, seg: _Segment, reason: str) -> None:
-        extra = {"role": self.role, "reason": reason, "columns": list(self.columns), **self.info}
-        if seg.can is not None:
-            extra["can_epoch_offset_ns"] = seg.can.epoch_offset_ns
-        seg.rec.summary.write(record=extra)
+        seg.rec.summary.write(record={"reason": reason, **self._segment_meta(seg)})
 
     def tick(self, summary_fn=None) -> None:
         """Housekeeping, once a second: name a switched-to segment, rotate on time, retention, journal."""
