@@ -10,6 +10,7 @@ from pathlib import Path
 from runtime.app import EXIT_CONFIG, EXIT_OK, load
 from runtime.control.registry import CONTROLLERS
 from runtime.errors import ConfigError
+from runtime.record import jsonsafe
 from runtime.sim.direct import CASES
 from runtime.sim.runs import run_many
 
@@ -35,7 +36,7 @@ def check_out_dir(out: Path) -> None:
     """Create ``out`` (parents too) and prove it writable; :class:`ConfigError` on ``--out`` otherwise."""
     import tempfile
 
-    from runtime.sim.record import is_record
+    from runtime.sim.record import LISTING_NAME, is_record
 
     if is_record(out) or (out.parent != out and is_record(out.parent)):
         # DIR/summary.json (the listing) would replace the record's own summary, and the
@@ -51,7 +52,7 @@ def check_out_dir(out: Path) -> None:
         reason = exc.strerror or type(exc).__name__
         raise ConfigError("--out", f"{str(out)[:200]!r} cannot be created or written ({reason}); "
                           "allowed: a writable directory, created if missing") from None
-    listing = out / "summary.json"
+    listing = out / LISTING_NAME
     if os.path.lexists(listing) and not listing.is_file():
         raise ConfigError("--out", f"{str(listing)[:200]!r} is not a regular file; allowed: a directory whose "
                           "summary.json, if there is one, is a file (sim writes its listing there)")
@@ -102,8 +103,6 @@ def cmd_sim(args) -> int:
         progress.close()
     metrics = [r.metrics for r in results]
     if args.json:
-        from runtime.record import jsonsafe
-
         jsonsafe.dump(json_records(metrics), sys.stdout, indent=2)  # a runaway's inf: null
         sys.stdout.write("\n")
     else:
@@ -129,7 +128,7 @@ def cmd_sim(args) -> int:
 
 def cmd_report(args) -> int:
     """Figures and one HTML page from a run record, or a directory of them (`sim --out`)."""
-    from runtime.record import jsonsafe
+    from runtime.sim.record import LISTING_NAME
     from runtime.sim.record_report import write_report
     from runtime.sim.report import format_table, json_records, metrics_from_json
 
@@ -151,7 +150,7 @@ def cmd_report(args) -> int:
     if args.json:
         if sims and len(sims) == len(recs):
             # A `sim --out` directory: the list `sim --json` printed.
-            listing = path / "summary.json"
+            listing = path / LISTING_NAME
             try:
                 data = json.loads(listing.read_text()) if listing.is_file() and len(recs) > 1 else None
             except ValueError:

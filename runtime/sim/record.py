@@ -24,9 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from runtime.node.recorder import DERIVED, SAME_AS, significant_bits
+from runtime.record.dirs import CAN_FORMATS, CAN_STEM, CONFIG_NAME, SIGNALS_NAME, SUMMARY_NAME, read_summary
 
-SIGNALS_NAME = "signals.npy.xz"
-CAN_NAMES = ("can.blf", "can.asc", "can.log", "can.csv")
+CAN_NAMES = tuple(f"{CAN_STEM}.{fmt}" for fmt in CAN_FORMATS)  # can.blf, can.asc, can.log, can.csv
+#: ``DIR/summary.json`` of `sim --out DIR`: the list of its runs (:func:`write_listing`).
+LISTING_NAME = "summary.json"
 
 
 def _pow2_at_least(n: int) -> int:
@@ -89,8 +91,8 @@ class SimRecording:
 
 def is_record(path: str | Path) -> bool:
     p = Path(path)
-    return p.is_dir() and (p / SIGNALS_NAME).is_file() and ((p / "summary.json").is_file()
-                                                            or (p / "config.yaml").is_file())
+    return p.is_dir() and (p / SIGNALS_NAME).is_file() and ((p / SUMMARY_NAME).is_file()
+                                                            or (p / CONFIG_NAME).is_file())
 
 
 def why_not_record(path: str | Path) -> str:
@@ -101,7 +103,7 @@ def why_not_record(path: str | Path) -> str:
     if not p.is_dir():
         return f"{p}: not a directory (a run record is a folder: give the folder)"
     sig = p / SIGNALS_NAME
-    if (p / "summary.json").exists() or (p / "config.yaml").exists():
+    if (p / SUMMARY_NAME).exists() or (p / CONFIG_NAME).exists():
         return f"{sig}: " + ("missing" if not sig.exists() else "not a regular file") + " (the signal log)"
     return f"{p}: no run record here (a record holds {SIGNALS_NAME} and summary.json)"
 
@@ -450,7 +452,6 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
     line each.
     """
     from runtime.control.registry import CONTROLLERS
-    from runtime.record.dirs import read_summary
 
     out = Path(out)
     invocation = invocation_info() if invocation is None else invocation
@@ -463,8 +464,8 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
                          invocation=invocation)
     old: dict[str, dict] = {}
     try:
-        data = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError, UnicodeDecodeError):
+        data = json.loads((out / LISTING_NAME).read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # UnicodeDecodeError is a ValueError
         data = None
     for e in data if isinstance(data, list) else []:
         if isinstance(e, dict):
@@ -524,7 +525,7 @@ def write_listing(out: str | Path, entries: list[dict], keys, invocation: dict |
     from runtime.record.signals import write_json_atomic
 
     listing, left_out = merged_listing(out, entries, keys, invocation)
-    return write_json_atomic(Path(out) / "summary.json", listing), left_out
+    return write_json_atomic(Path(out) / LISTING_NAME, listing), left_out
 
 
 def load_record(path: str | Path) -> Record:

@@ -58,7 +58,6 @@ from runtime.frames import layout_for
 from runtime.node.control_side import ControlSide
 from runtime.node.controller_node import ControllerNode
 from runtime.record import jsonsafe
-from runtime.record.jsonsafe import nonfinite_text
 from runtime.sim.record import Record, RecordError, find_records, is_record, why_not_record
 
 RT_ATOL_V = 1e-9
@@ -195,9 +194,6 @@ class RecordedSupervisor(Supervisor):
 # Loading
 
 
-_ARMED = 3  # runtime.control.supervisor.State.ARMED, as the signal log's ``state`` column holds it
-
-
 def segment_chain(path: Path) -> list[Record]:
     """The record at ``path``, preceded by the segments back to its last arming when it was cut on time.
 
@@ -226,7 +222,7 @@ def _begins_armed(rec: Record) -> bool:
         state = rec.column("state")
     except (KeyError, RecordError):
         return True  # cannot tell: the safe answer is "mid-run"
-    return len(state) == 0 or int(state[0]) == _ARMED
+    return len(state) == 0 or int(state[0]) == State.ARMED  # the signal log's ``state`` column holds the State
 
 
 # Problems of the summary itself: without it replay cannot tell what the record is.
@@ -439,7 +435,7 @@ def replay(path: str | Path, *, controller: str | None = None, overrides: list[s
 
 def _nonfinite(**values) -> dict[str, str]:
     """The non-finite ones of ``values`` as text (``"nan"``, ``"inf"``, ``"-inf"``): what their null was."""
-    return {k: text for k, v in values.items() if (text := nonfinite_text(v)) is not None}
+    return {k: text for k, v in values.items() if (text := jsonsafe.nonfinite_text(v)) is not None}
 
 
 def format_result(res: dict) -> list[str]:
