@@ -460,8 +460,7 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
     for e in entries:
         name = sim_record_name(e.get("controller"), e.get("case"))
         _, meta = read_summary(records[name]) if name in records else ({}, {})
-        new[name] = dict(e, record=name, record_session=meta.get("session"), record_created=meta.get("created"),
-                         invocation=invocation)
+        new[name] = _listed(e, name, meta, invocation)
     old: dict[str, dict] = {}
     try:
         data = json.loads((out / LISTING_NAME).read_text(encoding="utf-8"))
@@ -490,8 +489,7 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
             left_out.append(f"{records[name]}: the record was not closed (its run was killed): not listed")
             return None
         # Read again from the record: which invocation wrote it is not known.
-        return dict({k: summary.get(k) for k in keys}, record=name, record_session=meta.get("session"),
-                    record_created=meta.get("created"), invocation=None)
+        return _listed({k: summary.get(k) for k in keys}, name, meta, None)
 
     for name in old:
         if name in new:
@@ -514,6 +512,13 @@ def merged_listing(out: str | Path, entries: list[dict], keys, invocation: dict 
         if e is not None:
             listing[name] = e
     return list(listing.values()), left_out
+
+
+def _listed(values: dict, name: str, meta: dict, invocation: dict | None) -> dict:
+    """A listing entry: a run's ``sim --json`` values, then which record (``meta``: its ``record``
+    section) and which invocation it is of."""
+    return dict(values, record=name, record_session=meta.get("session"), record_created=meta.get("created"),
+                invocation=invocation)
 
 
 def write_listing(out: str | Path, entries: list[dict], keys, invocation: dict | None = None
