@@ -72,10 +72,11 @@ def comparison_lines(metrics: list[dict]) -> list[str]:
     for case in sorted({m["case"] for m in metrics}):
         a, b, p = by.get(("arcnn", case)), by.get(("arc", case)), by.get(("pid", case))
         parts = []
-        a = a if a and a["steady_max_error_m"] is not None else None
-        if a and b and b["steady_max_error_m"] is not None:
+        # No None here: sim's metrics always hold a number, and report reads them back with
+        # metrics_from_json (a runaway's null is +inf again).
+        if a and b:
             parts.append(f"ARC/ARCNN = {b['steady_max_error_m'] / a['steady_max_error_m']:.2f}")
-        if a and p and p["steady_max_error_m"] is not None:
+        if a and p:
             parts.append(f"PID/ARCNN = {p['steady_max_error_m'] / a['steady_max_error_m']:.0f}")
         if parts:
             out.append(f"case {case}: " + ", ".join(parts))
